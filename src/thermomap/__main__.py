@@ -1,0 +1,7 @@
+"""``python -m thermomap``."""
+
+import sys
+
+from thermomap.cli.main import main
+
+sys.exit(main())

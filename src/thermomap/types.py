@@ -1,0 +1,136 @@
+"""Plain data carried between the stages: point clouds and thermal frames.
+
+These are frozen dataclasses over numpy arrays; they carry units in their names
+(``stamp_ns`` in integer nanoseconds, points in metres, temperatures in kelvin).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.errors import InputError
+
+__all__ = [
+    "DEFAULT_KELVIN_PER_COUNT",
+    "RADIOMETRIC_ENCODINGS",
+    "ImageEncoding",
+    "PointCloud",
+    "ThermalFrame",
+]
+
+ImageEncoding = Literal["mono8", "mono16", "32FC1", "bgr8", "rgb8"]
+RADIOMETRIC_ENCODINGS: frozenset[str] = frozenset({"mono16", "32FC1"})
+DEFAULT_KELVIN_PER_COUNT = 0.01
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    """An unorganised point cloud.
+
+    Attributes
+    ----------
+    points
+        (N, 3) float64 coordinates in metres, in the frame ``frame_id``.
+    fields
+        Extra per-point fields, each an (N,) array: ``intensity``, ``ring``, ``time``,
+        ``rgb`` (uint32 packed 0x00RRGGBB), ``temperature`` (kelvin), ...
+    stamp_ns
+        Acquisition time in integer nanoseconds (0 when unknown).
+    frame_id
+        The ROS frame the points are expressed in.
+    """
+
+    points: npt.NDArray[np.float64]
+    fields: dict[str, npt.NDArray[np.generic]] = field(default_factory=dict)
+    stamp_ns: int = 0
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+        object.__setattr__(self, "points", pts)
+        for name, values in self.fields.items():
+            if np.asarray(values).shape[:1] != (pts.shape[0],):
+                raise ValueError(
+                    f"field {name!r} must have {pts.shape[0]} entries, got shape {np.asarray(values).shape}"
+                )
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def select(self, mask: npt.NDArray[np.bool_] | npt.NDArray[np.intp]) -> PointCloud:
+        """Return the cloud restricted to a boolean mask or an index array."""
+        return PointCloud(
+            self.points[mask],
+            {k: np.asarray(v)[mask] for k, v in self.fields.items()},
+            self.stamp_ns,
+            self.frame_id,
+        )
+
+    def with_fields(self, **fields: npt.NDArray[np.generic]) -> PointCloud:
+        """Return a copy with fields added or replaced."""
+        merged = dict(self.fields)
+        merged.update(fields)
+        return PointCloud(self.points, merged, self.stamp_ns, self.frame_id)
+
+
+@dataclass(frozen=True)
+class ThermalFrame:
+    """One camera image as received, plus what is needed to read kelvin from it.
+
+    Attributes
+    ----------
+    image
+        (H, W) for mono encodings, (H, W, 3) for colour; indexed ``[row, col]``.
+    encoding
+        ROS encoding: ``mono16`` (temperature-linear counts), ``32FC1`` (kelvin),
+        ``mono8``/``bgr8``/``rgb8`` (not radiometric: pattern detection only).
+    stamp_ns
+        Acquisition time in integer nanoseconds.
+    kelvin_per_count
+        Scale of ``mono16`` counts (FLIR high-resolution TLinear: 0.01 K/count).
+    """
+
+    image: npt.NDArray[np.generic]
+    encoding: str
+    stamp_ns: int = 0
+    frame_id: str = ""
+    kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT
+
+    @property
+    def is_radiometric(self) -> bool:
+        return self.encoding in RADIOMETRIC_ENCODINGS
+
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    def temperature_k(self) -> npt.NDArray[np.float64]:
+        """Return the (H, W) image in kelvin.
+
+        Raises
+        ------
+        InputError
+            If the encoding carries no temperature (8-bit or colour images).
+        """
+        if self.encoding == "mono16":
+            return np.asarray(self.image, dtype=np.float64) * self.kelvin_per_count
+        if self.encoding == "32FC1":
+            return np.asarray(self.image, dtype=np.float64)
+        raise InputError(f"encoding {self.encoding!r} is not radiometric; no temperature can be read from it")
+
+    def gray(self) -> npt.NDArray[np.float64]:
+        """Return a single-channel float image for pattern detection (any encoding)."""
+        img = np.asarray(self.image)
+        if img.ndim == 3:
+            return np.asarray(img, dtype=np.float64).mean(axis=2)
+        return np.asarray(img, dtype=np.float64)
