@@ -22,9 +22,9 @@ ALGORITHMS = (
 FORBIDDEN = ("thermomap.io", "thermomap.cli", "thermomap.ros", "thermomap.sim")
 
 
-def imported_modules(path: Path) -> set[str]:
+def imported_modules(path: Path, src: Path = SRC) -> set[str]:
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    package = ".".join(path.relative_to(SRC.parent).with_suffix("").parts[:-1])
+    package = ".".join(path.relative_to(src.parent).with_suffix("").parts[:-1])
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -41,12 +41,12 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
-def violations(package: str) -> list[str]:
+def violations(package: str, src: Path = SRC) -> list[str]:
     found = []
-    for path in sorted((SRC / package).rglob("*.py")):
-        for name in sorted(imported_modules(path)):
+    for path in sorted((src / package).rglob("*.py")):
+        for name in sorted(imported_modules(path, src)):
             if any(name == f or name.startswith(f + ".") for f in FORBIDDEN):
-                found.append(f"{path.relative_to(SRC.parent)} imports {name}")
+                found.append(f"{path.relative_to(src.parent)} imports {name}")
     return found
 
 
@@ -56,18 +56,16 @@ def test_algorithms_do_not_import_io_cli_ros_or_sim(package: str) -> None:
 
 
 def test_checker_sees_a_violation(tmp_path: Path) -> None:
-    bad = SRC / "geometry" / "_layering_probe.py"
-    assert not bad.exists()
-    bad.write_text("from thermomap.io import atomic\nfrom ..sim import scene\n", encoding="utf-8")
-    try:
-        assert sorted(violations("geometry")) == [
-            "thermomap/geometry/_layering_probe.py imports thermomap.io",
-            "thermomap/geometry/_layering_probe.py imports thermomap.io.atomic",
-            "thermomap/geometry/_layering_probe.py imports thermomap.sim",
-            "thermomap/geometry/_layering_probe.py imports thermomap.sim.scene",
-        ]
-    finally:
-        bad.unlink()
+    src = tmp_path / "thermomap"
+    (src / "geometry").mkdir(parents=True)
+    probe = src / "geometry" / "probe.py"
+    probe.write_text("from thermomap.io import atomic\nfrom ..sim import scene\nimport numpy\n", encoding="utf-8")
+    assert violations("geometry", src) == [
+        "thermomap/geometry/probe.py imports thermomap.io",
+        "thermomap/geometry/probe.py imports thermomap.io.atomic",
+        "thermomap/geometry/probe.py imports thermomap.sim",
+        "thermomap/geometry/probe.py imports thermomap.sim.scene",
+    ]
 
 
 def test_rospy_only_inside_thermomap_ros() -> None:
