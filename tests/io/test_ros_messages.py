@@ -332,7 +332,7 @@ def test_pointcloud2_dtype_skips_padding_fields(store: Any) -> None:
 
 def _velodyne_cloud(rng: np.random.Generator, n_points: int) -> PointCloud:
     points = rng.uniform(-30.0, 30.0, size=(n_points, 3)).astype(np.float32).astype(np.float64)
-    fields = {
+    fields: dict[str, npt.NDArray[np.generic]] = {
         "intensity": rng.uniform(0.0, 255.0, n_points).astype(np.float32),
         "ring": rng.integers(0, 16, n_points).astype(np.uint16),
         "time": rng.uniform(0.0, 0.1, n_points).astype(np.float32),
