@@ -1,0 +1,217 @@
+"""Thermal image files: 16-bit PNG/TIFF counts, float32 TIFF kelvin, 8-bit pictures.
+
+Radiometric frames stay lossless end to end: ``mono16`` is written only to 16-bit PNG or
+TIFF and ``32FC1`` only to float32 TIFF; anything that would squeeze them is refused.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.errors import InputError
+from thermomap.io.atomic import atomic_path
+from thermomap.io.folders import parse_stamp_ns
+from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
+
+__all__ = ["check_frame_image", "read_image", "write_image", "write_png8"]
+
+logger = logging.getLogger(__name__)
+
+Pixels = npt.NDArray[np.integer[Any] | np.floating[Any]]
+
+_LOSSLESS_8BIT = (".png", ".tif", ".tiff")
+_SUFFIXES_BY_ENCODING: dict[str, tuple[str, ...]] = {
+    "mono16": (".png", ".tif", ".tiff"),
+    "32FC1": (".tif", ".tiff"),
+    "mono8": (*_LOSSLESS_8BIT, ".jpg", ".jpeg"),
+    "bgr8": (*_LOSSLESS_8BIT, ".jpg", ".jpeg"),
+    "rgb8": (*_LOSSLESS_8BIT, ".jpg", ".jpeg"),
+}
+_DTYPE_BY_ENCODING: dict[str, type[np.generic]] = {
+    "mono16": np.uint16,
+    "32FC1": np.float32,
+    "mono8": np.uint8,
+    "bgr8": np.uint8,
+    "rgb8": np.uint8,
+}
+
+
+def read_image(
+    path: str | os.PathLike[str], kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT
+) -> ThermalFrame:
+    """Read an image file as a :class:`~thermomap.types.ThermalFrame`.
+
+    Parameters
+    ----------
+    path
+        Any format OpenCV reads; the encoding follows the pixel type: 16-bit single channel
+        (PNG, TIFF) -> ``mono16`` counts; float single channel (TIFF) -> ``32FC1`` kelvin (float64
+        files are narrowed to float32); 8-bit single channel -> ``mono8``; 8-bit colour ->
+        ``bgr8`` (an alpha channel is dropped).
+    kelvin_per_count
+        Scale of ``mono16`` counts, kelvin per count (> 0).
+
+    Returns
+    -------
+    ThermalFrame
+        ``image`` (H, W) or (H, W, 3); ``stamp_ns`` parsed from a time-stamp file name
+        (``1700000000123456789.png`` or ``1700000000.123.png``), else 0; ``frame_id`` empty.
+
+    Raises
+    ------
+    InputError
+        The file is missing, empty, unreadable or corrupt, or its pixel type is not one above.
+    ValueError
+        ``kelvin_per_count`` is not a positive finite number.
+    """
+    if not (math.isfinite(kelvin_per_count) and kelvin_per_count > 0):
+        raise ValueError(f"kelvin_per_count must be a positive finite number, got {kelvin_per_count}")
+    file = Path(path)
+    if not file.exists():
+        raise InputError("no such file", file)
+    if not file.is_file():
+        raise InputError("not a file", file)
+    if file.stat().st_size == 0:
+        raise InputError("empty file", file)
+    image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError("unreadable or corrupt image (OpenCV could not decode it)", file)
+    image = np.asarray(image)
+    channels = 1 if image.ndim == 2 else int(image.shape[2])
+    encoding: str
+    if image.dtype == np.uint16 and channels == 1:
+        encoding = "mono16"
+    elif image.dtype in (np.float32, np.float64) and channels == 1:
+        encoding, image = "32FC1", image.astype(np.float32, copy=False)
+    elif image.dtype == np.uint8 and channels == 1:
+        encoding = "mono8"
+    elif image.dtype == np.uint8 and channels in (3, 4):
+        encoding, image = "bgr8", np.ascontiguousarray(image[:, :, :3])
+    else:
+        raise InputError(
+            f"unsupported pixel type: {channels} channel(s) of {image.dtype} "
+            "(expected 16-bit or float single channel, or 8-bit grey or colour)",
+            file,
+        )
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    stamp_ns = parse_stamp_ns(file.stem)
+    logger.debug("read %s: %s %s", file, encoding, image.shape)
+    return ThermalFrame(
+        image=image,
+        encoding=encoding,
+        stamp_ns=0 if stamp_ns is None else stamp_ns,
+        kelvin_per_count=kelvin_per_count,
+    )
+
+
+def write_image(path: str | os.PathLike[str], frame: ThermalFrame) -> None:
+    """Write a frame losslessly, atomically, in the format given by the suffix.
+
+    ``mono16`` -> 16-bit ``.png`` (or ``.tif``/``.tiff``); ``32FC1`` -> float32 ``.tif``/``.tiff``;
+    ``mono8``/``bgr8``/``rgb8`` -> ``.png``, ``.tif``/``.tiff`` or ``.jpg``/``.jpeg`` (``rgb8`` is
+    stored in OpenCV's BGR order and reads back as ``bgr8``). The stamp and frame id are not
+    stored; name the file ``<stamp_ns>.png`` to keep the stamp.
+
+    Parameters
+    ----------
+    path
+        Target file; its suffix picks the format.
+    frame
+        The frame; see :func:`check_frame_image` for the accepted image shapes and dtypes.
+
+    Raises
+    ------
+    ValueError
+        The suffix cannot hold the encoding without loss (``mono16`` to ``.jpg``, ``32FC1`` to
+        ``.png``), the encoding is unknown, or the image does not match it.
+    OSError
+        OpenCV failed to write the file.
+    """
+    target = Path(path)
+    image = check_frame_image(frame.image, frame.encoding)
+    suffix = target.suffix.lower()
+    allowed = _SUFFIXES_BY_ENCODING[frame.encoding]
+    if suffix not in allowed:
+        kind = "radiometric " if frame.is_radiometric else ""
+        raise ValueError(
+            f"cannot write a {kind}{frame.encoding} frame to {target.name!r} without loss; "
+            f"use one of {', '.join(allowed)}"
+        )
+    if frame.encoding == "rgb8":
+        image = np.ascontiguousarray(image[:, :, ::-1])
+    _imwrite(target, image)
+
+
+def write_png8(path: str | os.PathLike[str], image_u8: npt.ArrayLike, *, bgr: bool = False) -> None:
+    """Write an 8-bit display picture (a colour-mapped overlay, a detection view) as PNG.
+
+    Parameters
+    ----------
+    path
+        Target ``.png`` file.
+    image_u8
+        (H, W) grey or (H, W, 3) colour, uint8; colour in RGB order unless ``bgr``.
+    bgr
+        The colour channels are in OpenCV's BGR order.
+
+    Raises
+    ------
+    ValueError
+        The suffix is not ``.png``, or the image is not (H, W) or (H, W, 3) uint8.
+    """
+    target = Path(path)
+    if target.suffix.lower() != ".png":
+        raise ValueError(f"write_png8 writes .png files, got {target.name!r}")
+    image: Pixels = np.asarray(image_u8)
+    if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise ValueError(
+            f"image_u8 must be (H, W) or (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}"
+        )
+    if image.ndim == 3 and not bgr:
+        image = image[:, :, ::-1]
+    _imwrite(target, np.ascontiguousarray(image))
+
+
+def check_frame_image(image: npt.ArrayLike, encoding: str) -> Pixels:
+    """Check that an image matches its encoding and return it as an array.
+
+    Expected: ``mono16`` (H, W) uint16; ``32FC1`` (H, W) floating (returned as float32);
+    ``mono8`` (H, W) uint8; ``bgr8``/``rgb8`` (H, W, 3) uint8. H and W must be positive.
+
+    Raises
+    ------
+    ValueError
+        Naming the expected and the received shape and dtype.
+    """
+    if encoding not in _DTYPE_BY_ENCODING:
+        raise ValueError(f"unknown encoding {encoding!r}; expected one of {', '.join(_DTYPE_BY_ENCODING)}")
+    arr = np.asarray(image)
+    colour = encoding in ("bgr8", "rgb8")
+    want_shape = "(H, W, 3)" if colour else "(H, W)"
+    shape_ok = (arr.ndim == 3 and arr.shape[2] == 3) if colour else arr.ndim == 2
+    want_dtype = np.dtype(_DTYPE_BY_ENCODING[encoding])
+    dtype_ok = np.issubdtype(arr.dtype, np.floating) if encoding == "32FC1" else arr.dtype == want_dtype
+    if not (shape_ok and dtype_ok and arr.size > 0):
+        raise ValueError(
+            f"a {encoding} image must be {want_shape} {want_dtype} with H, W > 0, "
+            f"got shape {arr.shape} dtype {arr.dtype}"
+        )
+    if encoding == "32FC1":
+        return arr.astype(np.float32, copy=False)
+    return arr
+
+
+def _imwrite(target: Path, image: Pixels) -> None:
+    with atomic_path(target) as tmp:
+        if not cv2.imwrite(str(tmp), image):
+            raise OSError(f"{target}: OpenCV could not write the image")
+    logger.debug("wrote %s: %s %s", target, image.dtype, image.shape)
