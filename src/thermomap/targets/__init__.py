@@ -1,1 +1,23 @@
-"""targets."""
+"""Calibration targets: patterns, plates, the trihedron and their ``target.yml`` schema."""
+
+from thermomap.targets.patterns import CheckerboardPattern, CircleGridPattern, Polarity
+from thermomap.targets.plate import CircleShape, MarkedPlateTarget, PlateTarget, PolygonShape, Shape
+from thermomap.targets.schema import Target, load_target, save_target, target_from_dict, target_to_dict
+from thermomap.targets.trihedron import TrihedronTarget
+
+__all__ = [
+    "CheckerboardPattern",
+    "CircleGridPattern",
+    "CircleShape",
+    "MarkedPlateTarget",
+    "PlateTarget",
+    "Polarity",
+    "PolygonShape",
+    "Shape",
+    "Target",
+    "TrihedronTarget",
+    "load_target",
+    "save_target",
+    "target_from_dict",
+    "target_to_dict",
+]
