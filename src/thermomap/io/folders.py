@@ -355,7 +355,7 @@ def _check_sorted_stamps(stamps_ns: npt.ArrayLike, name: str) -> npt.NDArray[np.
     arr = np.asarray(stamps_ns)
     if arr.ndim != 1 or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
         raise ValueError(
-            f"{name} must be a 1-D integer array of nanoseconds, got shape {arr.shape} {arr.dtype}"
+            f"{name} must be a 1-D integer array of nanoseconds, got shape {arr.shape} dtype {arr.dtype}"
         )
     arr = arr.astype(np.int64)
     if np.any(np.diff(arr) < 0):
