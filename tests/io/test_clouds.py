@@ -281,7 +281,7 @@ def test_empty_file(tmp_path: Path, suffix: str) -> None:
     ("body", "match"),
     [
         ("1 2 3\n" * 999, "truncated: header says POINTS 1000 but the data has 999 rows"),
-        ("1 2 3\n" * 999 + "1 2\n", "truncated.*last incomplete"),
+        ("1 2 3\n" * 999 + "1 2\n", "truncated: the last of the 1000 data rows has 2 of its 3 values"),
         ("", "truncated: header says POINTS 1000 but no data rows"),
         ("1 2 3\n" * 1001, "malformed data: header says POINTS 1000 but the data has 1001 rows"),
         ("1 2 3\n" * 500 + "1 abc 3\n" + "1 2 3\n" * 499, "non-numeric or malformed values.*abc"),
@@ -394,6 +394,8 @@ def test_write_refuses_what_the_format_cannot_hold(tmp_path: Path, rng: np.rando
         write_cloud(tmp_path / "c.las", PointCloud(points))
     with pytest.raises(ValueError, match="PLY encoding must be ascii or binary"):
         write_cloud(tmp_path / "c.ply", PointCloud(points), encoding="binary_compressed")
+    with pytest.raises(ValueError, match="xyz_dtype must be"):
+        write_cloud(tmp_path / "c.pcd", PointCloud(points), xyz_dtype="int32")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="dtype bool"):
         write_cloud(tmp_path / "c.pcd", PointCloud(points, {"mask": np.ones(4, bool)}))
     with pytest.raises(ValueError, match="dtype int64, which PLY cannot hold"):

@@ -141,6 +141,8 @@ def write_cloud(
     """
     target = Path(path)
     suffix = target.suffix.lower()
+    if xyz_dtype not in ("float32", "float64"):
+        raise ValueError(f"xyz_dtype must be 'float32' or 'float64', got {xyz_dtype!r}")
     if suffix == ".pcd":
         if encoding not in ("ascii", "binary", "binary_compressed"):
             raise ValueError(f"PCD encoding must be ascii, binary or binary_compressed, got {encoding!r}")
@@ -290,8 +292,10 @@ def _diagnose_ascii(text: str, dtype: np.dtype[np.void], n: int, err: ValueError
     """Say why ``loadtxt`` refused the data: a file cut short, or a bad value (error path only)."""
     rows = [line.split() for line in text.splitlines() if line.strip()]
     n_columns = len(dtype.names or ())
-    if len(rows) < n or (len(rows) == n and len(rows[-1]) < n_columns):
-        return f"truncated: header says POINTS {n} but the data has {len(rows)} rows, the last incomplete"
+    if len(rows) < n:
+        return f"truncated: header says POINTS {n} but the data has {len(rows)} rows"
+    if len(rows) == n and len(rows[-1]) < n_columns:
+        return f"truncated: the last of the {n} data rows has {len(rows[-1])} of its {n_columns} values"
     return f"non-numeric or malformed values in the data: {_one_line(err).split('; use `usecols`')[0]}"
 
 
