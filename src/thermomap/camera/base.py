@@ -13,12 +13,16 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.camera.intrinsics import Intrinsics
-from thermomap.geometry.checks import check_array
+from thermomap.geometry.checks import check_array, check_points
 
 __all__ = ["CameraModel", "camera_from_intrinsics", "check_uv"]
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+
+# project/unproject work through large inputs in chunks of this many rows, which bounds the
+# temporaries (a few dozen arrays of the chunk's length) and keeps them in cache.
+_CHUNK = 1 << 16
 
 
 @runtime_checkable
@@ -173,7 +177,78 @@ class BaseCamera:
     def height(self) -> int:
         return self._intrinsics.height
 
+    def project(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray]:
+        """Project points to pixels.
+
+        Parameters
+        ----------
+        points_cam
+            (N, 3) points in the camera optical frame, metres. NaN points are invalid.
+
+        Returns
+        -------
+        uv
+            (N, 2) float64 pixels ``(u, v)``, NaN where not valid.
+        valid
+            (N,) bool: ``Z > 0`` and inside the model's valid field of view (see the class notes).
+        """
+        P = check_points(points_cam, "points_cam", finite=False)
+        n = P.shape[0]
+        uv, valid = np.empty((n, 2)), np.empty(n, dtype=bool)
+        for start in range(0, n, _CHUNK):
+            chunk = slice(start, start + _CHUNK)
+            uv[chunk], valid[chunk], _ = self._project_chunk(P[chunk], jacobian=False)
+        return uv, valid
+
+    def project_with_jacobian(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray, Array]:
+        """:meth:`project` plus the analytic Jacobian.
+
+        Returns
+        -------
+        uv
+            (N, 2) pixels, NaN where not valid.
+        valid
+            (N,) bool.
+        jacobian
+            (N, 2, 3) ``d(u, v)/d(X, Y, Z)``, pixels per metre, NaN where not valid.
+        """
+        P = check_points(points_cam, "points_cam", finite=False)
+        n = P.shape[0]
+        uv, valid, J = np.empty((n, 2)), np.empty(n, dtype=bool), np.empty((n, 2, 3))
+        for start in range(0, n, _CHUNK):
+            chunk = slice(start, start + _CHUNK)
+            uv[chunk], valid[chunk], J_chunk = self._project_chunk(P[chunk], jacobian=True)
+            assert J_chunk is not None
+            J[chunk] = J_chunk
+        return uv, valid, J
+
     def unproject(self, uv: npt.ArrayLike) -> Array:
+        """Unit rays through pixels, the exact inverse of the distortion (method: see the class notes).
+
+        Parameters
+        ----------
+        uv
+            (N, 2) pixels ``(u, v)``.
+
+        Returns
+        -------
+        (N, 3) unit rays (z > 0) in the camera optical frame; NaN rows for pixels outside the region
+        where the distortion is invertible.
+        """
+        p = check_uv(uv)
+        n = p.shape[0]
+        rays = np.empty((n, 3))
+        for start in range(0, n, _CHUNK):
+            chunk = slice(start, start + _CHUNK)
+            rays[chunk] = self._unproject_chunk(p[chunk])
+        return rays
+
+    def _project_chunk(self, P: Array, jacobian: bool) -> tuple[Array, BoolArray, Array | None]:
+        """``(uv, valid, J)`` of validated (n, 3) points; ``J`` is None unless ``jacobian``."""
+        raise NotImplementedError
+
+    def _unproject_chunk(self, uv: Array) -> Array:
+        """Rays of validated (n, 2) pixels."""
         raise NotImplementedError
 
     def in_image(self, uv: npt.ArrayLike, margin_px: float = 0.0) -> BoolArray:

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 
 from thermomap.camera._radial import first_stationary_point, invert_odd_poly, odd_poly, odd_poly_derivative
-from thermomap.camera.base import Array, BaseCamera, BoolArray, check_uv
+from thermomap.camera.base import Array, BaseCamera, BoolArray
 from thermomap.camera.intrinsics import Intrinsics
-from thermomap.geometry.checks import check_points
 
 __all__ = ["FisheyeCamera"]
 
@@ -30,6 +28,9 @@ class FisheyeCamera(BaseCamera):
     Valid field of view: ``Z > 0`` and ``θ < max_incidence_rad``, the smaller of π/2 and the first
     angle where ``θ_d(θ)`` stops increasing; beyond it the model folds back and is not invertible.
 
+    ``unproject`` solves ``θ_d(θ) = |(x_d, y_d)|`` for θ in ``[0, max_incidence_rad]`` by Newton's
+    method kept inside a bracket; pixels beyond ``θ_d(max_incidence_rad)`` get NaN rays.
+
     Parameters
     ----------
     intrinsics
@@ -48,8 +49,7 @@ class FisheyeCamera(BaseCamera):
         """Largest valid incidence angle, radians: ``min(π/2, first stationary point of θ_d(θ))``."""
         return float(self._theta_max)
 
-    def _project(self, points_cam: npt.ArrayLike, jacobian: bool) -> tuple[Array, BoolArray, Array | None]:
-        P = check_points(points_cam, "points_cam", finite=False)
+    def _project_chunk(self, P: Array, jacobian: bool) -> tuple[Array, BoolArray, Array | None]:
         X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
         rho = np.hypot(X, Y)
         theta = np.arctan2(rho, Z)
@@ -85,54 +85,7 @@ class FisheyeCamera(BaseCamera):
             J[~valid] = np.nan
         return uv, valid, J
 
-    def project(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray]:
-        """Project points to pixels.
-
-        Parameters
-        ----------
-        points_cam
-            (N, 3) points in the camera optical frame, metres.
-
-        Returns
-        -------
-        uv
-            (N, 2) pixels ``(u, v)``, NaN where not valid.
-        valid
-            (N,) bool: ``Z > 0`` and ``θ < max_incidence_rad``.
-        """
-        uv, valid, _ = self._project(points_cam, jacobian=False)
-        return uv, valid
-
-    def project_with_jacobian(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray, Array]:
-        """:meth:`project` plus the analytic Jacobian.
-
-        Returns
-        -------
-        uv
-            (N, 2) pixels, NaN where not valid.
-        valid
-            (N,) bool.
-        jacobian
-            (N, 2, 3) ``d(u, v)/d(X, Y, Z)``, pixels per metre, NaN where not valid.
-        """
-        uv, valid, J = self._project(points_cam, jacobian=True)
-        assert J is not None
-        return uv, valid, J
-
-    def unproject(self, uv: npt.ArrayLike) -> Array:
-        """Unit rays through pixels: ``θ_d(θ) = |(x_d, y_d)|`` solved for θ by bracketed Newton.
-
-        Parameters
-        ----------
-        uv
-            (N, 2) pixels ``(u, v)``.
-
-        Returns
-        -------
-        (N, 3) unit rays (z > 0) in the camera optical frame; NaN rows for pixels beyond
-        ``θ_d(max_incidence_rad)``, where the model has no valid inverse.
-        """
-        p = check_uv(uv)
+    def _unproject_chunk(self, p: Array) -> Array:
         xd, yd = self._normalised(p)
         theta_d = np.hypot(xd, yd)
         theta, ok = invert_odd_poly(theta_d, self._k, self._theta_max)

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 
 from thermomap.camera._radial import first_stationary_point, invert_odd_poly
-from thermomap.camera.base import Array, BaseCamera, BoolArray, check_uv
+from thermomap.camera.base import Array, BaseCamera, BoolArray
 from thermomap.camera.intrinsics import Intrinsics
-from thermomap.geometry.checks import check_points
 
 __all__ = ["PinholeCamera"]
 
@@ -33,6 +31,11 @@ class PinholeCamera(BaseCamera):
     ``r < max_normalised_radius`` (its first stationary point, ``inf`` if none), and the distortion's
     2×2 Jacobian must have a positive determinant. Beyond that the model folds back onto itself and
     distant points would land on the same pixels as central ones: such points are reported invalid.
+
+    ``unproject`` inverts the radial part by a bracketed Newton iteration on its increasing branch,
+    then removes the tangential terms by Newton's method on the 2×2 system with the analytic Jacobian
+    until the residual in normalised coordinates is below 1e-12; pixels beyond the valid region (or,
+    in principle, where Newton does not converge) get NaN rays.
 
     Parameters
     ----------
@@ -74,8 +77,7 @@ class PinholeCamera(BaseCamera):
         j11 = radial + 2.0 * yy * dradial + 6.0 * p1 * y + 2.0 * p2 * x
         return xd, yd, j00, j01, j11
 
-    def _project(self, points_cam: npt.ArrayLike, jacobian: bool) -> tuple[Array, BoolArray, Array | None]:
-        P = check_points(points_cam, "points_cam", finite=False)
+    def _project_chunk(self, P: Array, jacobian: bool) -> tuple[Array, BoolArray, Array | None]:
         X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inv_z = 1.0 / Z
@@ -97,58 +99,7 @@ class PinholeCamera(BaseCamera):
             J[~valid] = np.nan
         return uv, valid, J
 
-    def project(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray]:
-        """Project points to pixels.
-
-        Parameters
-        ----------
-        points_cam
-            (N, 3) points in the camera optical frame, metres.
-
-        Returns
-        -------
-        uv
-            (N, 2) pixels ``(u, v)``, NaN where not valid.
-        valid
-            (N,) bool: ``Z > 0`` and inside the valid field of view (see the class notes).
-        """
-        uv, valid, _ = self._project(points_cam, jacobian=False)
-        return uv, valid
-
-    def project_with_jacobian(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray, Array]:
-        """:meth:`project` plus the analytic Jacobian.
-
-        Returns
-        -------
-        uv
-            (N, 2) pixels, NaN where not valid.
-        valid
-            (N,) bool.
-        jacobian
-            (N, 2, 3) ``d(u, v)/d(X, Y, Z)``, pixels per metre, NaN where not valid.
-        """
-        uv, valid, J = self._project(points_cam, jacobian=True)
-        assert J is not None
-        return uv, valid, J
-
-    def unproject(self, uv: npt.ArrayLike) -> Array:
-        """Unit rays through pixels, the exact inverse of the distortion.
-
-        The radial part is inverted by a bracketed Newton iteration on the increasing branch
-        ``r < max_normalised_radius``; the tangential terms are then removed by Newton's method on the
-        2×2 system with the analytic Jacobian until the residual in normalised coordinates is below 1e-12.
-
-        Parameters
-        ----------
-        uv
-            (N, 2) pixels ``(u, v)``.
-
-        Returns
-        -------
-        (N, 3) unit rays (z > 0) in the camera optical frame; NaN rows for pixels outside the region
-        where the distortion is invertible (or where Newton's method did not converge).
-        """
-        p = check_uv(uv)
+    def _unproject_chunk(self, p: Array) -> Array:
         xd, yd = self._normalised(p)
         rd = np.hypot(xd, yd)
         r, ok = invert_odd_poly(rd, self._radial, self._r_max)
