@@ -145,3 +145,12 @@ def test_bad_input_and_factory() -> None:
         FisheyeCamera(Intrinsics("pinhole", ACFR_K, np.zeros(5)))
     with pytest.raises(ValueError, match="Intrinsics"):
         FisheyeCamera(ACFR_K)  # type: ignore[arg-type]
+
+
+def test_empty_and_nan_inputs() -> None:
+    cam = FisheyeCamera(ACFR)
+    uv, valid, J = cam.project_with_jacobian(np.zeros((0, 3)))
+    assert uv.shape == (0, 2) and valid.shape == (0,) and J.shape == (0, 2, 3)
+    rays = cam.unproject(np.array([[np.nan, 10.0], [962.275, 612.725]]))
+    assert np.isnan(rays[0]).all()
+    np.testing.assert_allclose(rays[1], [0.0, 0.0, 1.0], atol=1e-15)

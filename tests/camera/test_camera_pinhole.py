@@ -222,3 +222,12 @@ def test_factory_and_protocol() -> None:
     assert cam.intrinsics is CASES["seed"]
     assert (cam.width, cam.height) == (640, 480)
     assert "PinholeCamera(640×480" in repr(cam)
+
+
+def test_empty_and_nan_inputs(intrinsics: Intrinsics) -> None:
+    cam = PinholeCamera(intrinsics)
+    uv, valid = cam.project(np.zeros((0, 3)))
+    assert uv.shape == (0, 2) and valid.shape == (0,)
+    assert cam.unproject(np.zeros((0, 2))).shape == (0, 3)
+    rays = cam.unproject(np.array([[np.nan, 10.0], [np.inf, 10.0], [300.0, 200.0]]))
+    assert np.isnan(rays[:2]).all() and np.isfinite(rays[2]).all()

@@ -120,3 +120,11 @@ def test_sampled_triples_are_distinct_and_uniform(rng: np.random.Generator) -> N
     assert _distinct_triples(3, 100, rng).min() >= 0 and np.all(
         np.sort(_distinct_triples(3, 100, rng), 1) == [0, 1, 2]
     )
+
+
+def test_ransac_on_three_points_returns_their_plane(rng: np.random.Generator) -> None:
+    points = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, 2.0], [-1.0, -1.0, 2.0]])
+    plane, inliers = fit_plane_ransac(points, 1e-6, rng)
+    np.testing.assert_allclose(plane.normal, [0.0, 0.0, 1.0], atol=1e-12)
+    assert plane.distance == pytest.approx(2.0)
+    assert inliers.all()

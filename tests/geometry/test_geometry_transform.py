@@ -141,3 +141,10 @@ def test_distances_between_transforms() -> None:
     assert A.translation_distance_to(B) == pytest.approx(4.0)
     assert not A.isclose(B)
     assert "Transform(t=" in repr(A)
+
+
+def test_from_matrix_rejects_a_scaled_rotation_block() -> None:
+    M = np.eye(4)
+    M[:3, :3] *= 1.001
+    with pytest.raises(ValueError, match="not orthonormal"):
+        Transform.from_matrix(M)
