@@ -6,7 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from thermomap.radiometry import directional_emissivity, fresnel_reflectance, normal_emissivity
+from thermomap.radiometry import (
+    directional_emissivity,
+    emissivity_from_cos,
+    fresnel_reflectance,
+    normal_emissivity,
+)
 
 
 def _reference_reflectance(theta: float, n: float, k: float) -> tuple[float, float]:
@@ -90,3 +95,14 @@ def test_broadcasting_and_validation() -> None:
         directional_emissivity(0.1, 1.5, -0.1)
     with pytest.raises(ValueError, match="broadcast"):
         directional_emissivity(np.zeros(3), np.ones(2), 0.0)
+
+
+def test_emissivity_from_cosine_matches_angle_form(rng: np.random.Generator) -> None:
+    c = np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 200)])
+    n = rng.uniform(1.2, 40.0, c.size)
+    k = rng.uniform(0.0, 90.0, c.size)
+    np.testing.assert_allclose(
+        emissivity_from_cos(c, n, k), directional_emissivity(np.arccos(c), n, k), atol=1e-13
+    )
+    with pytest.raises(ValueError, match="cos_theta"):
+        emissivity_from_cos(1.5, 1.5, 0.0)

@@ -1,6 +1,11 @@
 """Radiometry: the camera's Planck signal model, counts <-> kelvin, Fresnel directional emissivity."""
 
-from thermomap.radiometry.fresnel import directional_emissivity, fresnel_reflectance, normal_emissivity
+from thermomap.radiometry.fresnel import (
+    directional_emissivity,
+    emissivity_from_cos,
+    fresnel_reflectance,
+    normal_emissivity,
+)
 from thermomap.radiometry.planck import (
     DEFAULT_CONSTANTS,
     PlanckConstants,
@@ -23,6 +28,7 @@ __all__ = [
     "constants_to_dict",
     "counts_from_kelvin",
     "directional_emissivity",
+    "emissivity_from_cos",
     "fresnel_reflectance",
     "kelvin_from_counts",
     "load_constants",

@@ -5,11 +5,12 @@ refractive index ``N = n + ik``. With ``w = sqrt(N² − sin²θ)`` (principal b
 
 .. math::  r_s = \\frac{\\cos θ - w}{\\cos θ + w}, \\qquad r_p = \\frac{N^2 \\cos θ - w}{N^2 \\cos θ + w},
 
-and ``R_s = |r_s|²``, ``R_p = |r_p|²``. For an opaque surface Kirchhoff's law gives the directional
-emissivity of unpolarised radiation, ``ε(θ) = 1 − (R_s + R_p) / 2`` (Howell et al., *Thermal Radiation
-Heat Transfer*, which the seed cites for its equation 9). Dielectrics (``k ≈ 0``) emit best along the
-normal and their emissivity falls with angle; metals (``n, k ≫ 1``) emit little along the normal and
-their emissivity rises to a peak close to grazing incidence before it falls to zero (seed, Fig. 4).
+and ``R_s = |r_s|²``, ``R_p = |r_p|²`` (evaluated in real arithmetic). For an opaque surface
+Kirchhoff's law gives the directional emissivity of unpolarised radiation,
+``ε(θ) = 1 − (R_s + R_p) / 2`` (Howell et al., *Thermal Radiation Heat Transfer*, which the seed
+cites for its equation 9). Dielectrics (``k ≈ 0``) emit best along the normal and their emissivity
+falls with angle; metals (``n, k ≫ 1``) emit little along the normal and their emissivity rises to
+a peak close to grazing incidence before it falls to zero (seed, Fig. 4).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["directional_emissivity", "fresnel_reflectance", "normal_emissivity"]
+__all__ = ["directional_emissivity", "emissivity_from_cos", "fresnel_reflectance", "normal_emissivity"]
 
 FloatArray = npt.NDArray[np.float64]
 _ANGLE_TOL_RAD = 1e-9
@@ -69,14 +70,45 @@ def fresnel_reflectance(
         If an angle is outside [0, π/2], ``n <= 0``, ``k < 0`` or the shapes do not broadcast.
     """
     theta, n_arr, k_arr = _check_optical_inputs(theta_rad, n, k)
-    N2 = (n_arr + 1j * k_arr) ** 2
-    cos_i = np.cos(theta)
-    sin2_i = np.sin(theta) ** 2
-    # Im(N² − sin²θ) = 2nk >= 0, so the principal root has Re, Im >= 0: the transmitted wave decays.
-    w = np.sqrt(N2 - sin2_i)
-    r_s = (cos_i - w) / (cos_i + w)
-    r_p = (N2 * cos_i - w) / (N2 * cos_i + w)
-    return np.asarray(np.abs(r_s) ** 2, dtype=np.float64), np.asarray(np.abs(r_p) ** 2, dtype=np.float64)
+    return _reflectance_cos(np.cos(theta), n_arr, k_arr)
+
+
+def _reflectance_cos(c: FloatArray, n: FloatArray, k: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(R_s, R_p)`` from ``c = cos θ`` in real arithmetic (faster than complex, same formulas).
+
+    With ``w = a + ib = sqrt(N² − sin²θ)``, ``A = n² − k² − sin²θ`` and ``B = 2nk``:
+    ``a² − b² = A``, ``2ab = B``, ``a, b >= 0``; the root is taken in the form that avoids cancellation.
+    """
+    P = n * n - k * k
+    Q = 2.0 * n * k
+    A = P - (1.0 - c * c)
+    modulus = np.hypot(A, Q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        big = np.sqrt(0.5 * (modulus + np.abs(A)))
+        small = np.where(big > 0, 0.5 * Q / big, 0.0)
+    a = np.where(A >= 0, big, small)
+    b = np.where(A >= 0, small, big)
+    R_s = ((c - a) ** 2 + b * b) / ((c + a) ** 2 + b * b)
+    # r_p = (N² c − w) / (N² c + w) with N² = P + iQ
+    Pc, Qc = P * c, Q * c
+    R_p = ((Pc - a) ** 2 + (Qc - b) ** 2) / ((Pc + a) ** 2 + (Qc + b) ** 2)
+    return np.asarray(R_s, dtype=np.float64), np.asarray(R_p, dtype=np.float64)
+
+
+def emissivity_from_cos(cos_theta: npt.ArrayLike, n: npt.ArrayLike, k: npt.ArrayLike) -> FloatArray:
+    """:func:`directional_emissivity` from ``cos θ`` in [0, 1] instead of ``θ`` (ray tracers have it).
+
+    Raises
+    ------
+    ValueError
+        If a cosine is outside [0, 1] or ``n``, ``k`` are invalid (see :func:`fresnel_reflectance`).
+    """
+    c = np.asarray(cos_theta, dtype=np.float64)
+    if np.any(~((c >= 0.0) & (c <= 1.0))):
+        raise ValueError("cos_theta must lie in [0, 1]")
+    _, n_arr, k_arr = _check_optical_inputs(0.0, n, k)
+    R_s, R_p = _reflectance_cos(c, n_arr, k_arr)
+    return np.asarray(1.0 - 0.5 * (R_s + R_p), dtype=np.float64)
 
 
 def directional_emissivity(theta_rad: npt.ArrayLike, n: npt.ArrayLike, k: npt.ArrayLike) -> FloatArray:
