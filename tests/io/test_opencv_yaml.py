@@ -263,3 +263,9 @@ def test_one_dimensional_arrays_are_written_as_columns(tmp_path: Path) -> None:
     back = read_opencv_yaml(path)["v"]
     assert isinstance(back, np.ndarray) and back.shape == (3, 1)
     np.testing.assert_array_equal(back[:, 0], [1.5, -2.0, 3.25])
+
+
+def test_byte_order_mark_before_the_header_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "bom.yml"
+    path.write_bytes(b"\xef\xbb\xbf%YAML:1.0\nwidth: 640\n")
+    assert read_opencv_yaml(path) == {"width": 640}

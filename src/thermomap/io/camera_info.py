@@ -48,7 +48,7 @@ _ROS_MODEL_NAME: dict[CameraModelName, str] = {"pinhole": "plumb_bob", "fisheye"
 
 def _load_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
     try:

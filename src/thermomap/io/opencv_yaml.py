@@ -204,7 +204,7 @@ def read_opencv_yaml(path: str | os.PathLike[str]) -> dict[str, object]:
         ``rows * cols``, non-numeric data).
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
     try:

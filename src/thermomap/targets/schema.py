@@ -322,7 +322,7 @@ def load_target(path: PathLike) -> Target:
         problem :func:`target_from_dict` finds; the message names the file.
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
     try:
