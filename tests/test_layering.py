@@ -59,7 +59,9 @@ def test_checker_sees_a_violation(tmp_path: Path) -> None:
     src = tmp_path / "thermomap"
     (src / "geometry").mkdir(parents=True)
     probe = src / "geometry" / "probe.py"
-    probe.write_text("from thermomap.io import atomic\nfrom ..sim import scene\nimport numpy\n", encoding="utf-8")
+    probe.write_text(
+        "from thermomap.io import atomic\nfrom ..sim import scene\nimport numpy\n", encoding="utf-8"
+    )
     assert violations("geometry", src) == [
         "thermomap/geometry/probe.py imports thermomap.io",
         "thermomap/geometry/probe.py imports thermomap.io.atomic",

@@ -10,7 +10,9 @@ from thermomap.types import PointCloud, ThermalFrame
 
 def test_pointcloud_validates_shapes_and_selects_fields() -> None:
     pts = np.arange(12, dtype=np.float32).reshape(4, 3)
-    cloud = PointCloud(pts, {"ring": np.array([0, 1, 2, 3], dtype=np.uint16)}, stamp_ns=5, frame_id="velodyne")
+    cloud = PointCloud(
+        pts, {"ring": np.array([0, 1, 2, 3], dtype=np.uint16)}, stamp_ns=5, frame_id="velodyne"
+    )
     assert cloud.points.dtype == np.float64
     sub = cloud.select(np.array([True, False, True, False]))
     assert len(sub) == 2

@@ -131,6 +131,5 @@ class ThermalFrame:
     def gray(self) -> npt.NDArray[np.float64]:
         """Return a single-channel float image for pattern detection (any encoding)."""
         img = np.asarray(self.image)
-        if img.ndim == 3:
-            return np.asarray(img, dtype=np.float64).mean(axis=2)
-        return np.asarray(img, dtype=np.float64)
+        gray: npt.NDArray[np.float64] = np.asarray(img, dtype=np.float64)
+        return gray.mean(axis=2) if gray.ndim == 3 else gray

@@ -16,7 +16,9 @@ from collections.abc import Sequence
 __all__ = ["SUBCOMMANDS", "main"]
 
 # name -> (module under thermomap.cli, one-line help)
-SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "inspect": ("inspect", "summarise a bag, cloud, image, calibration or target file"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,10 +68,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except FileExistsError as err:
         name = err.filename if err.filename is not None else str(err)
-        print(f"thermomap {args.command}: error: {name}: exists already (choose another --out)", file=sys.stderr)
+        print(
+            f"thermomap {args.command}: error: {name}: exists already (choose another --out)", file=sys.stderr
+        )
         return 2
     except IsADirectoryError as err:
-        print(f"thermomap {args.command}: error: {err.filename}: is a folder, expected a file", file=sys.stderr)
+        print(
+            f"thermomap {args.command}: error: {err.filename}: is a folder, expected a file", file=sys.stderr
+        )
         return 2
     except PermissionError as err:
         print(f"thermomap {args.command}: error: {err.filename}: permission denied", file=sys.stderr)
