@@ -1,0 +1,622 @@
+"""Uncertainty and observability of the LiDAR→camera extrinsic calibration.
+
+Why not ``σ² (JᵀWJ)⁻¹``
+-----------------------
+The point residuals of one plane are not independent. The camera plane ``(n_c, d_c)`` of every plane comes
+from one PnP solution, and its error is shared by all the plane's points; it does not shrink with the number
+of points ``K`` and usually dominates the LiDAR noise, which does. The naive covariance treats ``K`` points
+as ``K`` independent measurements and is over-confident by a factor of order ``sqrt(K)``.
+
+The two-level model
+-------------------
+The residual of point ``k`` of plane ``j`` at the true transform is
+
+    r_jk = e_j0 + e_j1 u_k1 + e_j2 u_k2 + ε_k,
+
+with ``u_k`` the point's in-plane coordinates about the plane's inlier centroid (metres, along two orthonormal
+in-plane axes of the camera plane), ``e_j0`` the camera plane's offset along its normal at the centroid
+(variance ``σ_0²``), ``(e_j1, e_j2)`` its tilt (radians, variance ``σ_n²`` each) and ``ε_k`` the LiDAR noise
+along the normal (variance ``σ_l,j²``, independent per point). :func:`two_level_covariance`
+
+1. fits ``a + b·u`` to every plane's inlier residuals: the scatter about the fit gives ``σ_l,j²``
+   (``K_j − 3`` degrees of freedom; the pooled value for planes with fewer than 8 inliers);
+2. estimates ``σ_0²`` and ``σ_n²`` (unless given per plane) by the method of moments from the fitted
+   ``(a_j, b_j)``, using their exact expectations under the linearised estimator, which accounts for the
+   part of the camera errors that the six fitted parameters absorb and for the LiDAR noise in the fits;
+3. propagates both levels through the estimator with the sandwich
+   ``Σ = H⁻¹ (Σ_k w_k² σ_l² J_k J_kᵀ + Σ_j B_j S_j B_jᵀ) H⁻¹``, ``H = Jᵀ W J``, ``B_j = Σ_k w_k J_k a_kᵀ``,
+   ``a_k = (1, u_k1, u_k2)``, ``S_j = diag(σ_0², σ_n², σ_n²)``.
+
+A Monte-Carlo check (tests and ``bench/bench_extrinsic.py``) confirms that errors normalised by the reported
+standard deviations have an RMS close to one. The model assumes one camera-plane error level for all planes
+whose ``sigma_cam_*`` is unknown; PnP errors grow with the distance, so with a wide spread of distances the
+reported standard deviations are an average.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.errors import DegenerateError
+from thermomap.geometry import Transform, hat
+from thermomap.geometry.checks import check_array
+
+if TYPE_CHECKING:
+    from thermomap.calib.extrinsic import ExtrinsicProblem, ExtrinsicResult, PlaneObservation
+
+__all__ = [
+    "MIN_OBSERVABILITY_RATIO",
+    "LeaveOneOut",
+    "NoiseModel",
+    "Observability",
+    "check_observability",
+    "iid_covariance",
+    "leave_one_out",
+    "name_direction",
+    "normal_spread_advice",
+    "translation_covariance",
+    "two_level_covariance",
+]
+
+Array = npt.NDArray[np.float64]
+
+# Degeneracy threshold on sqrt(λ_min / λ_max) of the information matrix, translations in units of the typical
+# range and rotations in radians: the residual change caused by a unit step in the weakest direction relative
+# to the strongest. Measured on synthetic VLP-16 sets: 15 plates tilted by up to ±35° give 0.045–0.09,
+# 15 trihedra 0.12–0.15, plates all facing one way within ±2° 0.002–0.005 (±5°: 0.009–0.013,
+# ±10°: 0.017–0.026).
+# Below 0.01 the weakest direction is 100 times less constrained than the strongest: noise decides it.
+MIN_OBSERVABILITY_RATIO = 0.01
+# Planes with fewer inliers than this use the pooled LiDAR noise.
+_MIN_INLIERS_OWN_SIGMA = 8
+
+# Normals whose RMS component along some direction is below this (sin 9°) lack variety along it.
+_MIN_NORMAL_SPREAD = 0.15
+
+Frame = Literal["camera", "lidar"]
+_AXES: dict[str, tuple[tuple[str, str], ...]] = {
+    "camera": (("x", "right"), ("y", "down"), ("z", "forward")),
+    "lidar": (("x", "forward"), ("y", "left"), ("z", "up")),
+}
+_TURN = "add poses with the target turned to face left or right (rotated about its vertical axis)"
+_TILT = "add poses with the target tilted up or down (rotated about its horizontal axis)"
+_ADVICE: dict[str, dict[str, str]] = {
+    "camera": {"x": _TURN, "y": _TILT, "z": "add poses with the target facing the camera squarely"},
+    "lidar": {"y": _TURN, "z": _TILT, "x": "add poses with the target facing the sensors squarely"},
+}
+_GENERIC_ADVICE = "add poses at other distances and places in the field of view, tilted in several directions"
+
+
+@dataclass(frozen=True, eq=False)
+class NoiseModel:
+    """The two-level noise model behind a covariance (all per plane, in problem order).
+
+    Attributes
+    ----------
+    sigma_lidar_m
+        (G,) LiDAR point noise along the plane normal, metres.
+    sigma_cam_m
+        (G,) camera-plane offset error at the plane's centroid, metres (given or estimated).
+    sigma_cam_rad
+        (G,) camera-plane tilt error about each in-plane axis, radians (given or estimated).
+    """
+
+    sigma_lidar_m: Array
+    sigma_cam_m: Array
+    sigma_cam_rad: Array
+
+
+def _segments(starts: npt.NDArray[np.intp], n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    counts = np.diff(np.append(starts, n)).astype(np.intp)
+    return counts, np.repeat(np.arange(starts.shape[0], dtype=np.intp), counts)
+
+
+def _in_plane_basis(normals: Array) -> tuple[Array, Array]:
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(normals, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(normals, e1)
+
+
+def two_level_covariance(
+    J: npt.ArrayLike,
+    weights: npt.ArrayLike,
+    residuals_m: npt.ArrayLike,
+    *,
+    points_cam: npt.ArrayLike,
+    normals_cam: npt.ArrayLike,
+    starts: npt.ArrayLike,
+    inliers: npt.ArrayLike | None = None,
+    sigma_cam_m: npt.ArrayLike | None = None,
+    sigma_cam_rad: npt.ArrayLike | None = None,
+) -> tuple[Array, NoiseModel]:
+    """Covariance of the weighted point-to-plane estimator under the two-level model (module docstring).
+
+    Parameters
+    ----------
+    J
+        (N, 6) residual Jacobian at the solution (``δ = (ρ, φ)``, left perturbation).
+    weights
+        (N,) final weights of the estimator (pair weights times robust weights).
+    residuals_m
+        (N,) residuals at the solution, metres.
+    points_cam, normals_cam
+        (N, 3) the points in the camera frame and the camera normal of each point's plane.
+    starts
+        (G,) index of the first point of every plane (points of a plane are contiguous).
+    inliers
+        (N,) points used to estimate the noise levels (default: all).
+    sigma_cam_m, sigma_cam_rad
+        (G,) known camera-plane offset (metres) and tilt (radians) errors; NaN (or None) where unknown.
+
+    Returns
+    -------
+    covariance
+        (6, 6) in SI units.
+    noise
+        The noise levels used.
+    """
+    Jm = _as(J, (None, 6), "J")
+    n = Jm.shape[0]
+    w = _as(weights, (n,), "weights")
+    r = _as(residuals_m, (n,), "residuals_m")
+    q = _as(points_cam, (n, 3), "points_cam")
+    nrm = _as(normals_cam, (n, 3), "normals_cam")
+    st = np.asarray(starts, dtype=np.intp)
+    G = st.shape[0]
+    if st.ndim != 1 or G == 0 or st[0] != 0 or np.any(np.diff(st) <= 0) or st[-1] >= n:
+        raise ValueError(f"starts must be increasing plane offsets starting at 0 below N={n}, got {st}")
+    m = np.ones(n) if inliers is None else np.asarray(inliers, dtype=bool).astype(np.float64)
+    if m.shape != (n,):
+        raise ValueError(f"inliers must have shape ({n},), got {m.shape}")
+    known_off = _per_plane(sigma_cam_m, G, "sigma_cam_m")
+    known_tilt = _per_plane(sigma_cam_rad, G, "sigma_cam_rad")
+    _, index = _segments(st, n)
+
+    def seg(x: Array) -> Array:
+        out: Array = np.add.reduceat(x, st, axis=0)
+        return out
+
+    # Local affine basis a_k = (1, u1, u2) about each plane's inlier centroid.
+    n_in = seg(m)
+    use = np.where((n_in >= 3)[index], m, 1.0)  # planes with < 3 inliers: use all their points
+    n_use = seg(use)
+    centroid = seg(use[:, None] * q) / n_use[:, None]
+    e1, e2 = _in_plane_basis(nrm[st])
+    d = q - centroid[index]
+    A = np.stack(
+        [np.ones(n), np.einsum("ij,ij->i", d, e1[index]), np.einsum("ij,ij->i", d, e2[index])], axis=1
+    )
+
+    Gm = seg(use[:, None, None] * A[:, :, None] * A[:, None, :])  # (G, 3, 3)
+    Ginv = np.asarray(np.linalg.pinv(Gm), dtype=np.float64)
+    h = seg(use[:, None] * A * r[:, None])
+    z_hat = np.einsum("gij,gj->gi", Ginv, h)  # (G, 3) fitted offset and tilt per plane
+    ss = seg(use * r * r) - np.einsum("gi,gi->g", h, z_hat)
+    dof = n_use - 3.0
+    pooled = float(np.sum(np.clip(ss, 0, None)) / max(float(np.sum(np.clip(dof, 0, None))), 1.0))
+    own = n_use >= _MIN_INLIERS_OWN_SIGMA
+    sigma_l2 = np.where(own, np.clip(ss, 0, None) / np.maximum(dof, 1.0), pooled)
+
+    H = Jm.T @ (w[:, None] * Jm)
+    Hinv = _inverse(H)
+    B = seg(w[:, None, None] * Jm[:, :, None] * A[:, None, :])  # (G, 6, 3)
+    Bstack = B.transpose(1, 0, 2).reshape(6, 3 * G)
+    meat_l = Jm.T @ ((sigma_l2[index] * w * w)[:, None] * Jm)
+
+    known_s = np.zeros((G, 3))
+    known_s[:, 0] = np.nan_to_num(known_off) ** 2
+    known_s[:, 1:] = (np.nan_to_num(known_tilt) ** 2)[:, None]
+    unknown = np.zeros((G, 3, 2))
+    unknown[:, 0, 0] = np.isnan(known_off)
+    unknown[:, 1:, 1] = np.isnan(known_tilt)[:, None]
+
+    if unknown.any():
+        sigma0_2, sigman_2 = _moment_estimates(
+            Jm, w, use, A, Ginv, Hinv, Bstack, meat_l, sigma_l2, index, seg, z_hat, known_s, unknown
+        )
+    else:
+        sigma0_2 = sigman_2 = 0.0
+    S = known_s + unknown[..., 0] * sigma0_2 + unknown[..., 1] * sigman_2  # (G, 3)
+    meat_c = (Bstack * S.reshape(-1)) @ Bstack.T
+    cov = Hinv @ (meat_l + meat_c) @ Hinv
+    cov = 0.5 * (cov + cov.T)
+    noise = NoiseModel(
+        sigma_lidar_m=np.sqrt(sigma_l2),
+        sigma_cam_m=np.sqrt(S[:, 0]),
+        sigma_cam_rad=np.sqrt(S[:, 1]),
+    )
+    return cov, noise
+
+
+def _moment_estimates(
+    Jm: Array,
+    w: Array,
+    use: Array,
+    A: Array,
+    Ginv: Array,
+    Hinv: Array,
+    Bstack: Array,
+    meat_l: Array,
+    sigma_l2: Array,
+    index: npt.NDArray[np.intp],
+    seg: Callable[[Array], Array],
+    z_hat: Array,
+    known_s: Array,
+    unknown: Array,
+) -> tuple[float, float]:
+    """Method-of-moments estimates of the unknown camera offset and tilt variances.
+
+    With ``r⁰`` the residuals at the truth, the fitted per-plane coefficients are
+    ``ẑ = L r⁰ − Z H⁻¹ Jᵀ W r⁰`` (``L``: per-plane affine fit, ``Z = L J``); the camera part gives
+    ``ẑ = (I − Z H⁻¹ B) e``, the LiDAR part has a covariance computed term by term. Equating the sums of
+    ``ẑ²`` over offsets and over tilts with their expectations gives two linear equations.
+    """
+    G = Ginv.shape[0]
+    Z = np.einsum("gij,gjk->gik", Ginv, seg(use[:, None, None] * A[:, :, None] * Jm[:, None, :])).reshape(
+        3 * G, 6
+    )
+    M = np.eye(3 * G) - Z @ Hinv @ Bstack
+    M2 = M * M
+    Bm = seg((use * w)[:, None, None] * A[:, :, None] * Jm[:, None, :])  # (G, 3, 6)
+    X = (sigma_l2[:, None, None] * np.einsum("gij,gjk->gik", Ginv, Bm)).reshape(3 * G, 6)
+    ZH = Z @ Hinv
+    lidar = (
+        (sigma_l2[:, None] * np.diagonal(Ginv, axis1=1, axis2=2)).reshape(-1)
+        - 2.0 * np.sum((X @ Hinv) * Z, axis=1)
+        + np.sum((ZH @ meat_l @ Hinv) * Z, axis=1)
+    )
+    expected_known = M2 @ known_s.reshape(-1) + lidar
+    cols = M2 @ unknown.reshape(3 * G, 2)  # expected ẑ² per unit unknown variance
+    observed = (z_hat * z_hat).reshape(-1)
+    rows = np.zeros((2, 3 * G))
+    rows[0, 0::3] = 1.0
+    rows[1, 1::3] = rows[1, 2::3] = 1.0
+    lhs = rows @ cols
+    rhs = rows @ (observed - expected_known)
+    active = [k for k in range(2) if unknown[..., k].any()]
+    sol = np.zeros(2)
+    while active:
+        sub = np.ix_(active, active)
+        x = np.linalg.lstsq(lhs[sub], rhs[active], rcond=None)[0]
+        if np.all(x >= 0):
+            sol[active] = x
+            break
+        active = [k for k, v in zip(active, x, strict=True) if v > 0]
+    return float(sol[0]), float(sol[1])
+
+
+def iid_covariance(J: npt.ArrayLike, weights: npt.ArrayLike, residuals_m: npt.ArrayLike) -> Array:
+    """The naive covariance ``σ² (JᵀWJ)⁻¹``, ``σ² = Σ w r² / (N − 6)``, treating every point as independent.
+
+    Kept for comparison: it ignores the camera-plane error shared by a plane's points and is over-confident
+    (see the module docstring).
+
+    Returns
+    -------
+    (6, 6) covariance, SI units.
+    """
+    Jm = _as(J, (None, 6), "J")
+    n = Jm.shape[0]
+    w = _as(weights, (n,), "weights")
+    r = _as(residuals_m, (n,), "residuals_m")
+    sigma2 = float(w @ (r * r)) / max(n - 6, 1)
+    out: Array = sigma2 * _inverse(Jm.T @ (w[:, None] * Jm))
+    return out
+
+
+def translation_covariance(covariance: npt.ArrayLike, t_cam_lidar: npt.ArrayLike) -> Array:
+    """Covariance of the translation vector ``t`` from that of ``δ = (ρ, φ)`` (left perturbation).
+
+    ``exp(δ) T`` has translation ``t + ρ + φ × t`` to first order, so ``δt = [I, −[t]×] δ``.
+
+    Returns
+    -------
+    (3, 3) covariance of ``t``, m².
+    """
+    C = _as(covariance, (6, 6), "covariance")
+    t = _as(t_cam_lidar, (3,), "t_cam_lidar")
+    Amat = np.concatenate([np.eye(3), -hat(t)], axis=1)
+    out: Array = Amat @ C @ Amat.T
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Observability:
+    """Eigen-analysis of the information matrix ``JᵀWJ`` in comparable units.
+
+    Attributes
+    ----------
+    eigenvalues
+        (6,) ascending, of ``S JᵀWJ S`` with ``S = diag(L, L, L, 1, 1, 1)`` (translations in units of L).
+    eigenvectors
+        (6, 6) columns, in the same scaled coordinates.
+    characteristic_range_m
+        L, metres.
+    ratio
+        ``sqrt(eigenvalues[0] / eigenvalues[-1])``.
+    weak_direction
+        (6,) the weakest direction in physical units ``(ρ [m], φ [rad])``, unit norm in scaled units.
+    description
+        The weak direction and the pose to add, in words.
+    """
+
+    eigenvalues: Array
+    eigenvectors: Array
+    characteristic_range_m: float
+    ratio: float
+    weak_direction: Array
+    description: str
+
+    @property
+    def degenerate(self) -> bool:
+        return self.ratio < MIN_OBSERVABILITY_RATIO
+
+
+def check_observability(
+    J: npt.ArrayLike,
+    W: npt.ArrayLike,
+    *,
+    characteristic_range_m: float | None = None,
+    R_cam_lidar: npt.ArrayLike | None = None,
+    min_ratio: float = MIN_OBSERVABILITY_RATIO,
+    raise_on_degenerate: bool = True,
+) -> Observability:
+    """Check that the point-to-plane residuals constrain all six degrees of freedom.
+
+    Parameters
+    ----------
+    J
+        (N, 6) residual Jacobian (``δ = (ρ, φ)`` in the camera frame; its first three columns are the camera
+        normals).
+    W
+        (N,) non-negative weights.
+    characteristic_range_m
+        Lever arm used to make translations comparable with rotations (metres); default: the ratio of the RMS
+        norms of the rotation and translation columns of ``J``.
+    R_cam_lidar
+        (3, 3) rotation used to also name the weak direction in LiDAR axes.
+    min_ratio
+        Threshold on ``sqrt(λ_min / λ_max)`` (see :data:`MIN_OBSERVABILITY_RATIO`).
+    raise_on_degenerate
+        Raise instead of only reporting.
+
+    Returns
+    -------
+    Observability
+
+    Raises
+    ------
+    DegenerateError
+        When the ratio is below ``min_ratio`` (and ``raise_on_degenerate``); the message names the weak
+        direction in words and the pose to add.
+    """
+    Jm = _as(J, (None, 6), "J")
+    w = _as(W, (Jm.shape[0],), "W")
+    if np.any(w < 0) or not np.any(w > 0):
+        raise ValueError("W must be non-negative with at least one positive weight")
+    if characteristic_range_m is None:
+        L = float(
+            np.sqrt(np.sum(w[:, None] * Jm[:, 3:] ** 2) / max(np.sum(w[:, None] * Jm[:, :3] ** 2), 1e-300))
+        )
+    else:
+        L = float(characteristic_range_m)
+    if not (np.isfinite(L) and L > 0):
+        L = 1.0
+    scale = np.array([L, L, L, 1.0, 1.0, 1.0])
+    Js = Jm * scale
+    info = Js.T @ (w[:, None] * Js)
+    lam, vec = np.linalg.eigh(info)
+    lam = np.clip(lam, 0.0, None)
+    ratio = float(np.sqrt(lam[0] / lam[-1])) if lam[-1] > 0 else 0.0
+    v = vec[:, 0]
+    R = None if R_cam_lidar is None else _as(R_cam_lidar, (3, 3), "R_cam_lidar")
+    description = _describe(v, Jm[:, :3], w, R)
+    result = Observability(
+        eigenvalues=lam,
+        eigenvectors=vec,
+        characteristic_range_m=L,
+        ratio=ratio,
+        weak_direction=v * scale,
+        description=description,
+    )
+    if raise_on_degenerate and ratio < min_ratio:
+        raise DegenerateError(
+            f"the calibration poses do not constrain {description} "
+            f"(information ratio {ratio:.3g} < {min_ratio:g}, translations scaled by {L:.2f} m)"
+        )
+    return result
+
+
+def name_direction(v: npt.ArrayLike, frame: Frame = "camera") -> tuple[str, str]:
+    """Name a direction in words: ``("z", "the camera's z axis (forward)")`` or ``("", "the camera direction
+    (+0.71, +0.00, +0.70)")`` when no axis is within 32° of it (the sign of ``v`` is ignored).
+    """
+    u = np.asarray(v, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    i = int(np.argmax(np.abs(u)))
+    label = "camera" if frame == "camera" else "LiDAR"
+    if abs(u[i]) >= 0.85:
+        letter, word = _AXES[frame][i]
+        return letter, f"the {label}'s {letter} axis ({word})"
+    return "", f"the {label} direction ({', '.join(f'{c:+.2f}' for c in u)})"
+
+
+def normal_spread_advice(
+    normals: npt.ArrayLike, weights: npt.ArrayLike | None = None, frame: Frame = "camera"
+) -> str | None:
+    """Say how the target normals lack variety and which pose to add, or None when they vary enough.
+
+    Parameters
+    ----------
+    normals
+        (G, 3) unit normals of the target planes (or one row per point, with ``weights``).
+    weights
+        (G,) non-negative weights (default equal).
+    frame
+        ``"camera"`` (x right, y down, z forward) or ``"lidar"`` (x forward, y left, z up).
+
+    Returns
+    -------
+    A sentence, or None when the normals spread by more than about 9° in every direction.
+    """
+    N = np.asarray(normals, dtype=np.float64)
+    w = np.ones(N.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64)
+    moment = N.T @ (w[:, None] * N) / float(np.sum(w))
+    lam, vec = np.linalg.eigh(moment)
+    spread = np.sqrt(np.clip(lam, 0.0, None))
+    if spread[1] < _MIN_NORMAL_SPREAD:
+        _, main = name_direction(vec[:, 2], frame)
+        cone = np.degrees(np.arcsin(min(float(np.hypot(spread[0], spread[1])), 1.0)))
+        return (
+            f"the target normals all point within about {cone:.1f}° of {main}: add poses with the target "
+            "turned to face left or right and tilted up or down"
+        )
+    if spread[0] < _MIN_NORMAL_SPREAD:
+        letter, weak = name_direction(vec[:, 0], frame)
+        advice = _ADVICE[frame].get(letter, f"add poses whose target normal has a component along {weak}")
+        deg = np.degrees(np.arcsin(float(spread[0])))
+        return f"the target normals barely vary along {weak} (spread {deg:.1f}°): {advice}"
+    return None
+
+
+def _describe(v: Array, normals: Array, w: Array, R: Array | None) -> str:
+    parts = []
+    for block, kind in ((v[:3], "translation along"), (v[3:], "rotation about")):
+        if float(block @ block) < 0.2:
+            continue
+        text = f"{kind} {name_direction(block, 'camera')[1]}"
+        if R is not None:
+            text += f", i.e. {name_direction(R.T @ block, 'lidar')[1]}"
+        parts.append(text)
+    advice = normal_spread_advice(normals, w, "camera") or _GENERIC_ADVICE
+    return " coupled with ".join(parts) + "; " + advice
+
+
+@dataclass(frozen=True, eq=False)
+class LeaveOneOut:
+    """The spread of the solution when each pair in turn is left out.
+
+    Attributes
+    ----------
+    pair_ids
+        (P,) the pair left out in each run.
+    deltas
+        (P, 6) ``log(T_i T_ref⁻¹)`` (``ρ`` metres, ``φ`` radians), NaN where leaving the pair out made the
+        problem degenerate.
+    rotation_deg, translation_m
+        (P,) angle and translation distance between each run and the reference.
+    covariance
+        (6, 6) jackknife covariance ``(n−1)/n Σ (δ_i − δ̄)(δ_i − δ̄)ᵀ`` over the valid runs.
+    std_rotation_deg, std_translation_m
+        (3,) jackknife standard deviations (rotation about the camera axes; components of ``t``).
+    degenerate_pairs
+        Pairs without which the problem is degenerate (each is indispensable).
+    """
+
+    pair_ids: tuple[str, ...]
+    deltas: Array
+    rotation_deg: Array
+    translation_m: Array
+    covariance: Array
+    std_rotation_deg: Array
+    std_translation_m: Array
+    degenerate_pairs: tuple[str, ...]
+
+    @property
+    def most_influential_pair(self) -> str:
+        """The pair whose removal moves the solution most (by rotation angle)."""
+        return self.pair_ids[int(np.nanargmax(self.rotation_deg))]
+
+
+def leave_one_out(
+    observations: Sequence[PlaneObservation] | ExtrinsicProblem,
+    reference: ExtrinsicResult | None = None,
+    **refine_kwargs: Any,
+) -> LeaveOneOut:
+    """Re-run the refinement with each pair left out, starting from the full solution.
+
+    Parameters
+    ----------
+    observations
+        The plane observations.
+    reference
+        The solution on all pairs (computed with :meth:`ExtrinsicResult.from_estimate` if not given).
+    **refine_kwargs
+        Passed to :func:`~thermomap.calib.extrinsic.refine_extrinsic` (loss, loss_scale_m, ...).
+
+    Returns
+    -------
+    LeaveOneOut
+
+    Raises
+    ------
+    ValueError
+        With fewer than two pairs.
+    """
+    # Imported here: extrinsic uses this module's covariance functions.
+    from thermomap.calib.extrinsic import ExtrinsicProblem, ExtrinsicResult, refine_extrinsic
+
+    problem = ExtrinsicProblem.of(observations)
+    ids = problem.pair_ids
+    if len(ids) < 2:
+        raise ValueError(f"leave-one-out needs at least 2 pairs, got {len(ids)}")
+    if reference is None:
+        reference = ExtrinsicResult.from_estimate(problem, **refine_kwargs)
+    T_ref: Transform = reference.T_cam_lidar
+    deltas = np.full((len(ids), 6), np.nan)
+    degenerate = []
+    for i, pid in enumerate(ids):
+        try:
+            res = refine_extrinsic(problem.without_pair(pid), T_ref, **refine_kwargs)
+        except DegenerateError:
+            degenerate.append(pid)
+            continue
+        deltas[i] = (res.T_cam_lidar @ T_ref.inverse()).log()
+    valid = ~np.isnan(deltas[:, 0])
+    dv = deltas[valid]
+    nv = dv.shape[0]
+    cov = (
+        (nv - 1) / nv * (dv - dv.mean(axis=0)).T @ (dv - dv.mean(axis=0))
+        if nv > 1
+        else np.full((6, 6), np.nan)
+    )
+    rot = np.degrees(np.linalg.norm(deltas[:, 3:], axis=1))
+    Ts = [Transform.exp(d) @ T_ref if ok else None for d, ok in zip(deltas, valid, strict=True)]
+    trans = np.array([np.nan if T is None else T.translation_distance_to(T_ref) for T in Ts])
+    cov_t = translation_covariance(cov, T_ref.t) if nv > 1 else np.full((3, 3), np.nan)
+    return LeaveOneOut(
+        pair_ids=ids,
+        deltas=deltas,
+        rotation_deg=rot,
+        translation_m=trans,
+        covariance=cov,
+        std_rotation_deg=np.degrees(np.sqrt(np.clip(np.diag(cov)[3:], 0, None))),
+        std_translation_m=np.sqrt(np.clip(np.diag(cov_t), 0, None)),
+        degenerate_pairs=tuple(degenerate),
+    )
+
+
+def _inverse(H: Array) -> Array:
+    try:
+        return np.asarray(np.linalg.inv(H), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        return np.asarray(np.linalg.pinv(H), dtype=np.float64)
+
+
+def _as(array: npt.ArrayLike, shape: tuple[int | None, ...], name: str) -> Array:
+    return check_array(array, shape, name)
+
+
+def _per_plane(values: npt.ArrayLike | None, G: int, name: str) -> Array:
+    if values is None:
+        return np.full(G, np.nan)
+    out = np.asarray(values, dtype=np.float64)
+    if out.shape != (G,):
+        raise ValueError(f"{name} must have shape ({G},), got {out.shape}")
+    return out
