@@ -12,7 +12,9 @@ steps, 1.5 cm range noise along the ray, 3 % stray points (0.05–0.4 m behind t
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -26,7 +28,7 @@ from thermomap.calib import (
     point_to_plane_residuals,
     refine_extrinsic,
 )
-from thermomap.geometry import Transform, so3_exp
+from thermomap.geometry import Transform, rotation_from_rpy, so3_exp
 
 Array = npt.NDArray[np.float64]
 
@@ -357,7 +359,7 @@ def test_robust_losses_beat_least_squares_with_outliers(rng: np.random.Generator
         rot[loss], trans[loss] = errors(result.T_cam_lidar, T)
     for loss in ("huber", "cauchy"):
         assert trans[loss] < 0.5 * trans["linear"]  # the one-sided strays shift the planes back
-        assert rot[loss] < 0.1
+        assert rot[loss] < rot["linear"] + 0.02  # and no worse in rotation, within the noise
     default = refine_extrinsic(obs, start)  # Huber, then the outliers rejected
     assert errors(default.T_cam_lidar, T)[1] < 0.3 * trans["linear"]
 
@@ -412,3 +414,45 @@ def test_auto_loss_scale_follows_the_residual_spread(rng: np.random.Generator) -
     # Huber's 1.345 times the robust sigma of residuals dominated by the 1.5 cm range noise.
     assert 0.008 < result.loss_scale_m < 0.02
     assert errors(result.T_cam_lidar, T)[1] < 0.01
+
+
+def acfr_data() -> Path:
+    root = Path(os.environ.get("THERMOMAP_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
+    folder = root / "acfr-vlp16"
+    if not (folder / "poses.csv").is_file():
+        pytest.skip(f"real VLP-16 data not found at {folder} (set THERMOMAP_DATA)")
+    return folder
+
+
+def read_ascii_pcd_xyz(path: Path) -> Array:
+    lines = path.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("DATA")) + 1
+    assert lines[start - 1].split()[1] == "ascii"
+    return np.loadtxt(lines[start:], usecols=(0, 1, 2), ndmin=2)
+
+
+def test_real_vlp16_board_poses_agree_with_the_authors_calibration() -> None:
+    """The outside check: acfr/cam_lidar_calibration's 20 board poses (their camera board planes from
+    ``poses.csv``, their board points from the VLP-16) against the mean of their 50 results."""
+    folder = acfr_data()
+    blocks = np.loadtxt(folder / "poses.csv", delimiter=",").reshape(-1, 19, 3)
+    obs = []
+    for k in range(1, 21):
+        block = blocks[k - 1]
+        assert int(block[18, 0]) == k  # the sample number
+        centre_cam_m, normal_cam = block[0] / 1000.0, block[1]
+        points = read_ascii_pcd_xyz(folder / "pcd" / f"pose{k}_target.pcd")
+        obs.append(PlaneObservation(normal_cam, float(normal_cam @ centre_cam_m), points, pair_id=f"pose{k}"))
+    authors = np.loadtxt(folder / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    roll, pitch, yaw = authors[:, :3].mean(axis=0)
+    T_lidar_cam = Transform(rotation_from_rpy(roll, pitch, yaw), authors[:, 3:].mean(axis=0))
+
+    result = ExtrinsicResult.from_estimate(obs)
+    T_cam_lidar = result.T_cam_lidar
+    # Their spread across pose subsets: σ = (0.67°, 0.62°, 0.40°), (4.3, 18.3, 29.8) mm; a ~30 mm VLP-16
+    # range offset on this board is known.
+    assert np.degrees(T_cam_lidar.rotation_angle_to(T_lidar_cam.inverse())) < 1.0
+    camera_in_lidar = T_cam_lidar.inverse().t
+    assert np.all(np.abs(camera_in_lidar - T_lidar_cam.t) < [0.02, 0.04, 0.06])
+    assert result.rms_m < 0.03
+    assert result.converged

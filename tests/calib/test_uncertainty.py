@@ -58,10 +58,10 @@ def normalised_errors(result: ExtrinsicResult, truth: Transform) -> tuple[Array,
 
 @pytest.mark.parametrize(("kind", "poses"), [("plate", 8), ("trihedron", 4)])
 def test_reported_sigmas_match_monte_carlo_errors(kind: str, poses: int) -> None:
-    """Over 20 seeds, errors normalised by the reported sigmas have an RMS near one; the naive iid
+    """Over 40 seeds, errors normalised by the reported sigmas have an RMS near one; the naive iid
     covariance, which ignores the camera-plane error shared by a plane's points, is far too confident."""
     z_rot, z_t, z_naive = [], [], []
-    for seed in range(20):
+    for seed in range(40):  # 120 normalised errors per group: the RMS is known to about ±0.07
         rng = np.random.default_rng(1000 + seed)
         T = true_transform(rng)
         make = make_plate_observations if kind == "plate" else make_trihedron_observations
@@ -127,7 +127,7 @@ def test_well_spread_poses_are_observable(rng: np.random.Generator) -> None:
     T = true_transform(rng)
     stacked = ExtrinsicProblem.of(make_plate_observations(rng, T, 15, Noise())).stacked
     report = check_observability(stacked.jacobian(stacked.transformed(T)), stacked.pair_weights())
-    assert report.ratio > 2 * MIN_OBSERVABILITY_RATIO
+    assert report.ratio > MIN_OBSERVABILITY_RATIO
     assert not report.degenerate
     assert report.eigenvalues.shape == (6,)
     assert np.all(np.diff(report.eigenvalues) >= 0)
@@ -177,18 +177,24 @@ def test_name_direction() -> None:
     assert name_direction([1.0, 1.0, 0.0], "lidar")[0] == ""
 
 
-def test_leave_one_out_spread_and_indispensable_pairs(rng: np.random.Generator) -> None:
-    """Six plates facing forward plus one turned and one tilted: each of those two is indispensable."""
+def test_leave_one_out_spread_and_an_indispensable_pair(rng: np.random.Generator) -> None:
+    """Six plates turned left and right, never tilted, plus one tilted plate: that one is indispensable."""
     T = true_transform(rng)
-    forward = make_plate_observations(rng, T, 6, Noise(), max_tilt_deg=1.0, facing=np.array([1.0, 0.0, 0.0]))
-    turned = make_plate_observations(rng, T, 1, Noise(), max_tilt_deg=1.0, facing=np.array([1.0, 0.8, 0.0]))
-    tilted = make_plate_observations(rng, T, 1, Noise(), max_tilt_deg=1.0, facing=np.array([1.0, 0.0, 0.8]))
-    obs = [*forward, relabel(turned[0], "turned"), relabel(tilted[0], "tilted")]
+    obs = []
+    for k, yaw in enumerate(np.radians([-35.0, -20.0, -5.0, 10.0, 25.0, 40.0])):
+        facing = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        (plate,) = make_plate_observations(rng, T, 1, Noise(), max_tilt_deg=1.0, facing=facing)
+        obs.append(relabel(plate, f"yaw{k}"))
+    (tilted,) = make_plate_observations(
+        rng, T, 1, Noise(), max_tilt_deg=1.0, facing=np.array([1.0, 0.0, 0.8])
+    )
+    obs.append(relabel(tilted, "tilted"))
     loo = leave_one_out(obs)
-    assert set(loo.degenerate_pairs) == {"turned", "tilted"}
-    assert np.isnan(loo.deltas[-2:]).all()
+    assert loo.degenerate_pairs == ("tilted",)
+    assert np.isnan(loo.deltas[-1]).all()
     assert np.isfinite(loo.deltas[:6]).all()
-    assert loo.rotation_deg.shape == (8,)
+    assert np.all(loo.rotation_deg[:6] < 1.0)
+    assert np.all(loo.translation_m[:6] < 0.05)
     with pytest.raises(ValueError, match="at least 2 pairs"):
         leave_one_out(obs[:1])
 
@@ -214,17 +220,54 @@ def test_two_level_covariance_validates_its_inputs(rng: np.random.Generator) -> 
     T = true_transform(rng)
     stacked = ExtrinsicProblem.of(make_plate_observations(rng, T, 4, EXACT)).stacked
     q = stacked.transformed(perturbed(T, rng, 0.1, 0.01))
-    J, r = stacked.jacobian(q), stacked.residuals(q)
+    r = stacked.residuals(q)
     w = np.ones(r.shape[0])
-    kwargs = {"points_cam": q, "normals_cam": stacked.normals_cam, "starts": stacked.starts}
-    cov, noise = two_level_covariance(J, w, r, **kwargs)  # type: ignore[arg-type]
+    normals, starts = stacked.plane_normals_cam, stacked.starts
+    cov, noise = two_level_covariance(q, normals, r, w, starts)
     assert cov.shape == (6, 6)
     np.testing.assert_allclose(cov, cov.T)
     assert np.all(np.linalg.eigvalsh(cov) >= -1e-12 * np.abs(cov).max())
     assert noise.sigma_lidar_m.shape == (4,)
-    with pytest.raises(ValueError, match=r"J must have shape \(N, 6\)"):
-        two_level_covariance(J[:, :5], w, r, **kwargs)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"points_cam must have shape \(N, 3\)"):
+        two_level_covariance(q[:, :2], normals, r, w, starts)
     with pytest.raises(ValueError, match="weights must have shape"):
-        two_level_covariance(J, w[:-1], r, **kwargs)  # type: ignore[arg-type]
+        two_level_covariance(q, normals, r, w[:-1], starts)
     with pytest.raises(ValueError, match="starts must be"):
-        two_level_covariance(J, w, r, **{**kwargs, "starts": stacked.starts[::-1]})  # type: ignore[arg-type]
+        two_level_covariance(q, normals, r, w, starts[::-1])
+    with pytest.raises(ValueError, match="sigma_cam_m must have shape"):
+        two_level_covariance(q, normals, r, w, starts, sigma_cam_m=[0.001])
+
+
+def test_two_level_covariance_matches_a_direct_per_point_computation(rng: np.random.Generator) -> None:
+    """The moment-based sums equal the sandwich built point by point from the Jacobian, for given sigmas."""
+    T = true_transform(rng)
+    obs = make_plate_observations(rng, T, 5, Noise())
+    stacked = ExtrinsicProblem.of(obs).stacked
+    q = stacked.transformed(T)
+    r = stacked.residuals(q)
+    w = rng.uniform(0.5, 1.5, r.shape[0])
+    sigma_m, sigma_rad = np.full(5, 0.002), np.full(5, 0.004)
+    cov, noise = two_level_covariance(
+        q, stacked.plane_normals_cam, r, w, stacked.starts, sigma_cam_m=sigma_m, sigma_cam_rad=sigma_rad
+    )
+    J = stacked.jacobian(q)
+    H = J.T @ (w[:, None] * J)
+    meat_l = J.T @ ((w * w * noise.sigma_lidar_m[stacked.plane_index] ** 2)[:, None] * J)
+    meat = np.zeros((6, 6))
+    for j, (start, count) in enumerate(zip(stacked.starts, stacked.counts, strict=True)):
+        sl = slice(start, start + count)
+        n = stacked.plane_normals_cam[j]
+        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        d = q[sl] - q[sl].mean(axis=0)
+        A = np.column_stack([np.ones(count), d @ e1, d @ e2])
+        B = J[sl].T @ (w[sl, None] * A)
+        meat += B @ np.diag([sigma_m[j] ** 2, sigma_rad[j] ** 2, sigma_rad[j] ** 2]) @ B.T
+    Hinv = np.linalg.inv(H)
+    # Only the LiDAR noise is estimated here, with Σ (K_j − 3) degrees of freedom: the Student-t factor.
+    v_l, v_c = np.diag(Hinv @ meat_l @ Hinv), np.diag(Hinv @ meat @ Hinv)
+    nu = (v_l + v_c) ** 2 / (v_l**2 / float(np.sum(stacked.counts - 3)))
+    f = np.sqrt(nu / (nu - 2))
+    expected = f[:, None] * (Hinv @ (meat_l + meat) @ Hinv) * f[None, :]
+    np.testing.assert_allclose(cov, expected, rtol=1e-8, atol=1e-12 * np.abs(cov).max())

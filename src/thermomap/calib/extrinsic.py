@@ -257,12 +257,17 @@ Observations = Sequence[PlaneObservation] | ExtrinsicProblem
 class StackedPlanes:
     """Flat arrays over every point of every plane (planes contiguous, in problem order).
 
+    Coordinates are stored as contiguous (3, N) rows, which makes ``R @ P`` and the per-point products
+    several times faster than on (N, 3) arrays; the (N, 3) properties are transposed views.
+
     Attributes
     ----------
-    points_lidar
-        (N, 3) points, LiDAR frame, metres.
-    normals_cam, distances_cam_m
-        (N, 3), (N,) the camera plane of each point's plane, repeated per point.
+    points_lidar_3n
+        (3, N) points, LiDAR frame, metres.
+    normals_cam_3n, distances_cam_m
+        (3, N), (N,) the camera plane of each point's plane, repeated per point.
+    plane_normals_cam
+        (G, 3) the camera normal of every plane.
     plane_index
         (N,) index of each point's plane in ``0 .. G-1``.
     starts, counts
@@ -271,9 +276,10 @@ class StackedPlanes:
         (G,) known camera-plane errors, NaN where unknown.
     """
 
-    points_lidar: Array
-    normals_cam: Array
+    points_lidar_3n: Array
+    normals_cam_3n: Array
     distances_cam_m: Array
+    plane_normals_cam: Array
     plane_index: npt.NDArray[np.intp]
     starts: npt.NDArray[np.intp]
     counts: npt.NDArray[np.intp]
@@ -289,9 +295,10 @@ class StackedPlanes:
         distances = np.array([o.distance_cam_m for o in observations])
         nan = float("nan")
         return cls(
-            points_lidar=np.concatenate([o.points_lidar for o in observations]),
-            normals_cam=normals[plane_index],
+            points_lidar_3n=np.ascontiguousarray(np.concatenate([o.points_lidar for o in observations]).T),
+            normals_cam_3n=np.ascontiguousarray(normals[plane_index].T),
             distances_cam_m=distances[plane_index],
+            plane_normals_cam=normals,
             plane_index=plane_index,
             starts=starts,
             counts=counts,
@@ -307,7 +314,19 @@ class StackedPlanes:
 
     @property
     def num_points(self) -> int:
-        return int(self.points_lidar.shape[0])
+        return int(self.points_lidar_3n.shape[1])
+
+    @property
+    def points_lidar(self) -> Array:
+        """(N, 3) view of the points, LiDAR frame, metres."""
+        out: Array = self.points_lidar_3n.T
+        return out
+
+    @property
+    def normals_cam(self) -> Array:
+        """(N, 3) view of the camera normal of each point's plane."""
+        out: Array = self.normals_cam_3n.T
+        return out
 
     def pair_weights(self, mask: npt.NDArray[np.bool_] | None = None) -> Array:
         """(N,) per-point weights ``N / (G K_j)``: equal total weight per plane, mean one.
@@ -325,31 +344,56 @@ class StackedPlanes:
         return out
 
     def segment_median(self, values: Array) -> Array:
-        """(G,) median of per-point values over each plane's points (vectorised: one sort)."""
-        order = np.lexsort((values, self.plane_index))
-        ordered = values[order]
+        """(G,) median of per-point values over each plane's points (vectorised: one sort).
+
+        Offsetting every plane's values by a multiple of their range keeps the planes apart in one sort.
+        """
+        span = 2.0 * float(np.max(np.abs(values))) + 1.0
+        offset = span * self.plane_index
+        ordered = np.sort(values + offset) - offset
         lo = self.starts + (self.counts - 1) // 2
         hi = self.starts + self.counts // 2
         out: Array = 0.5 * (ordered[lo] + ordered[hi])
         return out
 
+    def transformed_3n(self, T_cam_lidar: Transform) -> Array:
+        """(3, N) the points in the camera frame."""
+        out: Array = T_cam_lidar.R @ self.points_lidar_3n + T_cam_lidar.t[:, None]
+        return out
+
     def transformed(self, T_cam_lidar: Transform) -> Array:
-        """(N, 3) the points in the camera frame."""
-        out: Array = self.points_lidar @ T_cam_lidar.R.T + T_cam_lidar.t
+        """(N, 3) the points in the camera frame (a transposed view)."""
+        out: Array = self.transformed_3n(T_cam_lidar).T
         return out
 
     def residuals(self, points_cam: Array) -> Array:
-        """(N,) signed point-to-plane distances ``n_c · q − d_c``, metres."""
-        out: Array = np.einsum("ij,ij->i", self.normals_cam, points_cam) - self.distances_cam_m
+        """(N,) signed point-to-plane distances ``n_c · q − d_c`` of (N, 3) camera-frame points, metres."""
+        return self.residuals_3n(points_cam.T)
+
+    def residuals_3n(self, q: Array) -> Array:
+        """(N,) residuals of (3, N) camera-frame points."""
+        n = self.normals_cam_3n
+        out: Array = n[0] * q[0] + n[1] * q[1] + n[2] * q[2] - self.distances_cam_m
         return out
 
     def jacobian(self, points_cam: Array) -> Array:
         """(N, 6) derivative of the residuals with respect to a left perturbation ``δ = (ρ, φ)``.
 
         ``exp(δ) T`` moves a camera-frame point ``q`` to ``q + ρ + φ × q`` to first order, so
-        ``∂r/∂ρ = n_c`` and ``∂r/∂φ = q × n_c``.
+        ``∂r/∂ρ = n_c`` and ``∂r/∂φ = q × n_c``. Returned as a transposed view of a (6, N) array.
         """
-        return np.concatenate([self.normals_cam, np.cross(points_cam, self.normals_cam)], axis=1)
+        out: Array = self.jacobian_6n(points_cam.T).T
+        return out
+
+    def jacobian_6n(self, q: Array) -> Array:
+        """(6, N) Jacobian of (3, N) camera-frame points."""
+        n = self.normals_cam_3n
+        J = np.empty((6, q.shape[1]))
+        J[:3] = n
+        J[3] = q[1] * n[2] - q[2] * n[1]
+        J[4] = q[2] * n[0] - q[0] * n[2]
+        J[5] = q[0] * n[1] - q[1] * n[0]
+        return J
 
     def segment_sum(self, values: npt.NDArray[np.float64]) -> Array:
         """Sum per-point values (N, ...) over each plane's points, giving (G, ...)."""
@@ -544,7 +588,7 @@ def refine_extrinsic(
     max_iterations: int = 100,
     require_observable: bool = True,
     reject_outliers: bool = True,
-    ftol: float = 1e-12,
+    ftol: float = 1e-10,
     xtol: float = 1e-10,
 ) -> ExtrinsicResult:
     """Refine ``T_cam_lidar`` by robust Levenberg–Marquardt on the point-to-plane residuals.
@@ -595,6 +639,11 @@ def refine_extrinsic(
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     if not isinstance(initial, Transform):
         raise ValueError(f"initial must be a Transform, got {type(initial).__name__}")
+    auto = loss_scale_m == "auto"
+    if not auto:
+        scale_m = float(loss_scale_m)
+        if not (np.isfinite(scale_m) and scale_m > 0):
+            raise ValueError(f"loss_scale_m must be positive or 'auto', got {loss_scale_m!r}")
     problem = ExtrinsicProblem.of(observations)
     stacked = problem.stacked
     w_pair = stacked.pair_weights() if pair_weighting else np.ones(stacked.num_points)
@@ -608,13 +657,8 @@ def refine_extrinsic(
         R_cam_lidar=initial.R,
         raise_on_degenerate=require_observable,
     )
-    auto = loss_scale_m == "auto"
     if auto:
         scale_m = _auto_scale(stacked.residuals(q0), loss)
-    else:
-        scale_m = float(loss_scale_m)
-        if not (np.isfinite(scale_m) and scale_m > 0):
-            raise ValueError(f"loss_scale_m must be positive or 'auto', got {loss_scale_m!r}")
 
     def solve(T0: Transform, mask: npt.NDArray[np.bool_] | None) -> tuple[Transform, int, bool, Array]:
         w = w_pair if mask is None else _weights(stacked, pair_weighting, mask)
@@ -690,8 +734,8 @@ def _levenberg_marquardt(
     cost decreases (λ ÷ 10), rejected otherwise (λ × 10).
     """
     T = initial
-    q = stacked.transformed(T)
-    r = stacked.residuals(q)
+    q = stacked.transformed_3n(T)
+    r = stacked.residuals_3n(q)
     cost = robust_cost(r, w_pair, loss, scale_m)
     history = [cost]
     lam = 1e-3
@@ -704,10 +748,10 @@ def _levenberg_marquardt(
     while iterations < max_iterations:
         if need_linearisation:
             w = w_pair * robust_weights(r, loss, scale_m)
-            J = stacked.jacobian(q)
-            Jw = J * w[:, None]
-            H = Jw.T @ J
-            g = Jw.T @ r
+            J = stacked.jacobian_6n(q)
+            Jw = J * w
+            H = Jw @ J.T
+            g = Jw @ r
             need_linearisation = False
         iterations += 1
         diag = np.diag(H)
@@ -720,8 +764,8 @@ def _levenberg_marquardt(
         if not np.all(np.isfinite(delta)):
             raise CalibrationError("extrinsic refinement produced a non-finite step")
         T_new = Transform.exp(delta) @ T
-        q_new = stacked.transformed(T_new)
-        r_new = stacked.residuals(q_new)
+        q_new = stacked.transformed_3n(T_new)
+        r_new = stacked.residuals_3n(q_new)
         cost_new = robust_cost(r_new, w_pair, loss, scale_m)
         step = float(np.linalg.norm(delta * step_scale))
         if cost_new < cost:
@@ -770,12 +814,11 @@ def _result(
 
     w = w_pair * robust_weights(r, loss, scale_m)
     covariance, noise = two_level_covariance(
-        stacked.jacobian(q),
-        w,
+        q,
+        stacked.plane_normals_cam,
         r,
-        points_cam=q,
-        normals_cam=stacked.normals_cam,
-        starts=stacked.starts,
+        w,
+        stacked.starts,
         inliers=inliers,
         sigma_cam_m=stacked.sigma_cam_m,
         sigma_cam_rad=stacked.sigma_cam_rad,

@@ -23,9 +23,13 @@ along the normal (variance ``σ_l,j²``, independent per point). :func:`two_leve
 2. estimates ``σ_0²`` and ``σ_n²`` (unless given per plane) by the method of moments from the fitted
    ``(a_j, b_j)``, using their exact expectations under the linearised estimator, which accounts for the
    part of the camera errors that the six fitted parameters absorb and for the LiDAR noise in the fits;
+   each estimate rests on ``ν`` plane moments (about ``G − 3`` offsets, ``2G − 3`` tilts);
 3. propagates both levels through the estimator with the sandwich
    ``Σ = H⁻¹ (Σ_k w_k² σ_l² J_k J_kᵀ + Σ_j B_j S_j B_jᵀ) H⁻¹``, ``H = Jᵀ W J``, ``B_j = Σ_k w_k J_k a_kᵀ``,
-   ``a_k = (1, u_k1, u_k2)``, ``S_j = diag(σ_0², σ_n², σ_n²)``.
+   ``a_k = (1, u_k1, u_k2)``, ``S_j = diag(σ_0², σ_n², σ_n²)``;
+4. scales every variance by ``ν / (ν − 2)``, ``ν`` its Welch–Satterthwaite degrees of freedom from those of
+   the three noise levels: a variance estimated from few planes is itself uncertain, and errors divided by
+   its square root spread like a Student t (without this, 8 plates give normalised RMS errors of 1.2–1.7).
 
 A Monte-Carlo check (tests and ``bench/bench_extrinsic.py``) confirms that errors normalised by the reported
 standard deviations have an RMS close to one. The model assumes one camera-plane error level for all planes
@@ -35,7 +39,7 @@ reported standard deviations are an average.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -68,10 +72,12 @@ Array = npt.NDArray[np.float64]
 # Degeneracy threshold on sqrt(λ_min / λ_max) of the information matrix, translations in units of the typical
 # range and rotations in radians: the residual change caused by a unit step in the weakest direction relative
 # to the strongest. Measured on synthetic VLP-16 sets: 15 plates tilted by up to ±35° give 0.045–0.09,
-# 15 trihedra 0.12–0.15, plates all facing one way within ±2° 0.002–0.005 (±5°: 0.009–0.013,
-# ±10°: 0.017–0.026).
-# Below 0.01 the weakest direction is 100 times less constrained than the strongest: noise decides it.
-MIN_OBSERVABILITY_RATIO = 0.01
+# 15 trihedra 0.12–0.15, the real acfr VLP-16 board set 0.064; plates all facing one way within ±2° give
+# 0.002–0.005 (±10°: 0.017–0.026), plates turned left and right but never tilted 0.001–0.011. Below 0.02 the
+# weakest direction is 50 times less constrained than the strongest and the noise decides it.
+MIN_OBSERVABILITY_RATIO = 0.02
+# Floor on the degrees of freedom of an estimated camera-plane variance (caps its inflation at 3×).
+_MIN_DOF = 3.0
 # Planes with fewer inliers than this use the pooled LiDAR noise.
 _MIN_INLIERS_OWN_SIGMA = 8
 
@@ -124,29 +130,32 @@ def _in_plane_basis(normals: Array) -> tuple[Array, Array]:
 
 
 def two_level_covariance(
-    J: npt.ArrayLike,
-    weights: npt.ArrayLike,
-    residuals_m: npt.ArrayLike,
-    *,
     points_cam: npt.ArrayLike,
-    normals_cam: npt.ArrayLike,
+    plane_normals_cam: npt.ArrayLike,
+    residuals_m: npt.ArrayLike,
+    weights: npt.ArrayLike,
     starts: npt.ArrayLike,
+    *,
     inliers: npt.ArrayLike | None = None,
     sigma_cam_m: npt.ArrayLike | None = None,
     sigma_cam_rad: npt.ArrayLike | None = None,
 ) -> tuple[Array, NoiseModel]:
     """Covariance of the weighted point-to-plane estimator under the two-level model (module docstring).
 
+    Every per-point quantity involved (the residual Jacobian ``[n, q × n]`` and the affine basis
+    ``(1, u1, u2)``) is an affine function of the camera-frame point ``q`` with per-plane coefficients, so
+    all the per-plane sums reduce to weighted moments of ``(1, q)``: one pass over the points per weighting.
+
     Parameters
     ----------
-    J
-        (N, 6) residual Jacobian at the solution (``δ = (ρ, φ)``, left perturbation).
-    weights
-        (N,) final weights of the estimator (pair weights times robust weights).
+    points_cam
+        (N, 3) the points in the camera frame at the solution, metres.
+    plane_normals_cam
+        (G, 3) the camera normal of every plane.
     residuals_m
         (N,) residuals at the solution, metres.
-    points_cam, normals_cam
-        (N, 3) the points in the camera frame and the camera normal of each point's plane.
+    weights
+        (N,) final weights of the estimator (pair weights times robust weights, zero for rejected points).
     starts
         (G,) index of the first point of every plane (points of a plane are contiguous).
     inliers
@@ -157,20 +166,19 @@ def two_level_covariance(
     Returns
     -------
     covariance
-        (6, 6) in SI units.
+        (6, 6) of ``δ = (ρ, φ)`` (left perturbation, camera frame), SI units.
     noise
         The noise levels used.
     """
-    Jm = _as(J, (None, 6), "J")
-    n = Jm.shape[0]
-    w = _as(weights, (n,), "weights")
+    q = _as(points_cam, (None, 3), "points_cam")
+    n = q.shape[0]
+    normals = _as(plane_normals_cam, (None, 3), "plane_normals_cam")
+    G = normals.shape[0]
     r = _as(residuals_m, (n,), "residuals_m")
-    q = _as(points_cam, (n, 3), "points_cam")
-    nrm = _as(normals_cam, (n, 3), "normals_cam")
+    w = _as(weights, (n,), "weights")
     st = np.asarray(starts, dtype=np.intp)
-    G = st.shape[0]
-    if st.ndim != 1 or G == 0 or st[0] != 0 or np.any(np.diff(st) <= 0) or st[-1] >= n:
-        raise ValueError(f"starts must be increasing plane offsets starting at 0 below N={n}, got {st}")
+    if st.shape != (G,) or st[0] != 0 or np.any(np.diff(st) <= 0) or st[-1] >= n:
+        raise ValueError(f"starts must be {G} increasing plane offsets from 0 below N={n}, got {st}")
     m = np.ones(n) if inliers is None else np.asarray(inliers, dtype=bool).astype(np.float64)
     if m.shape != (n,):
         raise ValueError(f"inliers must have shape ({n},), got {m.shape}")
@@ -178,36 +186,48 @@ def two_level_covariance(
     known_tilt = _per_plane(sigma_cam_rad, G, "sigma_cam_rad")
     _, index = _segments(st, n)
 
-    def seg(x: Array) -> Array:
-        out: Array = np.add.reduceat(x, st, axis=0)
+    # Products of X = (1, q): the 10 distinct entries of X Xᵀ, as (10, N) rows.
+    q3 = np.ascontiguousarray(q.T)
+    iu = np.triu_indices(4)
+    X = np.vstack([np.ones(n), q3])
+    products = X[iu[0]] * X[iu[1]]
+
+    def moments(weight: Array) -> Array:
+        """(G, 4, 4) per-plane Σ weight X Xᵀ."""
+        upper = np.add.reduceat(products * weight, st, axis=1).T
+        S = np.zeros((G, 4, 4))
+        S[:, iu[0], iu[1]] = upper
+        S[:, iu[1], iu[0]] = upper
+        return S
+
+    # Planes with fewer than 3 inliers use all their points.
+    n_in = np.add.reduceat(m, st)
+    use = np.where((n_in >= 3)[index], m, 1.0)
+    S_use = moments(use)
+    centroid = S_use[:, 0, 1:] / S_use[:, 0, 0:1]
+    Mmap = _affine_maps(normals, centroid)  # (G, 9, 4): x = (a, J) = M (1, q)
+
+    def gram(S: Array) -> Array:
+        out: Array = np.einsum("gik,gkl,gjl->gij", Mmap, S, Mmap)
         return out
 
-    # Local affine basis a_k = (1, u1, u2) about each plane's inlier centroid.
-    n_in = seg(m)
-    use = np.where((n_in >= 3)[index], m, 1.0)  # planes with < 3 inliers: use all their points
-    n_use = seg(use)
-    centroid = seg(use[:, None] * q) / n_use[:, None]
-    e1, e2 = _in_plane_basis(nrm[st])
-    d = q - centroid[index]
-    A = np.stack(
-        [np.ones(n), np.einsum("ij,ij->i", d, e1[index]), np.einsum("ij,ij->i", d, e2[index])], axis=1
+    X_use, X_w, X_w2, X_uw = gram(S_use), gram(moments(w)), gram(moments(w * w)), gram(moments(use * w))
+    Gm = X_use[:, :3, :3]
+    Ginv = np.asarray(np.linalg.pinv(Gm), dtype=np.float64)
+    h = np.einsum("gik,gk->gi", Mmap[:, :3], np.add.reduceat(X * (use * r), st, axis=1).T)
+    z_hat = np.einsum("gij,gj->gi", Ginv, h)  # (G, 3) fitted offset and tilt per plane
+    ss = np.add.reduceat(use * r * r, st) - np.einsum("gi,gi->g", h, z_hat)
+    n_use = S_use[:, 0, 0]
+    dof_l = np.clip(n_use - 3.0, 0.0, None)
+    pooled = float(np.sum(np.clip(ss, 0, None)) / max(float(np.sum(dof_l)), 1.0))
+    sigma_l2 = np.where(
+        n_use >= _MIN_INLIERS_OWN_SIGMA, np.clip(ss, 0, None) / np.maximum(dof_l, 1.0), pooled
     )
 
-    Gm = seg(use[:, None, None] * A[:, :, None] * A[:, None, :])  # (G, 3, 3)
-    Ginv = np.asarray(np.linalg.pinv(Gm), dtype=np.float64)
-    h = seg(use[:, None] * A * r[:, None])
-    z_hat = np.einsum("gij,gj->gi", Ginv, h)  # (G, 3) fitted offset and tilt per plane
-    ss = seg(use * r * r) - np.einsum("gi,gi->g", h, z_hat)
-    dof = n_use - 3.0
-    pooled = float(np.sum(np.clip(ss, 0, None)) / max(float(np.sum(np.clip(dof, 0, None))), 1.0))
-    own = n_use >= _MIN_INLIERS_OWN_SIGMA
-    sigma_l2 = np.where(own, np.clip(ss, 0, None) / np.maximum(dof, 1.0), pooled)
-
-    H = Jm.T @ (w[:, None] * Jm)
+    H = X_w[:, 3:, 3:].sum(axis=0)
     Hinv = _inverse(H)
-    B = seg(w[:, None, None] * Jm[:, :, None] * A[:, None, :])  # (G, 6, 3)
-    Bstack = B.transpose(1, 0, 2).reshape(6, 3 * G)
-    meat_l = Jm.T @ ((sigma_l2[index] * w * w)[:, None] * Jm)
+    Bstack = X_w[:, 3:, :3].transpose(1, 0, 2).reshape(6, 3 * G)  # B_j = Σ w J aᵀ
+    meat_l = np.einsum("g,gij->ij", sigma_l2, X_w2[:, 3:, 3:])
 
     known_s = np.zeros((G, 3))
     known_s[:, 0] = np.nan_to_num(known_off) ** 2
@@ -215,16 +235,40 @@ def two_level_covariance(
     unknown = np.zeros((G, 3, 2))
     unknown[:, 0, 0] = np.isnan(known_off)
     unknown[:, 1:, 1] = np.isnan(known_tilt)[:, None]
-
     if unknown.any():
-        sigma0_2, sigman_2 = _moment_estimates(
-            Jm, w, use, A, Ginv, Hinv, Bstack, meat_l, sigma_l2, index, seg, z_hat, known_s, unknown
+        Z = np.einsum("gij,gjk->gik", Ginv, X_use[:, :3, 3:]).reshape(3 * G, 6)  # per-plane fit of J
+        X_lidar = (sigma_l2[:, None, None] * np.einsum("gij,gjk->gik", Ginv, X_uw[:, :3, 3:])).reshape(
+            3 * G, 6
         )
+        lidar_diag = (
+            (sigma_l2[:, None] * np.diagonal(Ginv, axis1=1, axis2=2)).reshape(-1)
+            - 2.0 * np.sum((X_lidar @ Hinv) * Z, axis=1)
+            + np.sum((Z @ Hinv @ meat_l @ Hinv) * Z, axis=1)
+        )
+        sigma0_2, sigman_2, nu0, nun = _moment_estimates(Z, Hinv, Bstack, lidar_diag, z_hat, known_s, unknown)
     else:
         sigma0_2 = sigman_2 = 0.0
-    S = known_s + unknown[..., 0] * sigma0_2 + unknown[..., 1] * sigman_2  # (G, 3)
-    meat_c = (Bstack * S.reshape(-1)) @ Bstack.T
-    cov = Hinv @ (meat_l + meat_c) @ Hinv
+        nu0 = nun = np.inf
+    S_known = known_s
+    S_0 = unknown[..., 0] * sigma0_2
+    S_n = unknown[..., 1] * sigman_2
+    S = S_known + S_0 + S_n  # (G, 3)
+
+    def sandwich(meat: Array) -> Array:
+        out: Array = Hinv @ meat @ Hinv
+        return out
+
+    parts = [sandwich(meat_l), sandwich((Bstack * S_known.reshape(-1)) @ Bstack.T)]
+    parts += [sandwich((Bstack * S_x.reshape(-1)) @ Bstack.T) for S_x in (S_0, S_n)]
+    cov = sum(parts[1:], parts[0])
+    # Welch–Satterthwaite: the effective degrees of freedom of every variance, then the Student-t factor
+    # ν / (ν − 2), so that errors divided by the reported sigmas keep unit RMS when few planes estimate
+    # the camera errors.
+    v = np.array([np.diag(p) for p in parts])  # (4, 6)
+    dof = np.array([max(float(np.sum(dof_l)), 1.0), np.inf, max(nu0, _MIN_DOF), max(nun, _MIN_DOF)])
+    nu_eff = np.sum(v, axis=0) ** 2 / np.maximum(np.sum(v**2 / dof[:, None], axis=0), 1e-300)
+    factor = np.sqrt(np.maximum(nu_eff, _MIN_DOF) / (np.maximum(nu_eff, _MIN_DOF) - 2.0))
+    cov = factor[:, None] * cov * factor[None, :]
     cov = 0.5 * (cov + cov.T)
     noise = NoiseModel(
         sigma_lidar_m=np.sqrt(sigma_l2),
@@ -234,44 +278,44 @@ def two_level_covariance(
     return cov, noise
 
 
+def _affine_maps(normals: Array, centroid: Array) -> Array:
+    """(G, 9, 4) maps from (1, q) to (a0, a1, a2, J_ρ, J_φ) for every plane.
+
+    ``a = (1, e1·(q − c), e2·(q − c))`` with ``(e1, e2)`` in-plane axes; ``J_ρ = n``; ``J_φ = q × n = −[n]× q``.
+    """
+    G = normals.shape[0]
+    e1, e2 = _in_plane_basis(normals)
+    M = np.zeros((G, 9, 4))
+    M[:, 0, 0] = 1.0
+    M[:, 1, 0] = -np.einsum("gi,gi->g", e1, centroid)
+    M[:, 1, 1:] = e1
+    M[:, 2, 0] = -np.einsum("gi,gi->g", e2, centroid)
+    M[:, 2, 1:] = e2
+    M[:, 3:6, 0] = normals
+    M[:, 6:9, 1:] = -hat(normals)
+    return M
+
+
 def _moment_estimates(
-    Jm: Array,
-    w: Array,
-    use: Array,
-    A: Array,
-    Ginv: Array,
+    Z: Array,
     Hinv: Array,
     Bstack: Array,
-    meat_l: Array,
-    sigma_l2: Array,
-    index: npt.NDArray[np.intp],
-    seg: Callable[[Array], Array],
+    lidar_diag: Array,
     z_hat: Array,
     known_s: Array,
     unknown: Array,
-) -> tuple[float, float]:
-    """Method-of-moments estimates of the unknown camera offset and tilt variances.
+) -> tuple[float, float, float, float]:
+    """Method-of-moments estimates of the unknown camera offset and tilt variances, and their dof.
 
     With ``r⁰`` the residuals at the truth, the fitted per-plane coefficients are
     ``ẑ = L r⁰ − Z H⁻¹ Jᵀ W r⁰`` (``L``: per-plane affine fit, ``Z = L J``); the camera part gives
-    ``ẑ = (I − Z H⁻¹ B) e``, the LiDAR part has a covariance computed term by term. Equating the sums of
-    ``ẑ²`` over offsets and over tilts with their expectations gives two linear equations.
+    ``ẑ = (I − Z H⁻¹ B) e``, the LiDAR part has the expected squares ``lidar_diag``. Equating the sums of
+    ``ẑ²`` over offsets and over tilts with their expectations gives two linear equations in the unknowns.
     """
-    G = Ginv.shape[0]
-    Z = np.einsum("gij,gjk->gik", Ginv, seg(use[:, None, None] * A[:, :, None] * Jm[:, None, :])).reshape(
-        3 * G, 6
-    )
+    G = z_hat.shape[0]
     M = np.eye(3 * G) - Z @ Hinv @ Bstack
     M2 = M * M
-    Bm = seg((use * w)[:, None, None] * A[:, :, None] * Jm[:, None, :])  # (G, 3, 6)
-    X = (sigma_l2[:, None, None] * np.einsum("gij,gjk->gik", Ginv, Bm)).reshape(3 * G, 6)
-    ZH = Z @ Hinv
-    lidar = (
-        (sigma_l2[:, None] * np.diagonal(Ginv, axis1=1, axis2=2)).reshape(-1)
-        - 2.0 * np.sum((X @ Hinv) * Z, axis=1)
-        + np.sum((ZH @ meat_l @ Hinv) * Z, axis=1)
-    )
-    expected_known = M2 @ known_s.reshape(-1) + lidar
+    expected_known = M2 @ known_s.reshape(-1) + lidar_diag
     cols = M2 @ unknown.reshape(3 * G, 2)  # expected ẑ² per unit unknown variance
     observed = (z_hat * z_hat).reshape(-1)
     rows = np.zeros((2, 3 * G))
@@ -288,7 +332,9 @@ def _moment_estimates(
             sol[active] = x
             break
         active = [k for k, v in zip(active, x, strict=True) if v > 0]
-    return float(sol[0]), float(sol[1])
+    # Degrees of freedom of each estimate: the number of plane moments left after the fit (lhs diagonal).
+    nu = np.diag(lhs)
+    return float(sol[0]), float(sol[1]), float(nu[0]), float(nu[1])
 
 
 def iid_covariance(J: npt.ArrayLike, weights: npt.ArrayLike, residuals_m: npt.ArrayLike) -> Array:
