@@ -499,6 +499,8 @@ class ExtrinsicResult:
     observability_ratio
         ``sqrt(λ_min / λ_max)`` of the scaled information matrix (see
         :func:`thermomap.calib.uncertainty.check_observability`).
+    problem
+        The observations the result was computed from.
     """
 
     T_cam_lidar: Transform
@@ -517,7 +519,7 @@ class ExtrinsicResult:
     loss: LossName
     loss_scale_m: float
     observability_ratio: float
-    _problem: ExtrinsicProblem = field(repr=False)
+    problem: ExtrinsicProblem = field(repr=False)
 
     @classmethod
     def from_estimate(
@@ -530,6 +532,7 @@ class ExtrinsicResult:
         pair_weighting: bool = True,
         max_iterations: int = 100,
         reject_outliers: bool = True,
+        require_observable: bool = True,
     ) -> ExtrinsicResult:
         """Estimate ``T_cam_lidar`` from scratch: closed-form initial guess, then :func:`refine_extrinsic`.
 
@@ -540,7 +543,7 @@ class ExtrinsicResult:
         initial
             Starting transform; by default :func:`~thermomap.calib.initial.initial_from_trihedron` when
             every pair has three planes, else :func:`~thermomap.calib.initial.initial_from_planes`.
-        loss, loss_scale_m, pair_weighting, max_iterations, reject_outliers
+        loss, loss_scale_m, pair_weighting, max_iterations, reject_outliers, require_observable
             As for :func:`refine_extrinsic`.
 
         Raises
@@ -565,16 +568,12 @@ class ExtrinsicResult:
             pair_weighting=pair_weighting,
             max_iterations=max_iterations,
             reject_outliers=reject_outliers,
+            require_observable=require_observable,
         )
 
     @property
-    def problem(self) -> ExtrinsicProblem:
-        """The observations this result was computed from."""
-        return self._problem
-
-    @property
-    def rotation_error_deg(self) -> float:
-        """RMS-equivalent total rotation uncertainty ``sqrt(Σ σ_φ²)``, degrees."""
+    def std_rotation_total_deg(self) -> float:
+        """Total rotation uncertainty ``sqrt(Σ σ_φ²)`` (the RMS rotation angle error), degrees."""
         return float(np.sqrt(np.sum(self.std_rotation_deg**2)))
 
 
@@ -845,5 +844,5 @@ def _result(
         loss=loss,
         loss_scale_m=scale_m,
         observability_ratio=observability_ratio,
-        _problem=problem,
+        problem=problem,
     )

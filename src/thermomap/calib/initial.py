@@ -49,10 +49,12 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
     In each pair, with the normals as columns ordered by ``plane_id``: ``R_tl = [n_l1 n_l2 n_l3]`` and
     ``R_tc = [n_c1 n_c2 n_c3]`` are projected onto the nearest rotations (when the face order makes them
     left-handed, the third column is negated in both, which leaves ``R_tc R_tlᵀ`` unchanged);
-    ``R_cam_lidar = R_tc R_tlᵀ``. The corner in each frame solves ``Nᵀ x = d``; ``t = c_cam − R c_lidar``.
-    Over several pairs the rotations are averaged (geodesic mean, with pairs more than three robust
-    sigmas away from the first mean dropped) and ``t`` is re-solved by robust linear least squares on every
-    plane with the rotation fixed (:func:`solve_translation`).
+    ``R_cam_lidar = R_tc R_tlᵀ``. Over several pairs the rotations are averaged (geodesic mean, with pairs
+    more than three robust sigmas away from the first mean dropped). The translation is then solved by
+    robust linear least squares on every plane with the rotation fixed (:func:`solve_translation`); for a
+    single pair its three equations are the seed's corner construction ``t = c_cam − R c_lidar`` (the
+    corner solving ``Nᵀ x = d`` in each frame), with the LiDAR points' centroids standing in for the fitted
+    LiDAR distances.
 
     Parameters
     ----------

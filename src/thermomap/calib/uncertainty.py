@@ -3,9 +3,9 @@
 Why not ``σ² (JᵀWJ)⁻¹``
 -----------------------
 The point residuals of one plane are not independent. The camera plane ``(n_c, d_c)`` of every plane comes
-from one PnP solution, and its error is shared by all the plane's points; it does not shrink with the number
-of points ``K`` and usually dominates the LiDAR noise, which does. The naive covariance treats ``K`` points
-as ``K`` independent measurements and is over-confident by a factor of order ``sqrt(K)``.
+from one PnP solution, and its error is shared by all the plane's points: unlike the LiDAR noise it does not
+average out over the ``K`` points. The naive covariance treats ``K`` points as ``K`` independent measurements;
+on synthetic VLP-16 sets its sigmas are 3–5 times too small (:func:`iid_covariance`, kept for comparison).
 
 The two-level model
 -------------------
@@ -76,7 +76,7 @@ Array = npt.NDArray[np.float64]
 # 0.002–0.005 (±10°: 0.017–0.026), plates turned left and right but never tilted 0.001–0.011. Below 0.02 the
 # weakest direction is 50 times less constrained than the strongest and the noise decides it.
 MIN_OBSERVABILITY_RATIO = 0.02
-# Floor on the degrees of freedom of an estimated camera-plane variance (caps its inflation at 3×).
+# Floor on the degrees of freedom of an estimated variance: caps the inflation ν / (ν − 2) at 3.
 _MIN_DOF = 3.0
 # Planes with fewer inliers than this use the pooled LiDAR noise.
 _MIN_INLIERS_OWN_SIGMA = 8
@@ -616,6 +616,7 @@ def leave_one_out(
         reference = ExtrinsicResult.from_estimate(problem, **refine_kwargs)
     T_ref: Transform = reference.T_cam_lidar
     deltas = np.full((len(ids), 6), np.nan)
+    trans = np.full(len(ids), np.nan)
     degenerate = []
     for i, pid in enumerate(ids):
         try:
@@ -624,6 +625,7 @@ def leave_one_out(
             degenerate.append(pid)
             continue
         deltas[i] = (res.T_cam_lidar @ T_ref.inverse()).log()
+        trans[i] = res.T_cam_lidar.translation_distance_to(T_ref)
     valid = ~np.isnan(deltas[:, 0])
     dv = deltas[valid]
     nv = dv.shape[0]
@@ -633,8 +635,6 @@ def leave_one_out(
         else np.full((6, 6), np.nan)
     )
     rot = np.degrees(np.linalg.norm(deltas[:, 3:], axis=1))
-    Ts = [Transform.exp(d) @ T_ref if ok else None for d, ok in zip(deltas, valid, strict=True)]
-    trans = np.array([np.nan if T is None else T.translation_distance_to(T_ref) for T in Ts])
     cov_t = translation_covariance(cov, T_ref.t) if nv > 1 else np.full((3, 3), np.nan)
     return LeaveOneOut(
         pair_ids=ids,
