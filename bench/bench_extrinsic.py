@@ -105,8 +105,12 @@ def timing() -> None:
 
 
 def accuracy() -> None:
-    print(f"accuracy over {SEEDS} seeds, realistic single-frame noise {Noise()}")
-    for kind in ("plate", "trihedron"):
+    nz = Noise()
+    print(
+        f"accuracy over {SEEDS} seeds, single-frame noise: range {nz.range_m * 100:.1f} cm, camera tilt "
+        f"{np.degrees(nz.cam_tilt_rad):.2f}°, offset {nz.cam_offset_m * 1e3:.1f} mm, {nz.outlier_fraction:.0%} strays"
+    )
+    for kind, plural in (("plate", "plates"), ("trihedron", "trihedra")):
         rot, trans, std_rot, std_t = [], [], [], []
         for seed in range(SEEDS):
             rng = np.random.default_rng(3000 + seed)
@@ -118,7 +122,7 @@ def accuracy() -> None:
             std_rot.append(np.linalg.norm(res.std_rotation_deg))
             std_t.append(np.linalg.norm(res.std_translation_m) * 1e3)
         print(
-            f"  15 {kind}s: rotation error median {np.median(rot):.3f}° p90 {np.percentile(rot, 90):.3f}° "
+            f"  15 {plural}: rotation error median {np.median(rot):.3f}° p90 {np.percentile(rot, 90):.3f}° "
             f"(reported σ total {np.median(std_rot):.3f}°); translation median {np.median(trans):.2f} mm "
             f"p90 {np.percentile(trans, 90):.2f} mm (reported σ total {np.median(std_t):.2f} mm)"
         )
@@ -126,7 +130,11 @@ def accuracy() -> None:
 
 def calibration_sweep() -> None:
     print(f"normalised errors over {SEEDS} seeds (RMS should be ≈ 1), camera noise tilt 0.3°, offset 3 mm")
-    for kind, poses in (("plate", 15), ("trihedron", 15), ("plate", 8)):
+    for kind, poses, plural in (
+        ("plate", 15, "plates"),
+        ("trihedron", 15, "trihedra"),
+        ("plate", 8, "plates"),
+    ):
         z_rot, z_t, z_naive = [], [], []
         for seed in range(SEEDS):
             rng = np.random.default_rng(4000 + seed)
@@ -144,7 +152,7 @@ def calibration_sweep() -> None:
             z_naive.append(phi / np.sqrt(np.diag(naive)[3:]))
         rms = [float(np.sqrt(np.mean(np.square(z)))) for z in (z_rot, z_t, z_naive)]
         print(
-            f"  {poses:>2} {kind}s: two-level rotation {rms[0]:.2f}, translation {rms[1]:.2f}; "
+            f"  {poses:>2} {plural}: two-level rotation {rms[0]:.2f}, translation {rms[1]:.2f}; "
             f"naive iid rotation {rms[2]:.1f}"
         )
 
