@@ -338,3 +338,37 @@ def test_validation_errors() -> None:
         scene.cast(np.array([0.5, 0.5, 1.0]), np.array([[0.0, 0.0, -1.0]]))
     with pytest.raises(TypeError, match="primitives or groups"):
         Scene([np.eye(4)])  # type: ignore[list-item]
+
+
+def test_rays_from_inside_a_room_of_rectangles_match_brute_force(rng: np.random.Generator) -> None:
+    # six walls as separate rectangles (as scenarios build rooms): packet culling by bounding spheres
+    # and by plane side must never drop a wall a ray can reach
+    lo, size = np.array([-2.0, -1.5, 0.0]), np.array([5.0, 3.0, 2.5])
+    ex, ey, ez = np.eye(3)
+    walls = [
+        (lo, ex, ey, (size[0], size[1])),
+        (lo + size[2] * ez, ex, ey, (size[0], size[1])),
+        (lo, ey, ez, (size[1], size[2])),
+        (lo + size[0] * ex, ey, ez, (size[1], size[2])),
+        (lo, ex, ez, (size[0], size[2])),
+        (lo + size[1] * ey, ex, ez, (size[0], size[2])),
+    ]
+    scene = Scene(
+        [Rectangle.from_corner(c, a, b, s, Texture(0, 290.0 + i)) for i, (c, a, b, s) in enumerate(walls)]
+    )
+    # coherent bundles: rays from a few points near the walls, fanning out in narrow cones
+    starts = lo + rng.uniform(0.02, 0.98, (40, 3)) * size
+    axes = rng.normal(size=(40, 3))
+    o = np.repeat(starts, 64, axis=0) + rng.normal(scale=0.01, size=(2560, 3))
+    d = np.repeat(axes, 64, axis=0) / np.linalg.norm(np.repeat(axes, 64, axis=0), axis=1, keepdims=True)
+    d += rng.normal(scale=0.05, size=d.shape)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    best = np.full(len(o), np.inf)
+    for c, a, b, (w, h) in walls:
+        t, s, u = _plane_solve(o, d, np.asarray(c), a, b).T
+        ok = (t > 0) & (s >= 0) & (s <= w) & (u >= 0) & (u <= h)
+        best = np.where(ok & (t < best), t, best)
+    assert np.all(np.isfinite(best))
+    for packet_size in (16, 64, 256):
+        hits = scene.cast(o, d, packet_size=packet_size)
+        np.testing.assert_allclose(hits.t, best, rtol=1e-10)

@@ -40,6 +40,7 @@ __all__ = [
     "intersect_disc",
     "intersect_rectangle",
     "packet_bounds",
+    "packets_crossing_planes",
     "packets_near_spheres",
     "surface_box",
     "surface_cylinder",
@@ -260,9 +261,9 @@ def packet_bounds(o: FloatArray, d: FloatArray, size: int) -> PacketBounds:
 
 
 def packets_near_spheres(
-    bounds: PacketBounds, centres: FloatArray, radii: FloatArray
+    bounds: PacketBounds, centres: FloatArray, radii: FloatArray, starts: npt.NDArray[np.intp] | None = None
 ) -> npt.NDArray[np.bool_]:
-    """Return which packets may contain a ray that meets one of the spheres (conservative).
+    """Return which packets may contain a ray that meets a sphere (conservative).
 
     Parameters
     ----------
@@ -272,6 +273,13 @@ def packets_near_spheres(
         (K, 3) sphere centres, world metres.
     radii
         (K,) sphere radii, metres.
+    starts
+        Optional (G,) first sphere of each of G consecutive groups (one group per primitive).
+
+    Returns
+    -------
+    numpy.ndarray
+        (P,) bool, or (P, G) with ``starts``: packet ``p`` may meet a sphere of group ``g``.
     """
     rel = centres[None, :, :] - bounds.apex[:, None, :]  # (P, K, 3)
     dist = np.sqrt(np.einsum("pkj,pkj->pk", rel, rel))
@@ -282,7 +290,41 @@ def packets_near_spheres(
     phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
     alpha = np.arcsin(np.clip(r / safe, 0.0, 1.0))
     near = inside | (phi <= bounds.half_angle_rad[:, None] + alpha + 1e-9)
-    return np.asarray(near.any(axis=1), dtype=np.bool_)
+    if starts is None:
+        return np.asarray(near.any(axis=1), dtype=np.bool_)
+    return np.asarray(np.logical_or.reduceat(near, starts, axis=1), dtype=np.bool_)
+
+
+def packets_crossing_planes(
+    bounds: PacketBounds, normals: FloatArray, points: FloatArray
+) -> npt.NDArray[np.bool_]:
+    """Return which packets may contain a ray that reaches each plane (conservative).
+
+    A packet whose origins all lie on one side of a plane and whose cone points away from it cannot
+    reach the plane: this halves the work of the walls of a room.
+
+    Parameters
+    ----------
+    bounds
+        Packet cones.
+    normals
+        (G, 3) unit plane normals.
+    points
+        (G, 3) a point of each plane.
+
+    Returns
+    -------
+    numpy.ndarray
+        (P, G) bool.
+    """
+    side = bounds.apex @ normals.T - np.einsum("gj,gj->g", points, normals)[None, :]  # (P, G) signed distance
+    towards = -np.sign(side)  # the direction a ray must have along n to approach the plane
+    cos_axis = (bounds.axis @ normals.T) * towards  # cos of the angle between the axis and that direction
+    angle = np.arccos(np.clip(cos_axis, -1.0, 1.0))
+    away = (np.abs(side) > bounds.apex_radius_m[:, None]) & (
+        angle - bounds.half_angle_rad[:, None] >= np.pi / 2 + 1e-9
+    )
+    return np.asarray(~away, dtype=np.bool_)
 
 
 def box_spheres(lo: npt.ArrayLike, hi: npt.ArrayLike, max_per_axis: int = 8) -> tuple[FloatArray, FloatArray]:

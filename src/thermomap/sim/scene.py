@@ -54,6 +54,7 @@ FaceArray = npt.NDArray[np.int8]
 SurfaceFn = Callable[[FloatArray, FloatArray], npt.ArrayLike]
 MaskFn = Callable[[FloatArray, FloatArray], npt.ArrayLike]
 PoseLike = npt.ArrayLike | Transform
+_GATHER_BELOW = 0.6  # candidate fraction below which rays are gathered rather than all tested
 P = TypeVar("P", bound="Primitive")
 
 
@@ -677,6 +678,14 @@ class Scene:
             c @ R.T + t[:, 0] for R, t, (c, _) in zip(self._rotation, self._translation, spheres, strict=True)
         ]
         self._sphere_radii = [np.asarray(r, dtype=np.float64) for _, r in spheres]
+        self._all_centres = np.concatenate(self._sphere_centres) if flat else np.zeros((0, 3))
+        self._all_radii = np.concatenate(self._sphere_radii) if flat else np.zeros(0)
+        counts = [len(r) for r in self._sphere_radii]
+        self._starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
+        planar = [i for i, p in enumerate(flat) if isinstance(p, (Rectangle, Disc))]
+        self._planar = np.array(planar, dtype=np.intp)
+        self._plane_normals = np.array([flat[i].pose[:3, 2] for i in planar]).reshape(-1, 3)
+        self._plane_points = np.array([flat[i].pose[:3, 3] for i in planar]).reshape(-1, 3)
 
     def __repr__(self) -> str:
         return (
@@ -744,13 +753,17 @@ class Scene:
         if n and self.primitives:
             bounds = raycast.packet_bounds(o, d, min(n, max(1, int(packet_size))))
             shared_origin = o.shape[1] == 1
+            candidates = raycast.packets_near_spheres(
+                bounds, self._all_centres, self._all_radii, self._starts
+            )
+            if self._planar.size:
+                crossing = raycast.packets_crossing_planes(bounds, self._plane_normals, self._plane_points)
+                candidates[:, self._planar] &= crossing
             for pid, prim in enumerate(self.primitives):
-                packets = raycast.packets_near_spheres(
-                    bounds, self._sphere_centres[pid], self._sphere_radii[pid]
-                )
+                packets = candidates[:, pid]
                 if not packets.any():
                     continue
-                idx = bounds.ray_indices(packets)
+                idx = bounds.ray_indices(packets) if packets.mean() < _GATHER_BELOW else slice(None)
                 if isinstance(idx, slice):
                     o_l, d_l = self._to_local(pid, o, d)
                     t = prim.intersect_local(o_l, d_l, t_min_m)
