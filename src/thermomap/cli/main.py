@@ -17,6 +17,7 @@ __all__ = ["SUBCOMMANDS", "main"]
 
 # name -> (module under thermomap.cli, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("simulate", "simulate a recording of the sensor stack with exact ground truth"),
     "inspect": ("inspect", "summarise a bag, cloud, image, calibration or target file"),
 }
 
@@ -54,6 +55,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     _configure_logging(args.verbose, args.quiet)
+    from thermomap.cli.progress import set_quiet
+
+    set_quiet(args.quiet)
     from thermomap.errors import ThermomapError
 
     module = importlib.import_module(f"thermomap.cli.{args._module}")

@@ -1,14 +1,17 @@
-"""Progress display for long work: the CLI's only place that draws progress bars."""
+"""Progress display for long work: the CLI's only place that draws progress bars.
+
+Library functions take an optional ``progress(done, total)`` callback; the CLI passes the one
+:func:`bar` yields, which draws a tqdm bar on stderr (nothing with ``--quiet``).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Iterable, Iterator
-from typing import TypeVar
+from collections.abc import Callable, Iterator
 
-__all__ = ["progress"]
+__all__ = ["bar", "set_quiet"]
 
-T = TypeVar("T")
 _QUIET = False
 
 
@@ -17,11 +20,27 @@ def set_quiet(quiet: bool) -> None:
     _QUIET = quiet
 
 
-def progress(items: Iterable[T], desc: str, total: int | None = None, unit: str = "it") -> Iterator[T]:
-    """Wrap ``items`` in a tqdm bar on stderr (nothing when quiet or not a terminal and CI)."""
+@contextlib.contextmanager
+def bar(desc: str, unit: str = "it") -> Iterator[Callable[[int, int], None]]:
+    """Yield a ``progress(done, total)`` callback drawing a bar on stderr."""
     if _QUIET:
-        yield from items
+        yield lambda done, total: None
         return
     from tqdm import tqdm
 
-    yield from tqdm(items, desc=desc, total=total, unit=unit, file=sys.stderr, leave=False, mininterval=0.5)
+    state: dict[str, tqdm[None]] = {}
+
+    def tick(done: int, total: int) -> None:
+        if "bar" not in state:
+            state["bar"] = tqdm(
+                total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, mininterval=0.5
+            )
+        b = state["bar"]
+        b.total = total
+        b.update(done - b.n)
+
+    try:
+        yield tick
+    finally:
+        if "bar" in state:
+            state["bar"].close()

@@ -346,6 +346,9 @@ def save_target(path: PathLike, target: Target) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        Path(tmp_name).chmod(0o666 & ~umask)  # mkstemp makes files private (0o600)
         Path(tmp_name).replace(destination)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
