@@ -31,16 +31,17 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.detect.cloud_outline import PlaneFrame, RectangleFit, bounding_extents, fit_rectangle
-from thermomap.detect.cloud_patches import Patch, PatchOptions, grow_patches
-from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines, scan_lines
-from thermomap.detect.cloud_surface import (
-    Surface,
-    continuation_count,
-    extend_surface,
-    patch_surface,
-    surface_on_plane,
+from thermomap.detect.cloud_outline import RectangleFit
+from thermomap.detect.cloud_patches import PatchOptions, grow_patches
+from thermomap.detect.cloud_rectangles import (
+    RectangleCriteria,
+    Rejection,
+    check_criteria,
+    rectangle_surface,
+    size_match,
 )
+from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines, scan_lines
+from thermomap.detect.cloud_surface import Surface
 from thermomap.errors import ThermomapError
 from thermomap.geometry import Plane
 from thermomap.types import PointCloud
@@ -121,26 +122,6 @@ class PlateSegment:
     centre_m: FloatArray
 
 
-@dataclass(frozen=True)
-class Rejection:
-    """A planar patch that was not taken for the target, and why.
-
-    Attributes
-    ----------
-    centre_m
-        (3,) centroid of the patch's points, metres.
-    point_count, ring_count
-        Size of the patch.
-    reason
-        One line.
-    """
-
-    centre_m: tuple[float, float, float]
-    point_count: int
-    ring_count: int
-    reason: str
-
-
 @dataclass(frozen=True, eq=False)
 class PlateSearch:
     """Every plate candidate of a scan, best first, and the patches rejected on the way."""
@@ -186,17 +167,24 @@ def find_plates(
 ) -> PlateSearch:
     """Every plate-like surface of a scan, best first; see :func:`segment_plate` for the parameters."""
     w, h = check_size(plate_size_m, "plate_size_m", 2)
-    _check_thresholds(
-        distance_threshold_m, edge_margin_m, size_tolerance_m, min_coverage, min_rings, min_points
+    criteria = check_criteria(
+        RectangleCriteria(
+            size_m=(w, h),
+            threshold_m=distance_threshold_m,
+            size_tolerance_m=size_tolerance_m,
+            min_coverage=min_coverage,
+            min_rings=min_rings,
+            min_points=min_points,
+            continuation_fraction=continuation_fraction,
+        )
     )
+    if not edge_margin_m >= 0.0:
+        raise ValueError(f"edge_margin_m must be >= 0, got {edge_margin_m}")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    if not 0.0 <= continuation_fraction < 1.0:
-        raise ValueError(f"continuation_fraction must be in [0, 1), got {continuation_fraction}")
-    diagonal = float(np.hypot(w, h))
     s_opts = scan_options or ScanLineOptions(max_range_m=max_range_m, line_tolerance_m=distance_threshold_m)
     p_opts = patch_options or PatchOptions(
-        max_chord_m=diagonal + size_tolerance_m,
+        max_chord_m=criteria.diagonal_m + size_tolerance_m,
         min_seed_chord_m=0.5 * min(w, h),
         piece_rms_m=distance_threshold_m,
         patch_rms_m=2.0 / 3.0 * distance_threshold_m,
@@ -207,23 +195,12 @@ def find_plates(
     candidates: list[PlateSegment] = []
     rejections: list[Rejection] = []
     for patch in patches:
-        result = _evaluate(
-            scan,
-            patch,
-            (w, h),
-            rng=rng,
-            threshold_m=distance_threshold_m,
-            edge_margin_m=edge_margin_m,
-            size_tolerance_m=size_tolerance_m,
-            min_coverage=min_coverage,
-            min_rings=min_rings,
-            min_points=min_points,
-            continuation_fraction=continuation_fraction,
-        )
-        if isinstance(result, PlateSegment):
-            candidates.append(result)
-        else:
+        result = rectangle_surface(scan, patch, criteria, rng)
+        if isinstance(result, Rejection):
             rejections.append(result)
+        else:
+            surface, fit = result
+            candidates.append(_segment(scan, surface, fit, criteria, edge_margin_m=edge_margin_m))
     candidates.sort(key=lambda c: -c.score)
     search = PlateSearch(tuple(candidates), tuple(rejections))
     logger.debug("find_plates: %d patches; %s", len(patches), search.summary())
@@ -323,121 +300,13 @@ def segment_plate(
     return best
 
 
-def _check_thresholds(
-    threshold_m: float, margin_m: float, tolerance_m: float, coverage: float, rings: int, points: int
-) -> None:
-    if not threshold_m > 0.0:
-        raise ValueError(f"distance_threshold_m must be > 0, got {threshold_m}")
-    if not margin_m >= 0.0:
-        raise ValueError(f"edge_margin_m must be >= 0, got {margin_m}")
-    if not tolerance_m >= 0.0:
-        raise ValueError(f"size_tolerance_m must be >= 0, got {tolerance_m}")
-    if not 0.0 <= coverage <= 1.0:
-        raise ValueError(f"min_coverage must be in [0, 1], got {coverage}")
-    if rings < 1 or points < 3:
-        raise ValueError(f"need min_rings >= 1 and min_points >= 3, got {rings} and {points}")
-
-
-def _rejection(scan: ScanLines, patch: Patch, reason: str) -> Rejection:
-    c = scan.points[patch.positions].mean(axis=0)
-    return Rejection(
-        (float(c[0]), float(c[1]), float(c[2])), int(patch.positions.size), patch.ring_count, reason
-    )
-
-
-def _evaluate(
-    scan: ScanLines,
-    patch: Patch,
-    size_m: tuple[float, float],
-    *,
-    rng: np.random.Generator,
-    threshold_m: float,
-    edge_margin_m: float,
-    size_tolerance_m: float,
-    min_coverage: float,
-    min_rings: int,
-    min_points: int,
-    continuation_fraction: float,
-) -> PlateSegment | Rejection:
-    """Turn a patch into a plate candidate, or say why it is not one."""
-    if patch.ring_count < min_rings:
-        return _rejection(scan, patch, f"too few rings ({patch.ring_count} < {min_rings})")
-    if patch.positions.size < min_points:
-        return _rejection(scan, patch, f"too few points ({patch.positions.size} < {min_points})")
-    # A cheap first look, before any RANSAC: the patch's points on the patch's own plane.
-    reason, first = _first_look(scan, patch, size_m, 2.0 * size_tolerance_m, 0.8 * min_coverage)
-    if first is None:
-        return _rejection(scan, patch, reason or "no plane")
-    beyond = continuation_count(scan, first, threshold_m=threshold_m, gap_m=0.05, halo_m=0.3)
-    if beyond > max(5, continuation_fraction * first.positions.size):
-        return _rejection(scan, patch, f"continues beyond its outline ({beyond} points on its plane)")
-    surface = patch_surface(scan, patch, threshold_m=threshold_m, rng=rng, min_points=min_points)
-    if surface is not None:
-        surface = extend_surface(scan, surface, threshold_m=threshold_m)
-    if surface is None:
-        return _rejection(scan, patch, "no plane")
-    fit = fit_rectangle(surface.hull, size_m)
-    reason = _size_problem(fit, surface.area_m2, size_m, size_tolerance_m, min_coverage)
-    if reason is not None:
-        return _rejection(scan, patch, reason)
-    if surface.ring_count < min_rings:
-        return _rejection(scan, patch, f"too few rings ({surface.ring_count} < {min_rings})")
-    return _segment(scan, surface, fit, size_m, threshold_m=threshold_m, edge_margin_m=edge_margin_m)
-
-
-def _first_look(
-    scan: ScanLines, patch: Patch, size_m: tuple[float, float], tolerance_m: float, min_coverage: float
-) -> tuple[str | None, Surface | None]:
-    """The patch on its own least-squares plane, or why it cannot be the plate."""
-    pts = scan.points[patch.positions]
-    centre = pts.mean(axis=0)
-    plane = Plane(patch.normal, float(patch.normal @ centre))
-    diameter, area = bounding_extents(PlaneFrame.on(plane, centre).to_2d(pts))
-    plate_area = size_m[0] * size_m[1]
-    if diameter > float(np.hypot(*size_m)) + tolerance_m:
-        return f"larger than the plate (spans {diameter:.2f} m)", None
-    if area < min_coverage * plate_area:
-        return f"covers too little of the plate (under {area / plate_area:.0%})", None
-    surface = surface_on_plane(scan, patch.positions, plane)
-    if surface is None:
-        return "no plane", None
-    reason = _size_problem(
-        fit_rectangle(surface.hull, size_m), surface.area_m2, size_m, tolerance_m, min_coverage
-    )
-    return reason, (surface if reason is None else None)
-
-
-def _size_problem(
-    fit: RectangleFit, area_m2: float, size_m: tuple[float, float], tolerance_m: float, min_coverage: float
-) -> str | None:
-    if fit.excess_m > tolerance_m:
-        return (
-            f"larger than the plate ({fit.extent_m[0]:.2f} x {fit.extent_m[1]:.2f} m, "
-            f"overflows by {fit.excess_m:.2f} m)"
-        )
-    coverage = area_m2 / (size_m[0] * size_m[1])
-    if coverage < min_coverage:
-        return f"covers too little of the plate ({coverage:.0%} < {min_coverage:.0%})"
-    return None
-
-
 def _segment(
-    scan: ScanLines,
-    surface: Surface,
-    fit: RectangleFit,
-    size_m: tuple[float, float],
-    *,
-    threshold_m: float,
-    edge_margin_m: float,
+    scan: ScanLines, surface: Surface, fit: RectangleFit, criteria: RectangleCriteria, *, edge_margin_m: float
 ) -> PlateSegment:
     points = scan.points[surface.positions]
     centre = points.mean(axis=0)
-    coverage = min(1.0, surface.area_m2 / (size_m[0] * size_m[1]))
-    plate_sides = sorted(size_m)
-    size_match = float(
-        np.prod([min(e, p) / max(e, p) for e, p in zip(fit.extent_m, plate_sides, strict=True)])
-    )
-    planarity = 1.0 / (1.0 + (surface.rms_m / threshold_m) ** 2)
+    coverage = surface.area_m2 / criteria.area_m2
+    planarity = 1.0 / (1.0 + (surface.rms_m / criteria.threshold_m) ** 2)
     ring_support = surface.ring_count / (surface.ring_count + 2.0)
     facing = (1.0 + abs(float(surface.plane.normal @ centre)) / float(np.linalg.norm(centre))) / 2.0
     inner = surface.inner(edge_margin_m)
@@ -450,7 +319,7 @@ def _segment(
         ring_count=surface.ring_count,
         extent_m=fit.extent_m,
         fit_rms_m=surface.rms_m,
-        coverage=surface.area_m2 / (size_m[0] * size_m[1]),
-        score=coverage * size_match * planarity * ring_support * facing,
+        coverage=coverage,
+        score=min(1.0, coverage) * size_match(fit, criteria.size_m) * planarity * ring_support * facing,
         centre_m=centre,
     )
