@@ -17,7 +17,7 @@ from thermomap.radiometry import (
 )
 from thermomap.sim.materials import ALUMINIUM_PAINT, BARE_ALUMINIUM, PVC, Material
 from thermomap.sim.scene import Box, Cylinder, Disc, Rectangle, Scene, Texture
-from thermomap.sim.thermal import render_thermal, sample_offsets
+from thermomap.sim.thermal import render_thermal, sample_offsets, shade_rays
 
 Array = npt.NDArray[np.float64]
 BLACK = Material("black", n=1.0, k=0.0, lidar_reflectivity=0.5)  # n = 1: no reflection, ε = 1 at every angle
@@ -296,3 +296,21 @@ def test_render_validation(rng: np.random.Generator) -> None:
     out = render_thermal(scene, _camera(), T, DEFAULT_CONSTANTS, rng, netd_k=0.0)
     np.testing.assert_allclose(out.apparent_k, 293.0, atol=1e-9)
     np.testing.assert_allclose(temperature_from_signal(signal_from_temperature(out.apparent_k)), 293.0)
+
+
+def test_shade_rays_is_the_per_sample_model() -> None:
+    plate = _floor_plate(I_PAINT, 320.0, size=9.0)
+    scene = Scene([_room(300.0), plate], 270.0, MATERIALS)
+    theta = np.radians([0.0, 30.0, 60.0, 75.0])
+    directions = np.column_stack([np.sin(theta), np.zeros(4), -np.cos(theta)])
+    signal, hits = shade_rays(scene, np.array([0.0, 0.0, 1.0]), directions)
+    assert np.all(hits.primitive_id == 1)
+    eps = directional_emissivity(theta, ALUMINIUM_PAINT.n, ALUMINIUM_PAINT.k)
+    expected = eps * signal_from_temperature(320.0) + (1 - eps) * signal_from_temperature(300.0)
+    np.testing.assert_allclose(signal, expected, rtol=1e-12)
+    ambient_only, _ = shade_rays(scene, np.array([0.0, 0.0, 1.0]), directions, reflections=False)
+    expected = eps * signal_from_temperature(320.0) + (1 - eps) * signal_from_temperature(270.0)
+    np.testing.assert_allclose(ambient_only, expected, rtol=1e-12)
+    bad = Scene([Rectangle((1.0, 1.0), Texture(I_BLACK, lambda s, t: s - 0.5))], 290.0, MATERIALS)
+    with pytest.raises(ValueError, match="positive kelvin"):
+        shade_rays(bad, np.array([0.5, 0.5, 1.0]), np.array([[0.0, 0.0, -1.0], [0.1, 0.0, -1.0]]))

@@ -841,5 +841,8 @@ class Scene:
                     f"primitive {pid} face {f}: material index out of range [0, {len(self.materials)}), "
                     f"got values in [{mat.min()}, {mat.max()}]"
                 )
+            temps = texture.temperature_at(s[m], tt[m])
+            if not np.all(temps > 0):  # also catches NaN
+                raise ValueError(f"primitive {pid} face {f}: surface temperatures must be positive kelvin")
             material[sub] = mat
-            temperature[sub] = texture.temperature_at(s[m], tt[m])
+            temperature[sub] = temps

@@ -365,6 +365,8 @@ def _needs_supersampling(
     """
     height, width = apparent_k.shape
     out = np.zeros((height, width), dtype=bool)
+    # The outer ring has no neighbour beyond the image edge to reveal an edge in that half-pixel.
+    out[0], out[-1], out[:, 0], out[:, -1] = True, True, True, True
     # Each unordered pair of neighbours once: right, down, down-right, down-left.
     for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
         a = (slice(0, height - dv), slice(max(0, -du), width - max(0, du)))
