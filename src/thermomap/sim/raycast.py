@@ -18,9 +18,10 @@ Local frames:
   face 2 the cap at ``z = height``, both with coords ``(x, y)``; outward normals.
 
 Packet culling: rays handed over in coherent groups (an image tile, a LiDAR firing block) are
-bounded by a cone (apex sphere, axis, half-angle); a primitive whose bounding sphere lies outside a
-packet's cone cannot be hit by any of its rays, so the exact kernel runs only on candidate packets.
-The test is conservative, never an approximation.
+bounded by a cone (apex sphere, axis, half-angle). A primitive whose bounding spheres all lie
+outside a packet's cone, or a plane that the whole packet starts on one side of and points away
+from, cannot be hit by any of its rays, so the exact kernel runs only on candidate packets. The
+tests are conservative, never an approximation.
 """
 
 from __future__ import annotations

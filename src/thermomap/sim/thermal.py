@@ -11,7 +11,7 @@ when it meets nothing it contributes ``S(T_ambient)``. Rays that miss the scene 
 
 Pixel signals are averaged over sub-pixel samples in *signal* space (radiance adds, temperature
 does not), blurred by a Gaussian optics PSF, converted to kelvin, given white NETD noise in kelvin
-and quantised to ``mono16`` counts at 0.01 K/count.
+and quantised to ``mono16`` counts (0.01 K/count by default).
 
 Anti-aliasing. The ``supersample × supersample`` sub-pixel samples form a stratified "n-rooks"
 pattern (every sub-cell holds one sample and no two samples share a row or a column of the
@@ -22,8 +22,12 @@ primitive, face or material, another reflected primitive, face or material, a se
 apparent temperature above ``ADAPTIVE_THRESHOLD_K``, or reflected rays spreading faster than twice
 the primary rays, as on a curved mirror) get the full pattern. Any straight edge crossing a
 pixel's footprint separates its centre from at least one neighbour's centre, so every edge pixel is
-found; what can be missed is a feature smaller than a pixel that touches no pixel centre.
-``adaptive=False`` supersamples every pixel.
+found (the outer ring of the image, which lacks neighbours, is always supersampled); what can be
+missed is a feature thinner than a pixel that touches no pixel centre. ``adaptive=False``
+supersamples every pixel.
+
+The camera rays of every sample are unprojected once per camera object and kept in a weak cache,
+since exact inverse distortion costs more than the ray casting of a frame.
 """
 
 from __future__ import annotations
