@@ -282,15 +282,22 @@ def packets_near_spheres(
     numpy.ndarray
         (P,) bool, or (P, G) with ``starts``: packet ``p`` may meet a sphere of group ``g``.
     """
-    rel = centres[None, :, :] - bounds.apex[:, None, :]  # (P, K, 3)
-    dist = np.sqrt(np.einsum("pkj,pkj->pk", rel, rel))
+    # (P, K) component by component: much faster than einsum over a trailing axis of 3
+    rx = centres[None, :, 0] - bounds.apex[:, 0:1]
+    ry = centres[None, :, 1] - bounds.apex[:, 1:2]
+    rz = centres[None, :, 2] - bounds.apex[:, 2:3]
+    dist = np.sqrt(rx * rx + ry * ry + rz * rz)
     r = radii[None, :] + bounds.apex_radius_m[:, None]  # every origin lies within apex_radius of the apex
     inside = dist <= r
     safe = np.where(inside, 1.0, dist)
-    cos_phi = np.einsum("pkj,pj->pk", rel, bounds.axis) / safe
-    phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
-    alpha = np.arcsin(np.clip(r / safe, 0.0, 1.0))
-    near = inside | (phi <= bounds.half_angle_rad[:, None] + alpha + 1e-9)
+    cos_phi = (rx * bounds.axis[:, 0:1] + ry * bounds.axis[:, 1:2] + rz * bounds.axis[:, 2:3]) / safe
+    # phi <= beta + alpha with sin(alpha) = r / dist, written with cosines (no arccos per pair)
+    beta = bounds.half_angle_rad[:, None] + 1e-9
+    sin_a = np.clip(r / safe, 0.0, 1.0)
+    cos_a = np.sqrt(1.0 - sin_a * sin_a)
+    cos_sum = np.cos(beta) * cos_a - np.sin(beta) * sin_a  # cos(beta + alpha)
+    wide = beta + np.arcsin(sin_a.max(axis=1, keepdims=True)) >= np.pi  # the cone may cover everything
+    near = inside | wide | (cos_phi >= cos_sum - 1e-12)
     if starts is None:
         return np.asarray(near.any(axis=1), dtype=np.bool_)
     return np.asarray(np.logical_or.reduceat(near, starts, axis=1), dtype=np.bool_)
