@@ -14,13 +14,15 @@ import numpy.typing as npt
 import pytest
 
 from thermomap.detect.cloud_planes import AmbiguousTargetError, segment_plate
-from thermomap.geometry import Plane, rotation_from_rpy
+from thermomap.detect.cloud_trihedron import segment_trihedron
+from thermomap.geometry import Plane, rotation_angle, rotation_from_rpy, so3_exp
 from thermomap.types import PointCloud
 
 FloatArray = npt.NDArray[np.float64]
 
 RANGE_NOISE_M = 0.015
 PLATE_SIZE_M = (0.61, 0.85)
+FACE_SIZE_M = 0.6
 SENSOR_HEIGHT_M = 1.0
 
 
@@ -204,3 +206,138 @@ def test_plate_of_another_size_is_not_taken() -> None:
     room.rects += [plate, *pole]
 
     assert segment_plate(room.scan(rng), PLATE_SIZE_M, rng=rng) is None
+
+
+# --- Trihedron ---------------------------------------------------------------------------------
+
+
+def trihedron_faces(corner: FloatArray, R: FloatArray, size_m: float = FACE_SIZE_M) -> list[Rect]:
+    """Faces 0 (X, Y), 1 (Y, Z), 2 (Z, X) of a trihedron with axes the columns of R (thermomap.targets)."""
+    half = size_m / 2.0
+    X, Y, Z = R[:, 0], R[:, 1], R[:, 2]
+    return [
+        Rect(corner + half * (X + Y), X, Y, half, half),
+        Rect(corner + half * (Y + Z), Y, Z, half, half),
+        Rect(corner + half * (Z + X), Z, X, half, half),
+    ]
+
+
+def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    axis = np.cross(a, b)
+    angle = np.arctan2(np.linalg.norm(axis), a @ b)
+    return so3_exp(axis / max(np.linalg.norm(axis), 1e-12) * angle)
+
+
+def random_trihedron(
+    rng: np.random.Generator, spin_rad: float | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Corner (3,) and axes R (3, 3) of a trihedron 2–3 m away, its concave corner towards the sensor.
+
+    The octant diagonal points at the sensor up to a random tilt of at most 15°, spun about itself by
+    ``spin_rad`` (random when None); every face is seen less than ~65° from its normal.
+    """
+    diagonal = np.ones(3) / np.sqrt(3.0)
+    while True:
+        distance, azimuth = rng.uniform(2.0, 3.0), rng.uniform(-0.8, 0.8)
+        corner = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), rng.uniform(-0.3, 0.0)])
+        toward = -corner / np.linalg.norm(corner)
+        spin = rng.uniform(0.0, 2.0 * np.pi) if spin_rad is None else spin_rad
+        tilt = so3_exp(rng.normal(size=3) * np.deg2rad(6.0)) if spin_rad is None else np.eye(3)
+        R = tilt @ _rotation_between(diagonal, toward) @ so3_exp(diagonal * spin)
+        if np.min(R.T @ toward) > 0.42:
+            return corner, R
+
+
+def expected_order(R: FloatArray) -> tuple[list[int], float]:
+    """The documented face order (up = +z) applied to the true faces: (true face per position, margin)."""
+    inward = np.stack((R[:, 2], R[:, 0], R[:, 1]))  # faces 0, 1, 2 of the truth
+    height = inward[:, 2]
+    first = int(np.argmax(height))
+    a, b = (k for k in range(3) if k != first)
+    if np.cross(inward[a], inward[b]) @ inward[first] < 0.0:
+        a, b = b, a
+    return [first, a, b], float(height[first] - max(height[a], height[b]))
+
+
+def _room_with_trihedron(
+    rng: np.random.Generator, corner: FloatArray, R: FloatArray
+) -> tuple[Room, list[Rect]]:
+    faces = trihedron_faces(corner, R)
+    room = Room().furnish()
+    room.rects += faces
+    # A pole under the trihedron, behind its corner.
+    foot = corner - 0.15 * (R[:, 0] + R[:, 1] + R[:, 2]) / np.sqrt(3.0)
+    height = foot[2] + SENSOR_HEIGHT_M
+    room.rects += box(
+        np.array([foot[0], foot[1], -SENSOR_HEIGHT_M + height / 2.0]), np.array([0.04, 0.04, height])
+    )
+    return room, faces
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_trihedron_found_with_faces_in_rule_order(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    corner, R = random_trihedron(rng)
+    room, faces = _room_with_trihedron(rng, corner, R)
+    cloud = room.scan(rng)
+
+    found = segment_trihedron(cloud, FACE_SIZE_M, rng=rng)
+
+    assert found is not None
+    order, margin = expected_order(R)
+    for position, true_face in enumerate(order):
+        truth = faces[true_face]
+        assert np.rad2deg(found.planes[position].angle_to(truth.plane(), sign_agnostic=True)) < 1.5
+        assert found.face_points[position].shape[0] >= 20
+        assert np.all(truth.contains(found.face_points[position], tol_m=4 * RANGE_NOISE_M))
+        assert np.all(truth.depth(found.face_points[position]) > 0.05 - 2 * RANGE_NOISE_M)
+        np.testing.assert_array_equal(cloud.points[found.face_indices[position]], found.face_points[position])
+    assert np.linalg.norm(found.corner_m - corner) < 0.03
+    assert found.orthogonality_error_rad < np.deg2rad(3.0)
+    # The trihedron frame: X = m1, Y = m2, Z = m0, right-handed, matching the truth relabelled by the rule.
+    true_inward = np.stack((R[:, 2], R[:, 0], R[:, 1]))
+    R_expected = np.stack((true_inward[order[1]], true_inward[order[2]], true_inward[order[0]]), axis=1)
+    assert np.linalg.det(found.axes) > 0.0
+    assert np.rad2deg(rotation_angle(found.axes, R_expected)) < 1.5
+    assert found.order_margin == pytest.approx(margin, abs=0.03)
+    if margin > 0.2:
+        assert not any("order" in note for note in found.ambiguities)
+
+
+def test_room_without_trihedron_yields_none() -> None:
+    rng = np.random.default_rng(7)
+    cloud = Room().furnish().scan(rng)
+
+    assert segment_trihedron(cloud, FACE_SIZE_M, rng=rng) is None
+
+
+def test_convex_cube_corner_is_not_a_trihedron() -> None:
+    rng = np.random.default_rng(8)
+    room = Room().furnish()
+    # A 0.6 m cube turned so that one of its (convex) corners points at the sensor.
+    centre = np.array([2.5, 0.3, -0.1])
+    R = _rotation_between(np.ones(3) / np.sqrt(3.0), -centre / np.linalg.norm(centre))
+    room.rects += box(centre, np.full(3, FACE_SIZE_M), R)
+
+    assert segment_trihedron(room.scan(rng), FACE_SIZE_M, rng=rng) is None
+
+
+def test_tied_face_heights_are_flagged() -> None:
+    rng = np.random.default_rng(9)
+    # Spin the trihedron about its diagonal until its two most upward faces are level.
+    corner, _ = random_trihedron(rng)
+    toward = -corner / np.linalg.norm(corner)
+    diagonal = np.ones(3) / np.sqrt(3.0)
+    spins = np.linspace(0.0, 2.0 * np.pi, 721)
+    margins = [
+        expected_order(_rotation_between(diagonal, toward) @ so3_exp(diagonal * spin))[1] for spin in spins
+    ]
+    R = _rotation_between(diagonal, toward) @ so3_exp(diagonal * spins[int(np.argmin(margins))])
+    room, _ = _room_with_trihedron(rng, corner, R)
+
+    found = segment_trihedron(room.scan(rng), FACE_SIZE_M, rng=rng)
+
+    assert found is not None
+    assert found.order_margin < 0.05
+    assert any("face order uncertain" in note for note in found.ambiguities)

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 
 from thermomap.detect.cloud_scan import ScanLines
 
-__all__ = ["Patch", "PatchOptions", "grow_patches"]
+__all__ = ["Patch", "PatchIndex", "PatchOptions", "grow_patches"]
 
 logger = logging.getLogger(__name__)
 
@@ -111,6 +111,41 @@ class Patch:
     ring_count: int
     normal: FloatArray
     rms_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class PatchIndex:
+    """Which patch each scan point belongs to.
+
+    Attributes
+    ----------
+    owner
+        (M,) patch number of each scan-order position, -1 for points in no patch.
+    normals
+        (Q, 3) unit normal of each patch.
+    """
+
+    owner: IntArray
+    normals: FloatArray
+
+    @classmethod
+    def of(cls, scan: ScanLines, patches: list[Patch]) -> PatchIndex:
+        owner = np.full(scan.points.shape[0], -1, dtype=np.intp)
+        for k, patch in enumerate(patches):
+            owner[patch.positions] = k
+        normals = np.array([p.normal for p in patches]).reshape(-1, 3)
+        return cls(owner, normals)
+
+    def on_other_planes(
+        self, positions: IntArray, normal: FloatArray, min_angle_rad: float
+    ) -> npt.NDArray[np.bool_]:
+        """(K,) True for the positions that belong to a patch turned more than ``min_angle_rad`` from ``normal``."""
+        owner = self.owner[positions]
+        inside = owner >= 0
+        out = np.zeros(positions.size, dtype=bool)
+        cos = np.abs(self.normals[owner[inside]] @ normal)
+        out[inside] = cos < np.cos(min_angle_rad)
+        return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.detect.cloud_outline import RectangleFit
-from thermomap.detect.cloud_patches import PatchOptions, grow_patches
+from thermomap.detect.cloud_patches import PatchIndex, PatchOptions, grow_patches
 from thermomap.detect.cloud_rectangles import (
     RectangleCriteria,
     Rejection,
@@ -194,8 +194,9 @@ def find_plates(
 
     candidates: list[PlateSegment] = []
     rejections: list[Rejection] = []
+    index = PatchIndex.of(scan, patches)
     for patch in patches:
-        result = rectangle_surface(scan, patch, criteria, rng)
+        result = rectangle_surface(scan, patch, criteria, rng, index)
         if isinstance(result, Rejection):
             rejections.append(result)
         else:

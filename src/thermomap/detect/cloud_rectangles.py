@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from thermomap.detect.cloud_outline import PlaneFrame, RectangleFit, bounding_extents, fit_rectangle
-from thermomap.detect.cloud_patches import Patch
+from thermomap.detect.cloud_patches import Patch, PatchIndex
 from thermomap.detect.cloud_scan import ScanLines
 from thermomap.detect.cloud_surface import (
     Surface,
@@ -127,9 +127,16 @@ def size_match(fit: RectangleFit, size_m: tuple[float, float]) -> float:
 
 
 def rectangle_surface(
-    scan: ScanLines, patch: Patch, criteria: RectangleCriteria, rng: np.random.Generator
+    scan: ScanLines,
+    patch: Patch,
+    criteria: RectangleCriteria,
+    rng: np.random.Generator,
+    patches: PatchIndex | None = None,
 ) -> tuple[Surface, RectangleFit] | Rejection:
-    """The patch's surface and how it compares with the rectangle, or why it cannot be the rectangle."""
+    """The patch's surface and how it compares with the rectangle, or why it cannot be the rectangle.
+
+    ``patches`` (all the scan's patches) lets the continuation test ignore points of other surfaces.
+    """
     c = criteria
     if patch.ring_count < c.min_rings:
         return _rejection(scan, patch, f"too few rings ({patch.ring_count} < {c.min_rings})")
@@ -139,7 +146,12 @@ def rectangle_surface(
     if first is None:
         return _rejection(scan, patch, reason or "no plane")
     beyond = continuation_count(
-        scan, first, threshold_m=c.threshold_m, gap_m=c.continuation_gap_m, halo_m=c.continuation_halo_m
+        scan,
+        first,
+        threshold_m=c.threshold_m,
+        gap_m=c.continuation_gap_m,
+        halo_m=c.continuation_halo_m,
+        patches=patches,
     )
     if beyond > max(5, c.continuation_fraction * first.positions.size):
         return _rejection(scan, patch, f"continues beyond its outline ({beyond} points on its plane)")

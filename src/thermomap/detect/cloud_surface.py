@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.detect.cloud_outline import PlaneFrame, convex_hull_2d, depth_inside, polygon_area
-from thermomap.detect.cloud_patches import Patch
+from thermomap.detect.cloud_patches import Patch, PatchIndex
 from thermomap.detect.cloud_scan import ScanLines
 from thermomap.geometry import Plane, fit_plane_ransac
 
@@ -23,6 +23,9 @@ __all__ = ["Surface", "continuation_count", "extend_surface", "patch_surface", "
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+
+# Points of patches turned more than this from a surface do not count as its continuation.
+_OTHER_PLANE_RAD = float(np.deg2rad(20.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,15 +147,26 @@ def surface_on_plane(scan: ScanLines, positions: IntArray, plane: Plane) -> Surf
 
 
 def continuation_count(
-    scan: ScanLines, surface: Surface, *, threshold_m: float, gap_m: float, halo_m: float
+    scan: ScanLines,
+    surface: Surface,
+    *,
+    threshold_m: float,
+    gap_m: float,
+    halo_m: float,
+    patches: PatchIndex | None = None,
 ) -> int:
     """Number of scan points on the surface's plane just outside its outline.
 
     Counts the points within ``threshold_m`` of the plane whose distance beyond the outline is between
     ``gap_m`` and ``halo_m``: a free-standing target has (nearly) none, a piece of wall or floor many.
+    With ``patches``, points of patches turned more than 20° from the surface are not counted: they
+    belong to another surface (a ring running along the fold between two trihedron faces is within
+    the threshold of both).
     """
     near = _near_plane(scan, surface.plane, surface.frame, surface.radius_m + halo_m, threshold_m)
     near = np.setdiff1d(near, surface.positions, assume_unique=True)
+    if patches is not None:
+        near = near[~patches.on_other_planes(near, surface.plane.normal, _OTHER_PLANE_RAD)]
     outside = -depth_inside(surface.frame.to_2d(scan.points[near]), surface.hull)
     return int(np.count_nonzero((outside >= gap_m) & (outside <= halo_m)))
 
