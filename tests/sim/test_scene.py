@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from thermomap.geometry import Transform
 from thermomap.radiometry import directional_emissivity
+from thermomap.sim import raycast
 from thermomap.sim.materials import (
     ALUMINIUM_PAINT,
     BARE_ALUMINIUM,
@@ -372,3 +373,33 @@ def test_rays_from_inside_a_room_of_rectangles_match_brute_force(rng: np.random.
     for packet_size in (16, 64, 256):
         hits = scene.cast(o, d, packet_size=packet_size)
         np.testing.assert_allclose(hits.t, best, rtol=1e-10)
+
+
+def test_packet_culling_never_drops_a_packet_with_a_hit(rng: np.random.Generator) -> None:
+    for _ in range(20):
+        origins = rng.normal(size=3)[:, None] * 3 + rng.normal(size=(3, 1024)) * rng.uniform(0.0, 0.5)
+        axis = rng.normal(size=3)
+        d = axis[:, None] / np.linalg.norm(axis) + rng.normal(size=(3, 1024)) * rng.uniform(0.001, 0.6)
+        d /= np.linalg.norm(d, axis=0)
+        bounds = raycast.packet_bounds(origins, d, 32)
+        centres = rng.normal(size=(30, 3)) * 3
+        radii = rng.uniform(0.05, 1.0, 30)
+        near = raycast.packets_near_spheres(bounds, centres, radii, np.arange(30))
+        # exact ray-sphere test of every ray
+        rel = centres[:, :, None] - origins[None, :, :]  # (K, 3, N)
+        along = np.einsum("kjn,jn->kn", rel, d)
+        closest2 = np.einsum("kjn,kjn->kn", rel, rel) - along**2
+        inside = np.einsum("kjn,kjn->kn", rel, rel) <= radii[:, None] ** 2
+        hit = inside | ((closest2 <= radii[:, None] ** 2) & (along > 0))
+        hit_packets = hit.reshape(30, -1, 32).any(axis=2).T  # (P, K)
+        assert not np.any(hit_packets & ~near)
+        normals = rng.normal(size=(10, 3))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        points = rng.normal(size=(10, 3)) * 3
+        crossing = raycast.packets_crossing_planes(bounds, normals, points)
+        side = normals @ origins - np.einsum("gj,gj->g", points, normals)[:, None]  # (G, N)
+        speed = normals @ d
+        reaches = (-side / np.where(speed == 0, np.nan, speed)) > 0  # t > 0 at the plane
+        reach_packets = reaches.reshape(10, -1, 32).any(axis=2).T
+        assert not np.any(reach_packets & ~crossing)
+        assert near.mean() < 1.0 or crossing.mean() < 1.0  # the culling does prune something
