@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from thermomap.camera import camera_from_intrinsics
@@ -28,12 +27,11 @@ from thermomap.sim.scenarios.common import (
     PoseTimeline,
     Room,
     angle_deg,
-    half_resolution,
     in_image,
     look_rotation,
     noisy_frame,
     random_rotation,
-    render,
+    render_sequence,
     target_primitives,
 )
 from thermomap.sim.scene import Box, Primitive, Scene, Texture
@@ -172,8 +170,6 @@ def simulate_calibration(
     poses_cam = _sample_poses(target, rig, static_prims, options, rng)
     timeline = PoseTimeline(poses_cam, options.hold_s, options.move_s)
     T_lidar_cam = rig.T_lidar_cam
-    camera = camera_from_intrinsics(intr)
-    half_camera = camera_from_intrinsics(half_resolution(intr))
     lidar = VLP16()
     centre_target = np.mean(np.vstack(_face_corners(target)), axis=0)
 
@@ -187,24 +183,17 @@ def simulate_calibration(
     total = len(image_stamps) + len(cloud_stamps)
     done = 0
 
-    cache: dict[int, np.ndarray] = {}
-    frames = []
-    image_pose_index = np.empty(len(image_stamps), dtype=np.int64)
-    T_cam_target_images = np.empty((len(image_stamps), 4, 4))
-    for k, stamp in enumerate(image_stamps):
-        T, i = timeline.at((int(stamp) - t0) / 1e9)
-        image_pose_index[k], T_cam_target_images[k] = i, T.matrix
-        if i >= 0 and i in cache:
-            apparent = cache[i]
-        elif i >= 0:
-            apparent = cache[i] = render(scene_at(T), camera, rig, T_lidar_cam, rng).apparent_k
-        else:
-            small = render(scene_at(T), half_camera, rig, T_lidar_cam, rng, fast=True).apparent_k
-            apparent = cv2.resize(small, (intr.width, intr.height), interpolation=cv2.INTER_LINEAR)
-        frames.append(noisy_frame(apparent, rig, int(stamp), rng))
-        done += 1
+    frame_poses = [timeline.at((int(stamp) - t0) / 1e9) for stamp in image_stamps]
+    image_pose_index = np.array([i for _, i in frame_poses], dtype=np.int64)
+    T_cam_target_images = np.stack([T.matrix for T, _ in frame_poses])
+
+    def tick(done: int, _total: int) -> None:
         if callable(progress):
             progress(done, total)
+
+    apparent = render_sequence(frame_poses, scene_at, lambda _T: T_lidar_cam, rig, tick)
+    frames = [noisy_frame(a, rig, int(s), rng) for a, s in zip(apparent, image_stamps, strict=True)]
+    done = len(image_stamps)
 
     clouds = []
     cloud_pose_index = np.empty(len(cloud_stamps), dtype=np.int64)

@@ -6,13 +6,15 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.camera import CameraModel, Intrinsics
+from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
 from thermomap.geometry import Transform, so3_exp
 from thermomap.radiometry import counts_from_kelvin
 from thermomap.sim.materials import DEFAULT_MATERIALS, material_index
+from thermomap.sim.parallel import parallel_map
 from thermomap.sim.rig import Rig
 from thermomap.sim.scene import Primitive, Rectangle, Scene, Texture
 from thermomap.sim.thermal import RenderResult, render_thermal
@@ -176,6 +178,46 @@ def render(
         netd_k=rig.netd_k,
         kelvin_per_count=rig.kelvin_per_count,
     )
+
+
+def render_sequence(
+    poses: Sequence[tuple[Transform, int]],
+    scene_at: Callable[[Transform], Scene],
+    camera_at: Callable[[Transform], Transform],
+    rig: Rig,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[FloatArray]:
+    """Noiseless apparent-temperature images for a sequence of ``(T_target_or_rig, static_index)``.
+
+    Static frames (index >= 0) are rendered once per index at full quality and shared; moving
+    frames are rendered at half resolution without supersampling and upsampled, which stands in
+    for the smear of a moving microbolometer (time constant ~10 ms). Renders run on all cores.
+    """
+    intr = rig.intrinsics
+    camera = camera_from_intrinsics(intr)
+    half_camera = camera_from_intrinsics(half_resolution(intr))
+    jobs: list[tuple[Transform, bool]] = []
+    job_of_static: dict[int, int] = {}
+    job_of_frame: list[int] = []
+    for T, index in poses:
+        if index >= 0 and index in job_of_static:
+            job_of_frame.append(job_of_static[index])
+            continue
+        if index >= 0:
+            job_of_static[index] = len(jobs)
+        job_of_frame.append(len(jobs))
+        jobs.append((T, index < 0))
+
+    def job(i: int) -> FloatArray:
+        T, fast = jobs[i]
+        rng = np.random.default_rng(i)  # only the renderer's own noisy image uses it; we add noise later
+        if not fast:
+            return render(scene_at(T), camera, rig, camera_at(T), rng).apparent_k
+        small = render(scene_at(T), half_camera, rig, camera_at(T), rng, fast=True).apparent_k
+        return np.asarray(cv2.resize(small, (intr.width, intr.height), interpolation=cv2.INTER_LINEAR))
+
+    rendered = parallel_map(job, len(jobs), progress=progress)
+    return [rendered[j] for j in job_of_frame]
 
 
 def noisy_frame(apparent_k: FloatArray, rig: Rig, stamp_ns: int, rng: np.random.Generator) -> ThermalFrame:

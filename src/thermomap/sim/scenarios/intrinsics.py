@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from thermomap.camera import Intrinsics, camera_from_intrinsics
@@ -21,11 +20,10 @@ from thermomap.sim.rig import Lens, Rig, lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios.common import (
     PoseTimeline,
     Room,
-    half_resolution,
     in_image,
     noisy_frame,
     random_rotation,
-    render,
+    render_sequence,
     target_primitives,
 )
 from thermomap.sim.scene import Scene
@@ -107,8 +105,6 @@ def simulate_intrinsics(options: IntrinsicsOptions, seed: int, progress: object 
     target = board_target(options.board)
     poses_cam, kinds = _sample_poses(target, intr, options.poses, rng)
     timeline = PoseTimeline(poses_cam, options.hold_s, options.move_s)
-    camera = camera_from_intrinsics(intr)
-    half_camera = camera_from_intrinsics(half_resolution(intr))
     room = Room()
     # Camera-only scenario: the world is the camera frame; the room is placed around it.
     T_world_cam = Transform.identity()
@@ -118,29 +114,18 @@ def simulate_intrinsics(options: IntrinsicsOptions, seed: int, progress: object 
 
     stamps = rig.clock.image_stamps_ns(timeline.duration_s, rng)
     t_s = (stamps - stamps[0]) / 1e9
-    cache: dict[int, np.ndarray] = {}
-    frames = []
-    pose_index = np.empty(len(stamps), dtype=np.int64)
-    T_cam_target = np.empty((len(stamps), 4, 4))
-    for k, (stamp, t) in enumerate(zip(stamps, t_s, strict=True)):
-        T, i = timeline.at(float(t))
-        pose_index[k] = i
-        T_cam_target[k] = T.matrix
-        if i >= 0 and i in cache:
-            apparent = cache[i]
-        else:
-            scene = Scene(
-                room_prims + target_primitives(target, T, options.plate_temperature_k), room.temperature_k
-            )
-            if i >= 0:
-                apparent = render(scene, camera, rig, T_world_cam, rng).apparent_k
-                cache[i] = apparent
-            else:
-                small_img = render(scene, half_camera, rig, T_world_cam, rng, fast=True).apparent_k
-                apparent = cv2.resize(small_img, (intr.width, intr.height), interpolation=cv2.INTER_LINEAR)
-        frames.append(noisy_frame(apparent, rig, int(stamp), rng))
-        if callable(progress):
-            progress(k + 1, len(stamps))
+    frame_poses = [timeline.at(float(t)) for t in t_s]
+    pose_index = np.array([i for _, i in frame_poses], dtype=np.int64)
+    T_cam_target = np.stack([T.matrix for T, _ in frame_poses])
+
+    def scene_at(T: Transform) -> Scene:
+        return Scene(
+            room_prims + target_primitives(target, T, options.plate_temperature_k), room.temperature_k
+        )
+
+    tick = progress if callable(progress) else None
+    apparent = render_sequence(frame_poses, scene_at, lambda _T: T_world_cam, rig, tick)
+    frames = [noisy_frame(a, rig, int(s), rng) for a, s in zip(apparent, stamps, strict=True)]
 
     frame_kind = np.array([kinds[i] if i >= 0 else "moving" for i in pose_index])
     rec = Recording("intrinsics", seed, rig, images=frames, target=target, camera_only=True)
