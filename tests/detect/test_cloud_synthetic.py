@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from thermomap.detect.cloud_planes import AmbiguousTargetError, segment_plate
+from thermomap.detect.cloud_planes import AmbiguousTargetError, PlateSegment, segment_plate
 from thermomap.detect.cloud_trihedron import segment_trihedron
 from thermomap.geometry import Plane, rotation_angle, rotation_from_rpy, so3_exp
 from thermomap.types import PointCloud
@@ -194,7 +194,7 @@ def test_two_plates_alike_are_reported_as_ambiguous() -> None:
 
     with pytest.raises(AmbiguousTargetError) as err:
         segment_plate(cloud, PLATE_SIZE_M, rng=rng)
-    centres = np.array([c.centre_m for c in err.value.candidates])
+    centres = np.array([c.centre_m for c in err.value.candidates if isinstance(c, PlateSegment)])
     assert centres.shape == (2, 3)
     assert {int(np.sign(y)) for y in centres[:, 1]} == {-1, 1}
 
@@ -226,7 +226,7 @@ def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
     """The smallest rotation taking unit vector a to unit vector b."""
     axis = np.cross(a, b)
     angle = np.arctan2(np.linalg.norm(axis), a @ b)
-    return so3_exp(axis / max(np.linalg.norm(axis), 1e-12) * angle)
+    return so3_exp(axis / max(float(np.linalg.norm(axis)), 1e-12) * angle)
 
 
 def random_trihedron(
