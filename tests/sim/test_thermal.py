@@ -96,14 +96,18 @@ def test_grey_plate_follows_the_two_source_formula(material: int, rng: np.random
     m = MATERIALS[material]
     eps = directional_emissivity(out.viewing_angle_rad[on_plate], m.n, m.k)
     np.testing.assert_allclose(out.emissivity[on_plate], eps, rtol=1e-12)
-    expected = apparent_temperature(T_plate, T_walls, eps)  # the walls, not the ambient, are reflected
+    # The mirror direction sees the walls (not the ambient); the diffuse part of the reflection
+    # (1 - specularity) is the ambient.
+    S = signal_from_temperature
+    S_refl = m.specularity * S(T_walls) + (1.0 - m.specularity) * S(T_ambient)
+    expected = temperature_from_signal(eps * S(T_plate) + (1.0 - eps) * S_refl)
     # single-sample pixels are exact; supersampled ones inside the plate average a smooth field
     exact = ~out.supersampled[on_plate]
     assert exact.mean() > 0.5
     np.testing.assert_allclose(out.apparent_k[on_plate][exact], expected[exact], atol=1e-9)
     inside = binary_erosion(on_plate, iterations=2)[on_plate]
     np.testing.assert_allclose(out.apparent_k[on_plate][inside], expected[inside], atol=2e-4)
-    np.testing.assert_allclose(out.reflected_k[on_plate], T_walls, atol=1e-9)
+    np.testing.assert_allclose(out.reflected_k[on_plate], temperature_from_signal(S_refl), atol=1e-9)
     angles = np.degrees(out.viewing_angle_rad[on_plate])
     assert angles.min() < 50 and angles.max() > 70  # a range of angles, so the angular law is exercised
     no_reflections = render_thermal(
@@ -138,9 +142,10 @@ def test_reflection_of_a_hot_object_appears_at_the_mirror_image(rng: np.random.G
     rows, cols = np.nonzero(reflected_disc)
     centroid = np.array([cols.mean(), rows.mean()])
     assert np.linalg.norm(centroid - uv_expected[0]) < 1.0
-    np.testing.assert_allclose(
-        out.reflected_k[reflected_disc], 350.0, atol=1e-9
-    )  # black disc: no second bounce
+    # black disc: no second bounce; the diffuse part of the aluminium's reflection is the ambient
+    spec = BARE_ALUMINIUM.specularity
+    mixed = spec * signal_from_temperature(350.0) + (1 - spec) * signal_from_temperature(295.0)
+    np.testing.assert_allclose(out.reflected_k[reflected_disc], temperature_from_signal(mixed), atol=1e-9)
     # the reflection makes the aluminium look much hotter there than elsewhere on the plate
     elsewhere = on_plate & (out.reflected_k < 300.0)
     assert np.median(out.apparent_k[reflected_disc]) > np.median(out.apparent_k[elsewhere]) + 10.0
@@ -306,7 +311,9 @@ def test_shade_rays_is_the_per_sample_model() -> None:
     signal, hits = shade_rays(scene, np.array([0.0, 0.0, 1.0]), directions)
     assert np.all(hits.primitive_id == 1)
     eps = directional_emissivity(theta, ALUMINIUM_PAINT.n, ALUMINIUM_PAINT.k)
-    expected = eps * signal_from_temperature(320.0) + (1 - eps) * signal_from_temperature(300.0)
+    spec = ALUMINIUM_PAINT.specularity
+    S_refl = spec * signal_from_temperature(300.0) + (1 - spec) * signal_from_temperature(270.0)
+    expected = eps * signal_from_temperature(320.0) + (1 - eps) * S_refl
     np.testing.assert_allclose(signal, expected, rtol=1e-12)
     ambient_only, _ = shade_rays(scene, np.array([0.0, 0.0, 1.0]), directions, reflections=False)
     expected = eps * signal_from_temperature(320.0) + (1 - eps) * signal_from_temperature(270.0)

@@ -243,6 +243,9 @@ def _shade(
         eps2, _ = _emissivity_at(scene, second, idx2, np.take(mirrored, idx2, axis=1))
         S_t2 = signal_from_temperature(np.take(second.temperature_k, idx2), constants)
         S_refl_hit[idx2] = eps2 * S_t2 + (1.0 - eps2) * S_amb
+        # Only the specular part of the reflection comes from the mirror direction.
+        specularity = np.array([m.specularity for m in scene.materials])[np.take(hits.material_id, idx)]
+        S_refl_hit = specularity * S_refl_hit + (1.0 - specularity) * S_amb
         refl_prim[idx] = second.primitive_id
         refl_mat[idx] = second.material_id
         refl_face[idx] = second.face_id
