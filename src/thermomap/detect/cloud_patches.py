@@ -203,7 +203,7 @@ def grow_patches(scan: ScanLines, options: PatchOptions | None = None) -> list[P
     for ids in regrow:
         members_of.extend(_split_group(ids, edges, moments, seed_ok, opts))
 
-    patches = [_patch(scan, ids, moments) for ids in members_of]
+    patches = _patches(scan, members_of, moments)
     patches.sort(key=lambda p: -p.positions.size)
     logger.debug(
         "grow_patches: %d pieces, %d eligible, %d linked pairs, %d groups (%d split), %d patches",
@@ -217,15 +217,24 @@ def grow_patches(scan: ScanLines, options: PatchOptions | None = None) -> list[P
     return patches
 
 
-def _patch(scan: ScanLines, ids: IntArray, moments: _Moments) -> Patch:
-    normal, rms = _plane_of(moments.n[ids].sum(), moments.s1[ids].sum(axis=0), moments.s2[ids].sum(axis=0))
-    return Patch(
-        pieces=ids,
-        positions=scan.piece_positions(ids),
-        ring_count=int(np.unique(scan.ring[scan.start[ids]]).size),
-        normal=normal,
-        rms_m=rms,
-    )
+def _patches(scan: ScanLines, members_of: list[IntArray], moments: _Moments) -> list[Patch]:
+    if not members_of:
+        return []
+    n = np.array([moments.n[ids].sum() for ids in members_of])
+    s1 = np.stack([moments.s1[ids].sum(axis=0) for ids in members_of])
+    s2 = np.stack([moments.s2[ids].sum(axis=0) for ids in members_of])
+    normal, _, rms = _batch_planes(n, s1, s2)
+    rings = scan.piece_ring()
+    return [
+        Patch(
+            pieces=ids,
+            positions=scan.piece_positions(ids),
+            ring_count=int(np.unique(rings[ids]).size),
+            normal=normal[k],
+            rms_m=float(rms[k]),
+        )
+        for k, ids in enumerate(members_of)
+    ]
 
 
 def _split_by_label(label: IntArray, keep: npt.NDArray[np.bool_]) -> list[IntArray]:
@@ -300,14 +309,6 @@ def _piece_moments(scan: ScanLines, trim: int) -> _Moments:
 def _weighted_count(owner: IntArray, weights: FloatArray, size: int) -> FloatArray:
     """Sum of ``weights`` per owner id in ``[0, size)``."""
     return np.asarray(np.bincount(owner, weights, size), dtype=np.float64)
-
-
-def _plane_of(n: float | FloatArray, s1: FloatArray, s2: FloatArray) -> tuple[FloatArray, float]:
-    """Unit normal and RMS residual of the least-squares plane of one set of moments."""
-    mean = s1 / n
-    cov = s2 / n - np.outer(mean, mean)
-    w, v = np.linalg.eigh(cov)
-    return v[:, 0], float(np.sqrt(max(w[0], 0.0)))
 
 
 def _batch_planes(n: FloatArray, s1: FloatArray, s2: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -391,7 +392,8 @@ def _split_group(
     patches: list[IntArray] = []
     while True:
         live = group_edges[remaining[group_edges[:, 0]] & remaining[group_edges[:, 1]]]
-        if live.shape[0] == 0:
+        # Patches need a seed piece: without one left, nothing more would be kept.
+        if live.shape[0] == 0 or not np.any(seed_ok[remaining]):
             return patches
         rem = np.flatnonzero(remaining)
         i, j = live[:, 0], live[:, 1]
