@@ -341,3 +341,33 @@ def test_tied_face_heights_are_flagged() -> None:
     assert found is not None
     assert found.order_margin < 0.05
     assert any("face order uncertain" in note for note in found.ambiguities)
+
+
+def test_two_trihedra_alike_are_reported_as_ambiguous() -> None:
+    rng = np.random.default_rng(11)
+    room = Room().furnish()
+    diagonal = np.ones(3) / np.sqrt(3.0)
+    for azimuth in (-0.45, 0.45):
+        corner = np.array([2.4 * np.cos(azimuth), 2.4 * np.sin(azimuth), -0.15])
+        R = _rotation_between(diagonal, -corner / np.linalg.norm(corner)) @ so3_exp(diagonal * 0.4)
+        room.rects += trihedron_faces(corner, R)
+
+    with pytest.raises(AmbiguousTargetError) as err:
+        segment_trihedron(room.scan(rng), FACE_SIZE_M, rng=rng)
+    assert len(err.value.candidates) == 2
+
+
+def test_parallel_panel_next_to_a_face_is_flagged() -> None:
+    rng = np.random.default_rng(12)
+    corner, R = random_trihedron(rng)
+    room, _ = _room_with_trihedron(rng, corner, R)
+    # A 0.5 m panel parallel to face 1 (the Y, Z face), beside it and 15 cm in front of its plane.
+    X, Y, Z = R[:, 0], R[:, 1], R[:, 2]
+    room.rects.append(Rect(corner + 1.05 * Y + 0.3 * Z + 0.15 * X, Y, Z, 0.25, 0.25))
+
+    found = segment_trihedron(room.scan(rng), FACE_SIZE_M, rng=rng)
+
+    assert found is not None
+    order, _ = expected_order(R)
+    position = order.index(1)
+    assert any(f"face {position} has a nearly parallel plane" in note for note in found.ambiguities)

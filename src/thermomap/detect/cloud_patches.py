@@ -2,10 +2,9 @@
 
 Two pieces are neighbours when they lie on adjacent rings, overlap in azimuth and are close to each
 other (at most a few ring spacings apart), or when they follow each other on one unbroken run of a
-ring. A patch grows from a seed piece by adding the neighbours that fit the patch's least-squares
-plane: the plane is kept as running moments (count, sum, sum of outer products), so
-testing a piece costs a 3×3 eigen-decomposition, not a pass over points, and each round of growth
-tests every neighbour at once.
+ring. Planes are handled as moments (count, sum, sum of outer products) of the pieces' points, so
+testing a piece against a plane costs a 3×3 eigen-decomposition, not a pass over points, and every
+test is batched.
 """
 
 from __future__ import annotations
@@ -48,8 +47,8 @@ class PatchOptions:
         Pieces of adjacent rings are neighbours when they are at most
         ``max(link_min_m, link_factor · range · Δelevation)`` apart, metres.
     max_turn_rad
-        A patch of one piece only accepts a piece within this angle of its direction: two rings
-        crossing one plane are nearly parallel there, while a ring crossing a fold turns.
+        Linked pieces run within this angle of each other: two rings crossing one plane are nearly
+        parallel there, while the pieces on either side of a fold turn.
     trim_points
         Points dropped at each end of a piece before its moments are taken: the first and last
         returns of a surface are often mixed with what lies behind.
@@ -160,11 +159,12 @@ class _Moments:
 def grow_patches(scan: ScanLines, options: PatchOptions | None = None) -> list[Patch]:
     """Grow planar patches over the pieces of a scan.
 
-    Every pair of neighbouring pieces is first tested on its own (the plane through both fits both);
-    the pairs that pass link pieces into connected groups. A group whose single plane fits every one
-    of its pieces is a patch as it stands (the common case: a target, a wall); the others (a plate
-    chained to a box below it through two parallel ring traces) are regrown piece by piece from
-    their longest pieces, each patch keeping only the pieces that fit its plane.
+    Every pair of neighbouring pieces is first tested on its own (the plane through both fits both,
+    and they run in nearly the same direction); the pairs that pass link pieces into connected groups.
+    A group whose single plane fits every one of its pieces is a patch as it stands (the common case:
+    a target, a wall). The others (a plate chained to a box below it: two parallel ring traces always
+    share a plane) are split RANSAC-like: the plane of the linked pair that fits the most points,
+    refitted on them, takes its connected fitting pieces out of the group, and so on.
 
     Parameters
     ----------

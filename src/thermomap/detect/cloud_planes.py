@@ -51,6 +51,7 @@ __all__ = [
     "PlateSearch",
     "PlateSegment",
     "Rejection",
+    "check_size",
     "find_plates",
     "segment_plate",
 ]

@@ -237,19 +237,19 @@ def segment_trihedron(
     if not triples:
         return None
     best = triples[0]
-    segments = [_segment(scan, faces, t, up_dir, edge_margin_m, min_order_margin) for t in triples]
+    found = _segment(scan, faces, best, up_dir, edge_margin_m, min_order_margin)
     rivals = [
-        seg
-        for t, seg in zip(triples[1:], segments[1:], strict=True)
+        _segment(scan, faces, t, up_dir, edge_margin_m, min_order_margin)
+        for t in triples[1:]
         if not set(t.faces) & set(best.faces) and t.score >= ambiguity_ratio * best.score
     ]
     if rivals:
         where = "; ".join(
             f"score {s.score:.2f}, corner ({s.corner_m[0]:.2f}, {s.corner_m[1]:.2f}, {s.corner_m[2]:.2f}) m"
-            for s in (segments[0], *rivals)
+            for s in (found, *rivals)
         )
-        raise AmbiguousTargetError(f"{1 + len(rivals)} trihedra score alike: {where}", (segments[0], *rivals))
-    return segments[0]
+        raise AmbiguousTargetError(f"{1 + len(rivals)} trihedra score alike: {where}", (found, *rivals))
+    return found
 
 
 def _triples(faces: list[_Face], size: float, tol_rad: float, corner_tol_m: float) -> list[_Triple]:
