@@ -137,6 +137,20 @@ def test_piece_positions_are_the_piece_ranges() -> None:
     assert scan.piece_positions(np.array([], dtype=np.intp)).size == 0
 
 
+def test_positions_near_hold_every_point_of_the_sphere() -> None:
+    rng = np.random.default_rng(13)
+    rects = [
+        facing_rect(np.array([2.0 * np.cos(a), 2.0 * np.sin(a), 0.0]), (1.0, 1.0)) for a in (0.0, 2.0, 3.1)
+    ]
+    scan = scan_lines(scan_rectangles(rects, rng))
+    for _ in range(50):
+        centre, radius = rng.uniform(-3.0, 3.0, 3), rng.uniform(0.05, 1.5)
+        inside = np.flatnonzero(np.linalg.norm(scan.points - centre, axis=1) <= radius)
+        near = scan.positions_near(centre, radius)
+        assert np.isin(inside, near).all()
+        assert near.size < scan.points.shape[0] or np.hypot(*centre[:2]) <= radius
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [

@@ -17,7 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from thermomap.detect.cloud_outline import PlaneFrame, RectangleFit, bounding_extents, fit_rectangle
+from thermomap.detect.cloud_outline import (
+    PlaneFrame,
+    RectangleFit,
+    bounding_extents,
+    convex_hull_2d,
+    fit_rectangle,
+)
 from thermomap.detect.cloud_patches import Patch, PatchIndex
 from thermomap.detect.cloud_scan import ScanLines
 from thermomap.detect.cloud_surface import (
@@ -25,7 +31,6 @@ from thermomap.detect.cloud_surface import (
     continuation_count,
     extend_surface,
     patch_surface,
-    surface_on_plane,
 )
 from thermomap.geometry import Plane
 
@@ -182,14 +187,20 @@ def _first_look(scan: ScanLines, patch: Patch, c: RectangleCriteria) -> tuple[st
     pts = scan.points[patch.positions]
     centre = pts.mean(axis=0)
     plane = Plane(patch.normal, float(patch.normal @ centre))
-    diameter, area = bounding_extents(PlaneFrame.on(plane, centre).to_2d(pts))
+    frame = PlaneFrame.on(plane, centre)
+    uv = frame.to_2d(pts)
+    diameter, area = bounding_extents(uv)
     if diameter > c.diagonal_m + tolerance_m:
         return f"larger than the target (spans {diameter:.2f} m)", None
     if area < min_coverage * c.area_m2:
         return f"covers too little of the target (under {area / c.area_m2:.0%})", None
-    surface = surface_on_plane(scan, patch.positions, plane)
-    if surface is None:
+    hull = convex_hull_2d(uv)
+    if hull is None:
         return "no plane", None
+    off = (pts - centre) @ plane.normal
+    surface = Surface(
+        plane, patch.positions, frame, uv, hull, float(np.sqrt(np.mean(off**2))), patch.ring_count
+    )
     fit = fit_rectangle(surface.hull, c.size_m)
     reason = _size_problem(fit, surface.area_m2 / c.area_m2, tolerance_m, min_coverage)
     return reason, (surface if reason is None else None)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +36,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 # Velodyne VLP-16 ring elevations in ring order (the velodyne_pointcloud driver numbers rings bottom up).
 VLP16_ELEVATIONS_RAD: FloatArray = np.deg2rad(np.arange(-15.0, 16.0, 2.0))
+# Ring keys: ring · stride + unwrapped azimuth (a ring spans less than 4π of unwrapped azimuth).
+_RING_KEY_STRIDE = 16.0
 # Splitting a piece at its farthest point stops after this many rounds (a piece halves at least every round).
 _MAX_SPLIT_ROUNDS = 40
 
@@ -124,10 +127,35 @@ class ScanLines:
     stop: IntArray
     run: IntArray
 
-    @property
-    def squared_norm(self) -> FloatArray:
-        """(M,) squared range of each point, square metres."""
-        return self.range_m**2
+    def positions_near(self, centre: FloatArray, radius_m: float) -> IntArray:
+        """Scan positions of (at least) every point within ``radius_m`` of ``centre`` (3,), metres.
+
+        Uses the scan order: per ring, the points whose azimuth lies within the angle the sphere
+        subtends, found by binary search; a few points beyond the sphere may be included.
+        """
+        m = self.points.shape[0]
+        rho = float(np.hypot(centre[0], centre[1]))
+        if m == 0 or rho <= radius_m:
+            return np.arange(m, dtype=np.intp)
+        phi, half = float(np.arctan2(centre[1], centre[0])), float(np.arcsin(radius_m / rho))
+        rings = self._rings
+        shifts = np.array([-2.0 * np.pi, 0.0, 2.0 * np.pi])
+        base = rings[:, None] * _RING_KEY_STRIDE + shifts[None, :]
+        lo = np.searchsorted(self._ring_key, (base + phi - half).ravel(), side="left")
+        hi = np.searchsorted(self._ring_key, (base + phi + half).ravel(), side="right")
+        lengths = np.maximum(hi - lo, 0)
+        pos = np.repeat(lo - np.cumsum(lengths) + lengths, lengths) + np.arange(int(lengths.sum()))
+        return np.unique(pos).astype(np.intp)
+
+    @cached_property
+    def _ring_key(self) -> FloatArray:
+        """(M,) ``ring · stride + azimuth``: increasing along the scan order."""
+        return np.asarray(self.ring * _RING_KEY_STRIDE + self.azimuth_rad, dtype=np.float64)
+
+    @cached_property
+    def _rings(self) -> IntArray:
+        """The distinct ring numbers."""
+        return np.unique(self.ring)
 
     @property
     def piece_count(self) -> int:

@@ -176,7 +176,8 @@ def _near_plane(
 ) -> IntArray:
     """Scan positions within ``threshold_m`` of the plane and ``radius_m`` of the frame's origin."""
     o = frame.origin
-    proj = scan.points @ np.stack((plane.normal, o), axis=1)
-    off = proj[:, 0] - plane.normal @ o
-    dist2 = scan.squared_norm - 2.0 * proj[:, 1] + o @ o
-    return np.flatnonzero((np.abs(off) <= threshold_m) & (dist2 - off**2 <= radius_m**2))
+    candidates = scan.positions_near(o, float(np.hypot(radius_m, threshold_m)))
+    rel = scan.points[candidates] - o
+    off = rel @ plane.normal
+    close = (np.abs(off) <= threshold_m) & (np.einsum("ij,ij->i", rel, rel) - off**2 <= radius_m**2)
+    return np.asarray(candidates[close], dtype=np.intp)
