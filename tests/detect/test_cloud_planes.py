@@ -127,6 +127,18 @@ def test_rings_from_elevation_match_the_ring_field() -> None:
     np.testing.assert_array_equal(with_ring.start, without.start)
 
 
+def test_rings_in_firing_order_are_renumbered_by_elevation() -> None:
+    rng = np.random.default_rng(14)
+    cloud = scan_rectangles([facing_rect(np.array([2.0, 0.3, 0.0]), (0.61, 0.85), 0.4)], rng)
+    # The VLP-16's laser ids interleave low and high beams: 0 = -15°, 1 = +1°, 2 = -13°, ...
+    laser_id = np.r_[np.arange(0, 16, 2), np.arange(1, 16, 2)]  # indexed by ring (bottom up)
+    firing = cloud.with_fields(ring=laser_id[cloud.fields["ring"]].astype(np.uint16))
+
+    np.testing.assert_array_equal(scan_lines(firing).ring, scan_lines(cloud).ring)
+    found = segment_plate(firing, (0.61, 0.85), rng=rng)
+    assert found is not None and found.ring_count >= 8
+
+
 def test_piece_positions_are_the_piece_ranges() -> None:
     rng = np.random.default_rng(4)
     scan = scan_lines(scan_rectangles([facing_rect(np.array([2.0, 0.0, 0.0]), (0.6, 0.6))], rng))

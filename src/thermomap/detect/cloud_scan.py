@@ -103,7 +103,7 @@ class ScanLines:
     index
         (M,) index of each point in the input cloud.
     ring
-        (M,) ring number, ordered by elevation (0 = lowest).
+        (M,) ring number, renumbered by elevation (0 = the lowest ring present).
     azimuth_rad
         (M,) azimuth ``atan2(y, x)``, unwrapped within a ring so that it increases along the ring.
     range_m
@@ -215,9 +215,9 @@ def scan_lines(cloud: PointCloud, options: ScanLineOptions | None = None) -> Sca
     Parameters
     ----------
     cloud
-        A scan in the sensor frame (the sensor at the origin), points in metres. Its ``ring`` field
-        (ordered by elevation, as the velodyne_pointcloud driver writes it) is used when present; without
-        it, rings are assigned by elevation from the VLP-16 table :data:`VLP16_ELEVATIONS_RAD`.
+        A scan in the sensor frame (the sensor at the origin), points in metres. Its ``ring`` field is
+        used when present (in any numbering: rings are renumbered by mean elevation); without it, rings
+        are assigned by elevation from the VLP-16 table :data:`VLP16_ELEVATIONS_RAD`.
     options
         Thresholds; the defaults suit a VLP-16 indoors.
 
@@ -236,7 +236,7 @@ def scan_lines(cloud: PointCloud, options: ScanLineOptions | None = None) -> Sca
     valid = np.isfinite(range_all) & (range_all >= opts.min_range_m) & (range_all <= opts.max_range_m)
     index = np.flatnonzero(valid)
     pts = points[index]
-    ring = rings_from_elevation(pts) if ring_field is None else ring_field[index]
+    ring = rings_from_elevation(pts) if ring_field is None else _by_elevation(ring_field[index], pts)
     azimuth = np.arctan2(pts[:, 1], pts[:, 0])
     # One float key (ring, then azimuth in [0, 2π)) sorts ~4x faster than np.lexsort.
     order = np.argsort(ring * 8.0 + (azimuth + np.pi))
@@ -272,6 +272,19 @@ def scan_lines(cloud: PointCloud, options: ScanLineOptions | None = None) -> Sca
         stop=stop[keep],
         run=run[keep],
     )
+
+
+def _by_elevation(ring: IntArray, pts: FloatArray) -> IntArray:
+    """Renumber rings 0, 1, ... by increasing mean elevation (drivers that number lasers in firing
+    order, not bottom up, would otherwise make neighbouring ring numbers non-adjacent rings)."""
+    if ring.size == 0:
+        return ring
+    values, inverse = np.unique(ring, return_inverse=True)
+    elevation = np.arctan2(pts[:, 2], np.hypot(pts[:, 0], pts[:, 1]))
+    mean = np.bincount(inverse, elevation, values.size) / np.bincount(inverse, minlength=values.size)
+    rank = np.empty(values.size, dtype=np.intp)
+    rank[np.argsort(mean, kind="stable")] = np.arange(values.size)
+    return rank[inverse]
 
 
 def _azimuth_step(azimuth: FloatArray, ring: IntArray) -> float:
