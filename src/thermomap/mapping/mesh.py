@@ -1,0 +1,440 @@
+"""A multi-ring LiDAR scan in its own range image (ring × azimuth): triangles and silhouettes.
+
+A spinning LiDAR samples the scene on rings (cones of constant elevation, 2° apart on a VLP-16) at
+fine azimuth steps (0.2° at 10 Hz). Seen from the sensor, neighbouring samples of one surface are
+neighbours in ring and azimuth, so the scan is triangulated in that grid: consecutive points of a
+ring are joined, and two adjacent rings are "zipped" together in azimuth order (each point after the
+first of either ring closes one triangle with its predecessor on the same ring and the latest point
+of the other ring). This needs no regular grid, so missing returns and the per-laser azimuth offsets
+of a real sensor are handled as they come.
+
+An edge is kept only when both ends can lie on one surface, which removes the triangles that would
+bridge an object's silhouette and the background behind it:
+
+- its azimuth span is at most ``max_gap_steps`` azimuth steps (no missing returns in between), and
+- its ranges are continuous: a plane seen by the LiDAR at an incidence below ``max_incidence_deg``
+  produces, over two rays ``α`` apart, ranges in the ratio at most ``cos(θ_max − α) / cos θ_max``;
+  farther apart than that (plus the range noise) the ends lie on different surfaces.
+
+A triangle is kept when its three edges are.
+
+Silhouettes. Where a point ``A`` and its neighbour ``B`` on the adjacent ring are not joined, ``B``
+is farther, and ``B`` does not lie on ``A``'s tangent plane (which would be one surface seen at a
+grazing angle, such as the floor far away), the near surface ends somewhere between the two rays: 2°
+of unknown extent, ~28 px in an 800 px-focal image. :meth:`RangeImage.silhouettes` returns those
+pairs and the strips joining consecutive ones along a ring, so that the depth test can extend the
+near surface towards ``B`` (:mod:`thermomap.mapping.occlusion`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.geometry.checks import check_array, check_points
+
+__all__ = ["MeshOptions", "RangeImage", "Silhouettes", "check_ring", "triangulate_rings", "vertex_normals"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
+
+# A far neighbour lies off the near point's tangent plane when farther from it than the noise slack plus
+# this fraction of their distance (surfaces bend by up to ~3° between two rings).
+_TANGENT_SLOPE = 0.05
+
+
+@dataclass(frozen=True)
+class MeshOptions:
+    """When two neighbouring LiDAR samples are taken to lie on one surface.
+
+    Attributes
+    ----------
+    max_incidence_deg
+        Largest incidence (angle between the LiDAR ray and the surface normal) of a surface that is
+        still triangulated, degrees. 80° keeps walls seen obliquely and breaks silhouettes: between two
+        rings 2° apart it allows a range ratio of 1.20, along a ring (0.2°) one of 1.02.
+    range_noise_m
+        Standard deviation of the LiDAR range noise, metres (VLP-16: 1.5 cm).
+    noise_sigmas
+        Range differences are allowed ``noise_sigmas · √2 · range_noise_m`` on top of the geometric bound.
+    max_gap_steps
+        Two points more than this many azimuth steps apart are not joined (missing returns between them).
+        The step is estimated from the scan (median azimuth difference of consecutive ring points).
+    """
+
+    max_incidence_deg: float = 80.0
+    range_noise_m: float = 0.015
+    noise_sigmas: float = 3.0
+    max_gap_steps: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_incidence_deg < 90.0:
+            raise ValueError(f"max_incidence_deg must lie in (0, 90), got {self.max_incidence_deg}")
+        if not (self.range_noise_m >= 0.0 and self.noise_sigmas >= 0.0 and self.max_gap_steps >= 1.0):
+            raise ValueError(
+                "need range_noise_m >= 0, noise_sigmas >= 0 and max_gap_steps >= 1, got "
+                f"{self.range_noise_m}, {self.noise_sigmas}, {self.max_gap_steps}"
+            )
+
+    @property
+    def noise_slack_m(self) -> float:
+        """Range difference the noise of two samples explains, metres."""
+        return self.noise_sigmas * math.sqrt(2.0) * self.range_noise_m
+
+
+def check_ring(ring: npt.ArrayLike, n_points: int) -> IntArray:
+    """Return ``ring`` as an (N,) integer array.
+
+    Raises
+    ------
+    ValueError
+        When the shape is not ``(n_points,)`` or the values are not whole numbers.
+    """
+    r = np.asarray(ring)
+    if r.shape != (n_points,):
+        raise ValueError(f"ring must have shape ({n_points},), got {r.shape}")
+    if r.dtype.kind not in "iu":
+        as_float = check_array(r, (n_points,), "ring")
+        if not np.array_equal(as_float, np.round(as_float)):
+            raise ValueError("ring must hold whole numbers (laser indices)")
+        r = as_float
+    return r.astype(np.intp)
+
+
+@dataclass(frozen=True)
+class Silhouettes:
+    """Where a near surface ends between two rings.
+
+    Attributes
+    ----------
+    near, far
+        (S,) indices (into the input points) of the two samples of each silhouette pair: ``near`` on the
+        ending surface, ``far`` on the adjacent ring, behind it.
+    strips
+        (Q, 2) pairs of indices into ``near``/``far``: consecutive silhouette pairs along one ring (their
+        near samples are joined), between which the near surface's edge runs.
+    """
+
+    near: IntArray
+    far: IntArray
+    strips: IntArray
+
+    def __len__(self) -> int:
+        return int(self.near.shape[0])
+
+
+def _empty_silhouettes() -> Silhouettes:
+    return Silhouettes(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 2), np.intp))
+
+
+@dataclass(frozen=True, eq=False)
+class RangeImage:
+    """The valid points of a scan sorted by ring (in elevation order), then azimuth.
+
+    Build it with :meth:`from_points`. Attributes are in sorted order; ``index`` maps back to the input.
+
+    Attributes
+    ----------
+    index
+        (M,) index of each sorted point in the input.
+    range_m
+        (M,) distance from the LiDAR, metres.
+    unit
+        (M, 3) unit ray directions in the LiDAR frame.
+    azimuth
+        (M,) azimuth from the seam, radians in ``[0, 2π)``.
+    rank
+        (M,) ring rank (0 = lowest ring present).
+    step_rad
+        Azimuth step estimated from the scan, radians (0 when unknown).
+    options
+        Continuity thresholds.
+    """
+
+    index: IntArray
+    range_m: FloatArray
+    unit: FloatArray
+    azimuth: FloatArray
+    rank: IntArray
+    step_rad: float
+    options: MeshOptions
+
+    @classmethod
+    def from_points(
+        cls,
+        points_lidar: npt.ArrayLike,
+        ring: npt.ArrayLike,
+        options: MeshOptions | None = None,
+        *,
+        seam_azimuth_rad: float = math.pi,
+    ) -> RangeImage:
+        """Sort a scan into its range image.
+
+        Parameters
+        ----------
+        points_lidar
+            (N, 3) points in the LiDAR frame (the sensor at the origin), metres. Non-finite points and
+            points at the origin are left out.
+        ring
+            (N,) laser index of each point. Rings are put in order of their mean elevation, so any
+            numbering works; adjacent rings in that order are neighbours.
+        options
+            Continuity thresholds (module notes).
+        seam_azimuth_rad
+            Azimuth (``atan2(y, x)``) where the 360° sweep is cut open: nothing is joined across it.
+            Put it where nothing is looked at, e.g. behind the camera.
+        """
+        opts = options or MeshOptions()
+        P = check_points(points_lidar, "points_lidar", finite=False)
+        rings = check_ring(ring, P.shape[0])
+        range_m = np.sqrt(np.einsum("ij,ij->i", P, P))
+        keep = np.flatnonzero(np.isfinite(range_m) & (range_m > 0.0))
+        P, range_m, rings = P[keep], range_m[keep], rings[keep]
+        unit = P / range_m[:, None]
+        azimuth = np.mod(np.arctan2(P[:, 1], P[:, 0]) - seam_azimuth_rad, 2.0 * math.pi)
+        rank = _ring_ranks(rings, np.arcsin(np.clip(unit[:, 2], -1.0, 1.0)))
+        # One float key (azimuth < 2π < 8) sorts faster than np.lexsort.
+        order = np.argsort(rank * 8.0 + azimuth, kind="stable")
+        rank = rank[order]
+        azimuth = azimuth[order]
+        diffs = np.diff(azimuth)[rank[1:] == rank[:-1]]
+        diffs = diffs[diffs > 0.0]
+        step = float(np.median(diffs)) if diffs.size else 0.0
+        return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, opts)
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+    @property
+    def max_gap_rad(self) -> float:
+        """Largest azimuth difference of joined neighbours, radians."""
+        return self.options.max_gap_steps * self.step_rad
+
+    def joined(self, i: IntArray, j: IntArray) -> BoolArray:
+        """Whether sorted points ``i`` and ``j`` are neighbours on one surface (module notes)."""
+        close: BoolArray = np.abs(self.azimuth[i] - self.azimuth[j]) <= self.max_gap_rad
+        return close & _continuous(self.range_m[i], self.range_m[j], self.unit[i], self.unit[j], self.options)
+
+    def triangles(self) -> IntArray:
+        """(T, 3) triangles, indices into the input points (orientation not normalised)."""
+        if len(self) < 3 or self.step_rad <= 0.0:
+            return np.zeros((0, 3), dtype=np.intp)
+        tri = _zip_adjacent_rings(self.azimuth, self.rank)
+        ok = np.ones(tri.shape[0], dtype=bool)
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            ok &= self.joined(tri[:, a], tri[:, b])
+        out: IntArray = self.index[tri[ok]]
+        return out
+
+    def neighbours(self, kind: int) -> tuple[IntArray, IntArray]:
+        """Sorted points ``a`` and their neighbour ``b`` in one direction of the range image.
+
+        ``kind`` 0 / 1: the ring below / above (nearest azimuth); 2 / 3: the previous / next point of the
+        same ring. Only neighbours within ``max_gap_rad`` in azimuth are returned.
+        """
+        m = len(self)
+        if kind in (0, 1):
+            direction = 2 * kind - 1
+            key = self.rank * 8.0 + self.azimuth
+            target = (self.rank + direction) * 8.0 + self.azimuth
+            j = np.clip(np.searchsorted(key, target), 1, max(m - 1, 1))
+            cand = np.where(np.abs(key[j] - target) < np.abs(key[j - 1] - target), j, j - 1)
+            a = np.flatnonzero(self.rank[cand] == self.rank + direction)
+            b = cand[a]
+        elif kind in (2, 3):
+            direction = 2 * kind - 5
+            a = np.arange(max(0, -direction), m - max(0, direction))
+            b = a + direction
+            same = self.rank[a] == self.rank[b]
+            a, b = a[same], b[same]
+        else:
+            raise ValueError(f"kind must be 0, 1, 2 or 3, got {kind}")
+        close = np.abs(self.azimuth[a] - self.azimuth[b]) <= self.max_gap_rad
+        return a[close], b[close]
+
+    def silhouettes(self, normals_lidar: npt.ArrayLike) -> Silhouettes:
+        """Silhouette pairs in all four directions and the strips joining them (module notes).
+
+        A pair across rings (the near surface ends between two rings) is joined into a strip with the
+        pair of the next point along the same ring; a pair along a ring (the surface ends between two
+        azimuth steps) with the pair of the nearest point on the ring above.
+
+        Parameters
+        ----------
+        normals_lidar
+            (M, 3) unit normals of the points this range image was built from, LiDAR frame
+            (:func:`vertex_normals`), NaN where unknown; a point without a normal is taken to end its
+            surface.
+        """
+        normals = check_array(normals_lidar, (None, 3), "normals_lidar", finite=False)
+        n_in = int(self.index.max()) + 1 if len(self) else 0
+        if normals.shape[0] < n_in:
+            raise ValueError(f"normals_lidar must have at least {n_in} rows, got {normals.shape[0]}")
+        if len(self) < 2 or self.step_rad <= 0.0:
+            return _empty_silhouettes()
+        m = len(self)
+        points = self.unit * self.range_m[:, None]
+        normal = normals[self.index]
+        along, above = self.neighbours(3), self.neighbours(1)
+        partner = (along, along, above, above)  # where the edge of each kind of pair runs on
+        near_parts, far_parts, strip_parts = [], [], []
+        count = 0
+        for kind in range(4):
+            a, b = self.neighbours(kind)
+            farther = self.range_m[b] > self.range_m[a]
+            offset = points[b] - points[a]
+            off_plane = np.abs(np.einsum("ij,ij->i", normal[a], offset))
+            slack = self.options.noise_slack_m + _TANGENT_SLOPE * np.linalg.norm(offset, axis=1)
+            on_plane = off_plane <= slack  # NaN normals compare False: not on a plane
+            keep = farther & ~on_plane & ~self.joined(a, b)
+            a, b = a[keep], b[keep]
+            pair_of = np.full(m, -1, dtype=np.intp)  # pair index (within this kind) of each near point
+            pair_of[a] = np.arange(a.size)
+            p_from, p_to = partner[kind]
+            linked = self.joined(p_from, p_to)
+            s0, s1 = pair_of[p_from[linked]], pair_of[p_to[linked]]
+            both = (s0 >= 0) & (s1 >= 0)
+            near_parts.append(a)
+            far_parts.append(b)
+            strip_parts.append(np.column_stack([s0[both], s1[both]]) + count)
+            count += a.size
+        return Silhouettes(
+            self.index[np.concatenate(near_parts)],
+            self.index[np.concatenate(far_parts)],
+            np.concatenate(strip_parts).astype(np.intp),
+        )
+
+
+def triangulate_rings(
+    points_lidar: npt.ArrayLike,
+    ring: npt.ArrayLike,
+    options: MeshOptions | None = None,
+    *,
+    seam_azimuth_rad: float = math.pi,
+) -> IntArray:
+    """Triangles of a multi-ring scan, built in its range image (see :class:`RangeImage`).
+
+    Parameters
+    ----------
+    points_lidar
+        (N, 3) points in the LiDAR frame (the sensor at the origin), metres.
+    ring
+        (N,) laser index of each point.
+    options
+        Continuity thresholds (module notes).
+    seam_azimuth_rad
+        Azimuth where the sweep is cut open.
+
+    Returns
+    -------
+    (T, 3) indices into ``points_lidar``, each row one triangle.
+
+    Examples
+    --------
+    >>> az = np.deg2rad(np.arange(0.0, 1.0, 0.2))
+    >>> el = np.deg2rad([0.0, 2.0])
+    >>> A, E = np.meshgrid(az, el)
+    >>> pts = 5.0 * np.column_stack([np.cos(E.ravel()) * np.cos(A.ravel()),
+    ...                              np.cos(E.ravel()) * np.sin(A.ravel()), np.sin(E.ravel())])
+    >>> triangulate_rings(pts, np.repeat([0, 1], az.size)).shape
+    (8, 3)
+    """
+    return RangeImage.from_points(points_lidar, ring, options, seam_azimuth_rad=seam_azimuth_rad).triangles()
+
+
+def _ring_ranks(ring: IntArray, elevation: FloatArray) -> IntArray:
+    """Rank of every point's ring when the rings are ordered by their mean elevation."""
+    ids, inverse = np.unique(ring, return_inverse=True)
+    mean_elevation = np.bincount(inverse, weights=elevation) / np.bincount(inverse)
+    rank = np.empty(ids.size, dtype=np.intp)
+    rank[np.argsort(mean_elevation, kind="stable")] = np.arange(ids.size)
+    out: IntArray = rank[inverse]
+    return out
+
+
+def _zip_adjacent_rings(azimuth: FloatArray, rank: IntArray) -> IntArray:
+    """Zipper triangulation of every pair of adjacent rings (indices into the sorted points).
+
+    The points of ring ``k`` take part in the strip ``(k - 1, k)`` as its upper side and in the strip
+    ``(k, k + 1)`` as its lower side. In each strip, points are merged by azimuth; every point closes the
+    triangle (itself, the previous point of its own ring, the latest point of the other ring).
+    """
+    n = azimuth.size
+    n_rank = int(rank.max()) + 1 if n else 0
+    if n_rank < 2:
+        return np.zeros((0, 3), dtype=np.intp)
+    idx = np.arange(n)
+    lower = rank < n_rank - 1  # lower side of strip `rank`
+    upper = rank > 0  # upper side of strip `rank - 1`
+    point = np.concatenate([idx[lower], idx[upper]])
+    strip = np.concatenate([rank[lower], rank[upper] - 1])
+    side = np.concatenate([np.zeros(int(lower.sum()), np.intp), np.ones(int(upper.sum()), np.intp)])
+    order = np.lexsort((side, azimuth[point], strip))
+    point, strip, side = point[order], strip[order], side[order]
+    pos = np.arange(point.size)
+    start = np.searchsorted(strip, strip, side="left")  # first entry of each entry's strip
+    # latest entry of each side strictly before every entry (-1: none)
+    before = [
+        np.concatenate([[-1], np.maximum.accumulate(np.where(side == s, pos, -1))[:-1]]) for s in (0, 1)
+    ]
+    same = np.where(side == 0, before[0], before[1])
+    other = np.where(side == 0, before[1], before[0])
+    valid = (same >= start) & (other >= start)
+    tri = np.column_stack([pos[valid], same[valid], other[valid]])
+    out: IntArray = point[tri]
+    return out
+
+
+def _continuous(
+    range_a: FloatArray, range_b: FloatArray, unit_a: FloatArray, unit_b: FloatArray, opts: MeshOptions
+) -> BoolArray:
+    """Whether two samples can lie on one surface seen at an incidence below ``max_incidence_deg``."""
+    # Angle between the rays, accurate for tiny angles: 2 asin(|a − b| / 2).
+    chord = np.linalg.norm(unit_a - unit_b, axis=1)
+    alpha = 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
+    theta_max = math.radians(opts.max_incidence_deg)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(alpha < theta_max, np.cos(theta_max - alpha) / math.cos(theta_max), np.inf)
+    near = np.minimum(range_a, range_b)
+    far = np.maximum(range_a, range_b)
+    ok: BoolArray = far <= near * ratio + opts.noise_slack_m
+    return ok
+
+
+def vertex_normals(points: npt.ArrayLike, triangles: npt.ArrayLike) -> FloatArray:
+    """Unit normals at the vertices of a triangle mesh: area-weighted means of the adjacent faces.
+
+    Face normals are oriented towards the origin of ``points``' frame (the LiDAR), so that faces of
+    either winding add up.
+
+    Parameters
+    ----------
+    points
+        (N, 3) vertices, metres.
+    triangles
+        (T, 3) vertex indices.
+
+    Returns
+    -------
+    (N, 3) unit normals facing the origin; NaN rows for vertices of no (non-degenerate) triangle.
+    """
+    P = check_points(points, "points", finite=False)
+    tri = np.asarray(triangles, dtype=np.intp).reshape(-1, 3)
+    if tri.size and (tri.min() < 0 or tri.max() >= P.shape[0]):
+        raise ValueError(f"triangle indices must lie in [0, {P.shape[0]}), got [{tri.min()}, {tri.max()}]")
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    face = np.cross(b - a, c - a)  # its length is twice the area: area weighting for free
+    centroid = (a + b + c) / 3.0
+    face *= np.where(np.einsum("ij,ij->i", face, centroid) > 0.0, -1.0, 1.0)[:, None]
+    acc = np.zeros_like(P)
+    for k in range(3):
+        np.add.at(acc, tri[:, k], face)
+    norm = np.linalg.norm(acc, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: FloatArray = acc / norm[:, None]
+    out[~(norm > 0.0)] = np.nan
+    return out

@@ -1,0 +1,243 @@
+"""Temperatures of LiDAR points from a synchronised thermal frame (the seed's equation 3, done fully).
+
+Every point is moved into the camera frame with ``T_cam_lidar`` and projected with the full camera model
+(pinhole with radial-tangential distortion, or fisheye). Points behind the camera, beyond the model's
+valid field of view or outside the image get no temperature; so do points that a nearer surface of the
+cloud hides from the camera (the parallax between the two sensors, :mod:`thermomap.mapping.occlusion`).
+The others read the frame *in kelvin* by bilinear interpolation between the four nearest pixel centres
+(never from an 8-bit rendering). Every reason for a missing temperature is counted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.camera import CameraModel
+from thermomap.geometry import Transform
+from thermomap.geometry.checks import check_points
+from thermomap.mapping.mesh import RangeImage, Silhouettes, check_ring, vertex_normals
+from thermomap.mapping.occlusion import (
+    OcclusionConfig,
+    depth_image,
+    extend_silhouettes,
+    occluded_points,
+    silhouette_fractions,
+)
+from thermomap.mapping.sampling import check_frame_kelvin, sample_bilinear
+from thermomap.types import ThermalFrame
+
+__all__ = ["COUNT_KEYS", "MappingResult", "map_temperatures"]
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
+
+COUNT_KEYS: tuple[str, ...] = (
+    "total",
+    "invalid",
+    "behind_camera",
+    "outside_fov",
+    "outside_image",
+    "occluded",
+    "no_data",
+    "mapped",
+)
+# Points projecting up to this far outside the image (a fraction of its diagonal) still take part in
+# the occlusion surfaces, so that surfaces crossing the image border are drawn.
+_SURFACE_MARGIN = 0.25
+
+
+@dataclass(frozen=True)
+class MappingResult:
+    """Per-point outcome of :func:`map_temperatures` (N points, in input order).
+
+    Attributes
+    ----------
+    temperature_k
+        (N,) temperature read from the frame, kelvin; NaN where the point got none.
+    uv
+        (N, 2) projection ``(u, v)``, pixels; NaN where the point is not projectable (invalid, behind
+        the camera or beyond the valid field of view).
+    range_m
+        (N,) distance from the camera centre, metres; NaN for invalid points.
+    in_image
+        (N,) projected validly and inside the image.
+    visible
+        (N,) ``in_image`` and not occluded: the camera sees the point.
+    occluded
+        (N,) inside the image but hidden from the camera by a nearer surface of the cloud.
+    cos_incidence
+        (N,) cosine of the angle between the camera ray and the surface normal (from the ring mesh);
+        NaN where unknown (no ``ring`` field, or a point on no triangle).
+    counts
+        Number of points per outcome, keys :data:`COUNT_KEYS`: ``total``; ``invalid`` (non-finite
+        coordinates); ``behind_camera`` (``z <= 0``); ``outside_fov`` (in front but beyond the model's
+        valid field of view); ``outside_image``; ``occluded``; ``no_data`` (visible, but the frame holds
+        NaN there); ``mapped`` (got a temperature). All but ``total`` add up to ``total``.
+    """
+
+    temperature_k: FloatArray
+    uv: FloatArray
+    range_m: FloatArray
+    in_image: BoolArray
+    visible: BoolArray
+    occluded: BoolArray
+    cos_incidence: FloatArray
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.temperature_k.shape[0])
+
+
+def _as_transform(T: Transform | npt.ArrayLike) -> Transform:
+    return T if isinstance(T, Transform) else Transform.from_matrix(T)
+
+
+def _occlusion_config(occlusion: bool | OcclusionConfig) -> OcclusionConfig | None:
+    if isinstance(occlusion, OcclusionConfig):
+        return occlusion
+    if isinstance(occlusion, bool | np.bool_):
+        return OcclusionConfig() if occlusion else None
+    raise ValueError(f"occlusion must be True, False or an OcclusionConfig, got {type(occlusion).__name__}")
+
+
+def map_temperatures(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    T_cam_lidar: Transform | npt.ArrayLike,
+    *,
+    occlusion: bool | OcclusionConfig = True,
+    ring: npt.ArrayLike | None = None,
+) -> MappingResult:
+    """Read a temperature for every LiDAR point from a synchronised thermal frame.
+
+    Parameters
+    ----------
+    points_lidar
+        (N, 3) points in the LiDAR frame, metres; non-finite rows are counted ``invalid``.
+    frame_kelvin
+        (H, W) image in kelvin, or a radiometric :class:`~thermomap.types.ThermalFrame`; (H, W) must be
+        the camera's image size.
+    camera
+        The camera model (its ``project`` is used as is: distortion, valid field of view).
+    T_cam_lidar
+        LiDAR → camera transform, a :class:`~thermomap.geometry.Transform` or a (4, 4) matrix.
+    occlusion
+        ``True`` (default parameters), an :class:`OcclusionConfig`, or ``False`` for the naive
+        projection that colours hidden points with their occluder's temperature.
+    ring
+        (N,) laser index of every point (the ``ring`` field). With it the depth test triangulates the
+        scan in its range image, which is what a sparse multi-ring cloud needs, and ``cos_incidence`` is
+        filled in; without it the depth test uses splats.
+
+    Returns
+    -------
+    MappingResult
+        Temperatures (NaN where none), projections, masks and counts by reason.
+
+    Raises
+    ------
+    ValueError
+        On inputs of the wrong shape, or a camera of unknown image size.
+    InputError
+        When ``frame_kelvin`` is a non-radiometric ThermalFrame.
+    """
+    P = check_points(points_lidar, "points_lidar", finite=False)
+    n = P.shape[0]
+    width, height = int(camera.width), int(camera.height)
+    if width <= 0 or height <= 0:
+        raise ValueError(f"the camera's image size is unknown ({width}×{height})")
+    image = check_frame_kelvin(frame_kelvin, width, height)
+    rings = None if ring is None else check_ring(ring, n)
+    config = _occlusion_config(occlusion)
+    T = _as_transform(T_cam_lidar)
+
+    finite = np.asarray(np.isfinite(P).all(axis=1))
+    P = np.where(finite[:, None], P, np.nan)
+    points_cam = T.apply(P)
+    uv, projected = camera.project(points_cam)
+    in_front = finite & (points_cam[:, 2] > 0.0)
+    in_image = projected & camera.in_image(uv)
+    range_m = np.sqrt(np.einsum("ij,ij->i", points_cam, points_cam))
+    near = projected & camera.in_image(uv, margin_px=-_SURFACE_MARGIN * math.hypot(width, height))
+
+    cos_incidence = np.full(n, np.nan)
+    occluded = np.zeros(n, dtype=bool)
+    mesh = None
+    if rings is not None:
+        mesh = _ring_mesh(P, rings, near, T, config or OcclusionConfig())
+        normals_cam = T.apply_direction(mesh.normals_lidar)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos = np.abs(np.einsum("ij,ij->i", normals_cam, points_cam)) / range_m
+        cos_incidence = np.clip(cos, 0.0, 1.0)
+    if config is not None:
+        if mesh is None:
+            zbuf = depth_image(points_cam, uv, near, width, height, config=config)
+        else:
+            fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config)
+            edge, strips = extend_silhouettes(P, mesh.silhouettes, fraction)
+            edge_cam = T.apply(edge)
+            edge_uv, edge_ok = camera.project(edge_cam)
+            zbuf = depth_image(
+                np.concatenate([points_cam, edge_cam]),
+                np.concatenate([uv, edge_uv]),
+                np.concatenate([near, edge_ok]),
+                width,
+                height,
+                triangles=np.concatenate([mesh.triangles, strips]),
+                config=config,
+            )
+            logger.debug("%d triangles, %d silhouette strips", mesh.triangles.shape[0], strips.shape[0])
+        occluded = occluded_points(points_cam, uv, in_image, zbuf, config)
+    visible = in_image & ~occluded
+
+    temperature = np.full(n, np.nan)
+    temperature[visible] = sample_bilinear(image, uv[visible])
+    mapped = np.isfinite(temperature)
+    counts = {
+        "total": n,
+        "invalid": int(np.count_nonzero(~finite)),
+        "behind_camera": int(np.count_nonzero(finite & ~in_front)),
+        "outside_fov": int(np.count_nonzero(in_front & ~projected)),
+        "outside_image": int(np.count_nonzero(projected & ~in_image)),
+        "occluded": int(np.count_nonzero(occluded)),
+        "no_data": int(np.count_nonzero(visible & ~mapped)),
+        "mapped": int(np.count_nonzero(mapped)),
+    }
+    logger.debug("mapped %d of %d points: %s", counts["mapped"], n, counts)
+    return MappingResult(temperature, uv, range_m, in_image, visible, occluded, cos_incidence, counts)
+
+
+@dataclass(frozen=True)
+class _RingMesh:
+    triangles: IntArray  # (T, 3) indices into the points
+    normals_lidar: FloatArray  # (N, 3), NaN where unknown
+    silhouettes: Silhouettes  # indices into the points
+
+
+def _ring_mesh(
+    P: FloatArray, rings: IntArray, near: BoolArray, T: Transform, cfg: OcclusionConfig
+) -> _RingMesh:
+    """The range-image mesh of the points ``near`` the image, with normals and silhouettes."""
+    idx = np.flatnonzero(near)
+    range_image = RangeImage.from_points(
+        P[idx], rings[idx], cfg.mesh_options, seam_azimuth_rad=_seam_azimuth(T)
+    )
+    triangles = idx[range_image.triangles()]
+    normals = vertex_normals(P, triangles)
+    local = range_image.silhouettes(normals[idx])
+    return _RingMesh(triangles, normals, Silhouettes(idx[local.near], idx[local.far], local.strips))
+
+
+def _seam_azimuth(T_cam_lidar: Transform) -> float:
+    """LiDAR azimuth straight behind the camera (where the ring mesh is cut open)."""
+    axis = T_cam_lidar.R.T @ np.array([0.0, 0.0, 1.0])  # optical axis in the LiDAR frame
+    return float(np.arctan2(-axis[1], -axis[0]))
