@@ -84,10 +84,11 @@ def _board_match(cluster: FloatArray, plane: Plane) -> float | None:
     return min(1.0, coverage) * size_match(fit, BOARD_SIZE_M)
 
 
-def _timed(fn: object, *args: object, **kwargs: object) -> tuple[object, float]:
-    start = time.perf_counter()
+def _timed(fn: object, *args: object, **kwargs: object) -> tuple[object, float, float]:
+    """Result, wall-clock seconds and CPU seconds of this process (less sensitive to a busy machine)."""
+    wall, cpu = time.perf_counter(), time.process_time()
     out = fn(*args, **kwargs)  # type: ignore[operator]
-    return out, time.perf_counter() - start
+    return out, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def main() -> None:
@@ -102,15 +103,16 @@ def main() -> None:
     print(f"{len(clouds)} scans, {statistics.mean(len(c) for c in clouds):.0f} points each on average")
     segment_plate(clouds[0], BOARD_SIZE_M, rng=np.random.default_rng(0))  # warm-up (imports, caches)
 
-    ours_s, base_s, ours_ok, base_ok = [], [], 0, 0
+    ours_s, base_s, ours_cpu, base_cpu, ours_ok, base_ok = [], [], [], [], 0, 0
     overlap, inner_in_theirs, angle_csv, rms = [], [], [], []
     for pose, cloud, theirs in zip(poses, clouds, targets, strict=True):
         centre = theirs.mean(axis=0)
         try:
-            found, seconds = _timed(segment_plate, cloud, BOARD_SIZE_M, rng=np.random.default_rng(pose))
+            found, seconds, cpu = _timed(segment_plate, cloud, BOARD_SIZE_M, rng=np.random.default_rng(pose))
         except AmbiguousTargetError:
-            found, seconds = None, float("nan")
+            found, seconds, cpu = None, float("nan"), float("nan")
         ours_s.append(seconds)
+        ours_cpu.append(cpu)
         if isinstance(found, PlateSegment) and np.linalg.norm(found.centre_m - centre) < FOUND_WITHIN_M:
             ours_ok += 1
             tree_theirs, tree_ours = cKDTree(theirs), cKDTree(found.inlier_points)
@@ -121,21 +123,25 @@ def main() -> None:
             reference, _ = fit_plane_ransac(theirs, THRESHOLD_M, np.random.default_rng(0))
             if reference.angle_to(published, sign_agnostic=True) < np.deg2rad(3.0):  # trusted csv row
                 angle_csv.append(float(np.rad2deg(found.plane.angle_to(published, sign_agnostic=True))))
-        base, seconds = _timed(baseline_plate, cloud, np.random.default_rng(pose))
+        base, seconds, cpu = _timed(baseline_plate, cloud, np.random.default_rng(pose))
         base_s.append(seconds)
+        base_cpu.append(cpu)
         if isinstance(base, np.ndarray) and np.linalg.norm(base - centre) < FOUND_WITHIN_M:
             base_ok += 1
 
     ours_med, base_med = statistics.median(ours_s), statistics.median(base_s)
+    ours_cpu_med, base_cpu_med = statistics.median(ours_cpu), statistics.median(base_cpu)
     print(
-        f"ring-based segment_plate : {1e3 * ours_med:7.1f} ms/scan median, {1e3 * max(ours_s):7.1f} max, "
-        f"found {ours_ok}/{len(clouds)}"
+        f"ring-based segment_plate : {1e3 * ours_med:7.1f} ms/scan median ({1e3 * max(ours_s):.1f} max), "
+        f"CPU {1e3 * ours_cpu_med:.1f} ms; found {ours_ok}/{len(clouds)}"
     )
     print(
-        f"iterative RANSAC baseline: {1e3 * base_med:7.1f} ms/scan median, {1e3 * max(base_s):7.1f} max, "
-        f"found {base_ok}/{len(clouds)}"
+        f"iterative RANSAC baseline: {1e3 * base_med:7.1f} ms/scan median ({1e3 * max(base_s):.1f} max), "
+        f"CPU {1e3 * base_cpu_med:.1f} ms; found {base_ok}/{len(clouds)}"
     )
-    print(f"speed-up (median)        : {base_med / ours_med:7.1f}x")
+    print(
+        f"speed-up (median)        : {base_med / ours_med:7.1f}x wall, {base_cpu_med / ours_cpu_med:.1f}x CPU"
+    )
     if overlap:
         print(
             f"ours vs authors' board   : {100 * min(overlap):.1f}% (min) / {100 * statistics.mean(overlap):.1f}% (mean) "
