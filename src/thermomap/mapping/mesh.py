@@ -107,28 +107,40 @@ def check_ring(ring: npt.ArrayLike, n_points: int) -> IntArray:
 
 @dataclass(frozen=True)
 class Silhouettes:
-    """Where a near surface ends between two rings.
+    """Where a near surface ends between two rings or azimuth steps, or at the outermost rings.
 
     Attributes
     ----------
-    near, far
-        (S,) indices (into the input points) of the two samples of each silhouette pair: ``near`` on the
-        ending surface, ``far`` on the adjacent ring, behind it.
+    near
+        (S,) index (into the input points) of the last sample on the ending surface.
+    far
+        (S,) index of the neighbour beyond the edge (behind the near sample, on the adjacent ring or
+        azimuth step), or -1 for a virtual neighbour one ring spacing beyond the outermost ring.
+    far_unit
+        (S, 3) unit direction of the far neighbour's ray, LiDAR frame.
     strips
-        (Q, 2) pairs of indices into ``near``/``far``: consecutive silhouette pairs along one ring (their
-        near samples are joined), between which the near surface's edge runs.
+        (Q, 2) pairs of indices into the silhouette arrays: neighbouring pairs of the same kind whose near
+        samples are joined, between which the near surface's edge runs.
     """
 
     near: IntArray
     far: IntArray
+    far_unit: FloatArray
     strips: IntArray
 
     def __len__(self) -> int:
         return int(self.near.shape[0])
 
+    def reindexed(self, index: IntArray) -> Silhouettes:
+        """The same silhouettes with point indices mapped through ``index`` (virtual neighbours stay -1)."""
+        far = np.where(self.far >= 0, index[np.maximum(self.far, 0)], -1)
+        return Silhouettes(index[self.near], far, self.far_unit, self.strips)
+
 
 def _empty_silhouettes() -> Silhouettes:
-    return Silhouettes(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 2), np.intp))
+    return Silhouettes(
+        np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 3)), np.zeros((0, 2), np.intp)
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,6 +163,8 @@ class RangeImage:
         (M,) ring rank (0 = lowest ring present).
     step_rad
         Azimuth step estimated from the scan, radians (0 when unknown).
+    ring_spacing_rad
+        Median elevation difference of adjacent rings, radians (0 with fewer than two rings).
     options
         Continuity thresholds.
     """
@@ -161,6 +175,7 @@ class RangeImage:
     azimuth: FloatArray
     rank: IntArray
     step_rad: float
+    ring_spacing_rad: float
     options: MeshOptions
 
     @classmethod
@@ -196,7 +211,8 @@ class RangeImage:
         P, range_m, rings = P[keep], range_m[keep], rings[keep]
         unit = P / range_m[:, None]
         azimuth = np.mod(np.arctan2(P[:, 1], P[:, 0]) - seam_azimuth_rad, 2.0 * math.pi)
-        rank = _ring_ranks(rings, np.arcsin(np.clip(unit[:, 2], -1.0, 1.0)))
+        rank, ring_elevation = _ring_ranks(rings, np.arcsin(np.clip(unit[:, 2], -1.0, 1.0)))
+        spacing = float(np.median(np.diff(ring_elevation))) if ring_elevation.size > 1 else 0.0
         # One float key (azimuth < 2π < 8) sorts faster than np.lexsort.
         order = np.argsort(rank * 8.0 + azimuth, kind="stable")
         rank = rank[order]
@@ -204,7 +220,7 @@ class RangeImage:
         diffs = np.diff(azimuth)[rank[1:] == rank[:-1]]
         diffs = diffs[diffs > 0.0]
         step = float(np.median(diffs)) if diffs.size else 0.0
-        return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, opts)
+        return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, spacing, opts)
 
     def __len__(self) -> int:
         return int(self.index.shape[0])
@@ -256,12 +272,38 @@ class RangeImage:
         close = np.abs(self.azimuth[a] - self.azimuth[b]) <= self.max_gap_rad
         return a[close], b[close]
 
+    def _continues(
+        self, points: FloatArray, normal: FloatArray, a: IntArray, b: IntArray, kind: int
+    ) -> BoolArray:
+        """Whether the far samples ``b`` lie on the surface of ``a`` continued (one surface seen grazing).
+
+        ``b`` must lie on ``a``'s tangent plane (normal from the mesh), or, where ``a`` has no normal,
+        on the line through ``a`` and its neighbour on the other side (the surface's profile).
+        """
+        offset = points[b] - points[a]
+        slack = self.options.noise_slack_m + _TANGENT_SLOPE * np.linalg.norm(offset, axis=1)
+        with np.errstate(invalid="ignore"):
+            on_plane = np.abs(np.einsum("ij,ij->i", normal[a], offset)) <= slack
+        unknown = np.flatnonzero(~np.isfinite(normal[a]).all(axis=1))
+        if unknown.size:
+            back_from, back_to = self.neighbours(kind ^ 1)
+            behind = np.full(len(self), -1, dtype=np.intp)
+            behind[back_from] = back_to
+            c = behind[a[unknown]]
+            has = c >= 0
+            idx = unknown[has]
+            on_line = _off_line_m(points[a[idx]], points[b[idx]], points[c[has]]) <= slack[idx]
+            on_plane[idx] = on_line
+        return on_plane
+
     def silhouettes(self, normals_lidar: npt.ArrayLike) -> Silhouettes:
-        """Silhouette pairs in all four directions and the strips joining them (module notes).
+        """Silhouette pairs in all four directions, at the outermost rings, and the strips joining them.
 
         A pair across rings (the near surface ends between two rings) is joined into a strip with the
         pair of the next point along the same ring; a pair along a ring (the surface ends between two
-        azimuth steps) with the pair of the nearest point on the ring above.
+        azimuth steps) with the pair of the nearest point on the ring above. Every point of the lowest
+        and of the highest ring also gets a virtual pair towards the ray one ring spacing beyond it
+        (the LiDAR does not see how far a surface goes on there), joined along the ring.
 
         Parameters
         ----------
@@ -280,33 +322,57 @@ class RangeImage:
         points = self.unit * self.range_m[:, None]
         normal = normals[self.index]
         along, above = self.neighbours(3), self.neighbours(1)
-        partner = (along, along, above, above)  # where the edge of each kind of pair runs on
-        near_parts, far_parts, strip_parts = [], [], []
+        near_parts, far_parts, unit_parts, strip_parts = [], [], [], []
         count = 0
-        for kind in range(4):
-            a, b = self.neighbours(kind)
-            farther = self.range_m[b] > self.range_m[a]
-            offset = points[b] - points[a]
-            off_plane = np.abs(np.einsum("ij,ij->i", normal[a], offset))
-            slack = self.options.noise_slack_m + _TANGENT_SLOPE * np.linalg.norm(offset, axis=1)
-            on_plane = off_plane <= slack  # NaN normals compare False: not on a plane
-            keep = farther & ~on_plane & ~self.joined(a, b)
-            a, b = a[keep], b[keep]
+        for kind in range(6):
+            if kind < 4:
+                a, b = self.neighbours(kind)
+                keep = (self.range_m[b] > self.range_m[a]) & ~self.joined(a, b)
+                keep[keep] = ~self._continues(points, normal, a[keep], b[keep], kind)
+                a, b = a[keep], b[keep]
+                far, far_unit = self.index[b], self.unit[b]
+            else:
+                outermost = 0 if kind == 4 else int(self.rank[-1])
+                a = (
+                    np.flatnonzero(self.rank == outermost)
+                    if self.ring_spacing_rad > 0.0
+                    else np.zeros(0, np.intp)
+                )
+                far = np.full(a.size, -1, dtype=np.intp)
+                far_unit = _tilted(self.unit[a], (2 * kind - 9) * self.ring_spacing_rad)
             pair_of = np.full(m, -1, dtype=np.intp)  # pair index (within this kind) of each near point
             pair_of[a] = np.arange(a.size)
-            p_from, p_to = partner[kind]
+            p_from, p_to = above if kind in (2, 3) else along  # where the edge of this kind runs on
             linked = self.joined(p_from, p_to)
             s0, s1 = pair_of[p_from[linked]], pair_of[p_to[linked]]
             both = (s0 >= 0) & (s1 >= 0)
-            near_parts.append(a)
-            far_parts.append(b)
+            near_parts.append(self.index[a])
+            far_parts.append(far)
+            unit_parts.append(far_unit)
             strip_parts.append(np.column_stack([s0[both], s1[both]]) + count)
             count += a.size
         return Silhouettes(
-            self.index[np.concatenate(near_parts)],
-            self.index[np.concatenate(far_parts)],
+            np.concatenate(near_parts),
+            np.concatenate(far_parts),
+            np.concatenate(unit_parts),
             np.concatenate(strip_parts).astype(np.intp),
         )
+
+
+def _off_line_m(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """Distance (metres) of points ``b`` from the lines through ``c`` and ``a`` (all (K, 3))."""
+    d = a - c
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    out: FloatArray = np.linalg.norm(np.cross(b - a, d), axis=1)
+    return out
+
+
+def _tilted(unit: FloatArray, delta_elevation_rad: float) -> FloatArray:
+    """Unit rays (N, 3) with their elevation changed by ``delta_elevation_rad`` at the same azimuth."""
+    elevation = np.arcsin(np.clip(unit[:, 2], -1.0, 1.0)) + delta_elevation_rad
+    azimuth = np.arctan2(unit[:, 1], unit[:, 0])
+    c = np.cos(elevation)
+    return np.column_stack([c * np.cos(azimuth), c * np.sin(azimuth), np.sin(elevation)])
 
 
 def triangulate_rings(
@@ -346,14 +412,15 @@ def triangulate_rings(
     return RangeImage.from_points(points_lidar, ring, options, seam_azimuth_rad=seam_azimuth_rad).triangles()
 
 
-def _ring_ranks(ring: IntArray, elevation: FloatArray) -> IntArray:
-    """Rank of every point's ring when the rings are ordered by their mean elevation."""
+def _ring_ranks(ring: IntArray, elevation: FloatArray) -> tuple[IntArray, FloatArray]:
+    """Rank of every point's ring when the rings are ordered by mean elevation, and those elevations."""
     ids, inverse = np.unique(ring, return_inverse=True)
     mean_elevation = np.bincount(inverse, weights=elevation) / np.bincount(inverse)
+    order = np.argsort(mean_elevation, kind="stable")
     rank = np.empty(ids.size, dtype=np.intp)
-    rank[np.argsort(mean_elevation, kind="stable")] = np.arange(ids.size)
+    rank[order] = np.arange(ids.size)
     out: IntArray = rank[inverse]
-    return out
+    return out, mean_elevation[order]
 
 
 def _zip_adjacent_rings(azimuth: FloatArray, rank: IntArray) -> IntArray:

@@ -143,18 +143,16 @@ class OcclusionConfig:
         return out
 
 
-def _arc(points_lidar: FloatArray, silhouettes: Silhouettes, fraction: FloatArray) -> FloatArray:
+def _arc(points_lidar: FloatArray, silhouettes: Silhouettes, fraction: npt.ArrayLike) -> FloatArray:
     """Points at the near sample's range on the rays ``fraction`` of the way from near to far, (S, K, 3).
 
     ``fraction`` is (S, K) (or broadcastable); directions are interpolated linearly and renormalised.
     """
     a = points_lidar[silhouettes.near]
-    b = points_lidar[silhouettes.far]
     r_a = np.linalg.norm(a, axis=1)
     u_a = a / r_a[:, None]
-    u_b = b / np.linalg.norm(b, axis=1)[:, None]
     f = np.asarray(fraction, dtype=np.float64)[..., None]
-    d = (1.0 - f) * u_a[:, None, :] + f * u_b[:, None, :]
+    d = (1.0 - f) * u_a[:, None, :] + f * silhouettes.far_unit[:, None, :]
     out: FloatArray = d * (r_a[:, None] / np.linalg.norm(d, axis=2))[..., None]
     return out
 

@@ -162,7 +162,8 @@ def map_temperatures(
 
     finite = np.asarray(np.isfinite(P).all(axis=1))
     P = np.where(finite[:, None], P, np.nan)
-    points_cam = T.apply(P)
+    points_cam = np.full((n, 3), np.nan)
+    points_cam[finite] = T.apply(P[finite])  # (NaN rows would make matmul warn)
     uv, projected = camera.project(points_cam)
     in_front = finite & (points_cam[:, 2] > 0.0)
     in_image = projected & camera.in_image(uv)
@@ -234,7 +235,7 @@ def _ring_mesh(
     triangles = idx[range_image.triangles()]
     normals = vertex_normals(P, triangles)
     local = range_image.silhouettes(normals[idx])
-    return _RingMesh(triangles, normals, Silhouettes(idx[local.near], idx[local.far], local.strips))
+    return _RingMesh(triangles, normals, local.reindexed(idx))
 
 
 def _seam_azimuth(T_cam_lidar: Transform) -> float:

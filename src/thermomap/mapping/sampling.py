@@ -72,5 +72,23 @@ def sample_bilinear(image: FloatArray, uv: FloatArray) -> FloatArray:
     top = flat[i00] * (1.0 - fu) + flat[i00 + 1] * fu
     bottom = flat[i00 + width] * (1.0 - fu) + flat[i00 + width + 1] * fu
     out: FloatArray = top * (1.0 - fv) + bottom * fv
+    redo = np.flatnonzero(ok & np.isnan(out))
+    if redo.size:  # a NaN pixel with zero weight (on a pixel row or column) must not spoil the value
+        out[redo] = _careful(flat, i00[redo], fu[redo], fv[redo], width)
     out[~ok] = np.nan
     return out
+
+
+def _careful(
+    flat: FloatArray, i00: npt.NDArray[np.intp], fu: FloatArray, fv: FloatArray, width: int
+) -> FloatArray:
+    """Bilinear values that leave out neighbours of zero weight."""
+    total = np.zeros(i00.size)
+    for offset, weight in (
+        (0, (1.0 - fu) * (1.0 - fv)),
+        (1, fu * (1.0 - fv)),
+        (width, (1.0 - fu) * fv),
+        (width + 1, fu * fv),
+    ):
+        total += np.where(weight > 0.0, flat[i00 + offset] * weight, 0.0)
+    return total
