@@ -283,7 +283,7 @@ class RangeImage:
         offset = points[b] - points[a]
         slack = self.options.noise_slack_m + _TANGENT_SLOPE * np.linalg.norm(offset, axis=1)
         with np.errstate(invalid="ignore"):
-            on_plane = np.abs(np.einsum("ij,ij->i", normal[a], offset)) <= slack
+            on_plane: BoolArray = np.abs(np.einsum("ij,ij->i", normal[a], offset)) <= slack
         unknown = np.flatnonzero(~np.isfinite(normal[a]).all(axis=1))
         if unknown.size:
             back_from, back_to = self.neighbours(kind ^ 1)
