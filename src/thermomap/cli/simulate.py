@@ -7,7 +7,7 @@ from pathlib import Path
 
 __all__ = ["SCENARIOS", "add_arguments", "run"]
 
-SCENARIOS = ("intrinsics", "plate", "trihedron")
+SCENARIOS = ("intrinsics", "plate", "trihedron", "scene")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--lens", choices=("seed", "mild", "fisheye"), default="seed", help="thermal lens model"
     )
-    parser.add_argument("--poses", type=int, default=None, help="number of static target poses")
+    parser.add_argument(
+        "--poses", type=int, default=None, help="number of static target poses (scene: rig stops)"
+    )
     parser.add_argument("--board", choices=("default", "small"), default="default", help="intrinsics board")
     parser.add_argument("--ros2", action="store_true", help="also write a ROS 2 bag (mcap storage)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
@@ -32,8 +34,10 @@ def run(args: argparse.Namespace) -> int:
     from thermomap.sim.scenarios import (
         CalibrationOptions,
         IntrinsicsOptions,
+        SceneOptions,
         simulate_calibration,
         simulate_intrinsics,
+        simulate_scene,
     )
 
     if args.poses is not None and args.poses < 3:
@@ -46,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
                 lens=args.lens, board=args.board, **({"poses": args.poses} if args.poses else {})
             )
             rec = simulate_intrinsics(opts, args.seed, tick)
+        elif args.scenario == "scene":
+            rec = simulate_scene(
+                SceneOptions(lens=args.lens, **({"stops": args.poses} if args.poses else {})), args.seed, tick
+            )
         else:
             copts = CalibrationOptions(lens=args.lens, **({"poses": args.poses} if args.poses else {}))
             rec = simulate_calibration(args.scenario, copts, args.seed, tick)

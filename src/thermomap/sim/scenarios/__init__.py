@@ -2,5 +2,13 @@
 
 from thermomap.sim.scenarios.calibration import CalibrationOptions, simulate_calibration
 from thermomap.sim.scenarios.intrinsics import IntrinsicsOptions, simulate_intrinsics
+from thermomap.sim.scenarios.scene import SceneOptions, simulate_scene
 
-__all__ = ["CalibrationOptions", "IntrinsicsOptions", "simulate_calibration", "simulate_intrinsics"]
+__all__ = [
+    "CalibrationOptions",
+    "IntrinsicsOptions",
+    "SceneOptions",
+    "simulate_calibration",
+    "simulate_intrinsics",
+    "simulate_scene",
+]
