@@ -1,0 +1,318 @@
+"""Metal / dielectric classification of surface pixels from how their signal changes with viewing angle.
+
+For a surface hotter than the ambient it reflects, the apparent signal of a pixel is
+``S = S_amb + ε(θ)·(S_obj − S_amb)``: it follows the emissivity. A dielectric's emissivity is high
+along the normal and falls towards grazing, so its signal *falls* as the viewing angle grows; a
+metal's is low along the normal and rises towards grazing, so its signal *rises* (seed, Fig. 4 and
+Section 5.2). The signs flip for a surface colder than its surroundings.
+
+Two rules are offered:
+
+- :func:`classify_paper`, the seed's rule: sort the views by angle, add up the consecutive
+  differences of the signal (which telescopes to last minus first), metal when the sum is positive.
+- :func:`classify_materials`, a robust version: per pixel, least-squares fits of the apparent
+  temperature against two physical templates, ``c + β·h_metal(θ)`` and ``c − β·h_dielectric(θ)``
+  (the relative emissivity change of a typical metal and dielectric, zero along the normal), using
+  every view; the slope's signal-to-noise ratio (noise measured from the residuals, never below the
+  camera's NETD) is the score, and pixels whose evidence is weaker than ``min_score`` are UNKNOWN.
+  An optional majority vote over the label image removes isolated errors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.ndimage import uniform_filter
+
+from thermomap.emissivity.model import AngleLookup, EmissivityTable
+
+__all__ = [
+    "DIELECTRIC",
+    "METAL",
+    "UNKNOWN",
+    "Classification",
+    "check_stack",
+    "classify_materials",
+    "classify_paper",
+    "majority_filter",
+    "template_fit",
+]
+
+FloatArray = npt.NDArray[np.float64]
+LabelArray = npt.NDArray[np.int8]
+BoolArray = npt.NDArray[np.bool_]
+
+UNKNOWN = 0
+DIELECTRIC = 1
+METAL = 2
+LABEL_NAMES = {UNKNOWN: "unknown", DIELECTRIC: "dielectric", METAL: "metal"}
+
+# Templates: a typical LWIR metal (ε_n ≈ 0.04) and dielectric (ε_n ≈ 0.96). Only their shapes matter.
+TEMPLATE_METAL_NK = (20.0, 35.0)
+TEMPLATE_DIELECTRIC_NK = (1.5, 0.1)
+_MIN_VIEWS = 3
+_CHUNK_PIXELS = 32768
+
+
+def check_stack(
+    apparent_k: npt.ArrayLike, theta_rad: npt.ArrayLike
+) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """Validate a registered stack and flatten it to (F, P).
+
+    Parameters
+    ----------
+    apparent_k
+        (F, P) or (F, H, W) apparent temperatures in kelvin of ``F`` registered views; NaN where a
+        pixel is not seen in a view.
+    theta_rad
+        Viewing angles in radians, same shape; NaN where unknown.
+
+    Returns
+    -------
+    apparent, theta, pixel_shape
+        (F, P) float64 arrays, with NaN in *both* wherever either is missing or the angle lies
+        outside [0, π/2); ``pixel_shape`` is ``(P,)`` or ``(H, W)``.
+
+    Raises
+    ------
+    ValueError
+        If the arrays are not 2-D or 3-D, their shapes differ, or there is no view.
+    """
+    T = np.array(apparent_k, dtype=np.float64)
+    th = np.array(theta_rad, dtype=np.float64)
+    if T.ndim not in (2, 3) or T.shape[0] == 0:
+        raise ValueError(f"apparent_k must have shape (F, P) or (F, H, W) with F >= 1, got {T.shape}")
+    if th.shape != T.shape:
+        raise ValueError(f"theta_rad must have the shape of apparent_k {T.shape}, got {th.shape}")
+    pixel_shape = T.shape[1:]
+    T = T.reshape(T.shape[0], -1)
+    th = th.reshape(th.shape[0], -1)
+    bad = ~(np.isfinite(T) & (T > 0) & np.isfinite(th) & (th >= 0) & (th < np.pi / 2))
+    T[bad] = np.nan
+    th[bad] = np.nan
+    return T, th, pixel_shape
+
+
+@dataclass(frozen=True)
+class Classification:
+    """Per-pixel material labels.
+
+    Attributes
+    ----------
+    labels
+        ``METAL``, ``DIELECTRIC`` or ``UNKNOWN`` (int8), of the pixel shape.
+    score
+        Signed evidence in units of its standard error: > 0 metal, < 0 dielectric.
+    noise_k
+        Per-pixel residual RMS of the template fit in kelvin (NaN where it could not be fitted).
+    intercept_k
+        Per-pixel intercept of the better template fit, kelvin: for a metal, an estimate of the
+        apparent temperature along the normal.
+    """
+
+    labels: LabelArray
+    score: FloatArray
+    noise_k: FloatArray
+    intercept_k: FloatArray
+
+
+def classify_paper(apparent_k: npt.ArrayLike, theta_rad: npt.ArrayLike) -> LabelArray:
+    """The seed's rule: sum of consecutive signal differences over increasing angle, > 0 is metal.
+
+    Parameters
+    ----------
+    apparent_k, theta_rad
+        (F, P) or (F, H, W) stack of apparent temperatures (kelvin) and viewing angles (radians);
+        the sign of a difference is the same in signal and in apparent temperature.
+
+    Returns
+    -------
+    numpy.ndarray
+        Labels of the pixel shape: ``METAL`` or ``DIELECTRIC``; ``UNKNOWN`` where fewer than two
+        views are valid or the sum is exactly zero.
+    """
+    T, th, shape = check_stack(apparent_k, theta_rad)
+    order = np.argsort(np.where(np.isnan(th), np.inf, th), axis=0, kind="stable")
+    T_sorted = np.take_along_axis(T, order, axis=0)
+    valid = np.isfinite(T_sorted)
+    # consecutive differences between valid views only: compact the valid views to the front
+    rank = np.argsort(~valid, axis=0, kind="stable")
+    compact = np.take_along_axis(T_sorted, rank, axis=0)
+    total = np.nansum(np.diff(compact, axis=0), axis=0)
+    labels = np.where(total > 0, METAL, DIELECTRIC).astype(np.int8)
+    labels[(valid.sum(axis=0) < 2) | (total == 0)] = UNKNOWN
+    return labels.reshape(shape)
+
+
+def template_fit(
+    apparent_k: FloatArray, template: FloatArray, valid: BoolArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Least-squares fit ``T_f = c + β·h_f`` per pixel over its valid views.
+
+    Parameters
+    ----------
+    apparent_k
+        (F, P) apparent temperatures in kelvin.
+    template
+        (F, P) template values ``h`` at each view.
+    valid
+        (F, P) views to use.
+
+    Returns
+    -------
+    c, beta, sigma_beta_unit, rms
+        (P,) intercept and slope in kelvin, the slope's standard error for unit noise and the
+        residual RMS (``√(RSS / (F_valid − 2))``); NaN where fewer than 3 views are valid or the
+        template does not vary over them.
+    """
+    m = valid.sum(axis=0).astype(np.float64)
+    h = np.where(valid, template, 0.0)
+    y = np.where(valid, apparent_k, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h_mean = h.sum(axis=0) / m
+        y_mean = y.sum(axis=0) / m
+        dh = np.where(valid, h - h_mean, 0.0)
+        dy = np.where(valid, y - y_mean, 0.0)
+        shh = np.einsum("fp,fp->p", dh, dh)
+        beta = np.einsum("fp,fp->p", dh, dy) / shh
+        c = y_mean - beta * h_mean
+        rss = np.maximum(np.einsum("fp,fp->p", dy, dy) - beta * beta * shh, 0.0)
+        rms = np.sqrt(rss / (m - 2.0))
+        sigma_unit = 1.0 / np.sqrt(shh)
+    bad = (m < _MIN_VIEWS) | ~(shh > 1e-12 * np.maximum(m, 1.0))
+    for a in (c, beta, sigma_unit, rms):
+        a[bad] = np.nan
+    return c, beta, sigma_unit, rms
+
+
+def _templates() -> tuple[FloatArray, FloatArray]:
+    """Tabulated templates: relative emissivity change of a typical metal and dielectric, both >= 0."""
+    metal = EmissivityTable.build(*TEMPLATE_METAL_NK).eps
+    dielectric = EmissivityTable.build(*TEMPLATE_DIELECTRIC_NK).eps
+    return metal / metal[0] - 1.0, 1.0 - dielectric / dielectric[0]
+
+
+def classify_materials(
+    apparent_k: npt.ArrayLike,
+    theta_rad: npt.ArrayLike,
+    *,
+    netd_k: float = 0.0,
+    min_score: float = 5.0,
+    hotter_than_ambient: bool = True,
+    mask: npt.ArrayLike | None = None,
+    majority_size: int = 3,
+) -> Classification:
+    """Classify every pixel as metal, dielectric or unknown from its angular signal change.
+
+    Parameters
+    ----------
+    apparent_k
+        (F, P) or (F, H, W) registered apparent temperatures in kelvin; NaN where not seen.
+    theta_rad
+        Viewing angles in radians, same shape (from :mod:`thermomap.emissivity.viewing`).
+    netd_k
+        The camera's temporal noise in kelvin, a floor for the measured per-pixel noise
+        (0: trust the residuals alone).
+    min_score
+        Evidence (slope over its standard error) needed to decide; weaker pixels are UNKNOWN.
+    hotter_than_ambient
+        The surface is hotter than what it reflects (the seed's assumption); ``False`` flips the signs.
+    mask
+        Optional boolean mask of the pixel shape: pixels outside are UNKNOWN with NaN score, and
+        take no part in the majority vote.
+    majority_size
+        Side of the square window of the majority vote on (F, H, W) stacks (1: no vote).
+        A pixel takes the label held by more than half of the (masked) pixels in its window.
+
+    Returns
+    -------
+    Classification
+        Labels, signed scores, residual noise and intercepts, all of the pixel shape.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes, a negative ``netd_k`` or a non-positive ``min_score``.
+    """
+    T, th, shape = check_stack(apparent_k, theta_rad)
+    if not (np.isfinite(netd_k) and netd_k >= 0):
+        raise ValueError(f"netd_k must be >= 0, got {netd_k}")
+    if not (np.isfinite(min_score) and min_score > 0):
+        raise ValueError(f"min_score must be > 0, got {min_score}")
+    inside = _check_mask(mask, shape).reshape(-1)
+    sign = 1.0 if hotter_than_ambient else -1.0
+    tables = _templates()
+    P = T.shape[1]
+    score = np.full(P, np.nan)
+    rms = np.full(P, np.nan)
+    intercept = np.full(P, np.nan)
+    cols_all = np.flatnonzero(inside)
+    for start in range(0, cols_all.size, _CHUNK_PIXELS):
+        cols = cols_all[start : start + _CHUNK_PIXELS]
+        lookup = AngleLookup(th[:, cols])
+        Tc = T[:, cols]
+        fits = [template_fit(Tc, lookup(table), lookup.valid) for table in tables]
+        (c_m, b_m, s_m, r_m), (c_d, b_d, s_d, r_d) = fits
+        use_metal = ~(r_d < r_m)
+        # both templates grow towards grazing: a rising signal (β > 0) is metal evidence
+        z_m = sign * b_m / (s_m * np.fmax(r_m, netd_k))
+        z_d = sign * b_d / (s_d * np.fmax(r_d, netd_k))
+        score[cols] = np.where(use_metal, z_m, z_d)
+        rms[cols] = np.where(use_metal, r_m, r_d)
+        intercept[cols] = np.where(use_metal, c_m, c_d)
+
+    labels = np.full(P, UNKNOWN, dtype=np.int8)
+    labels[score >= min_score] = METAL
+    labels[score <= -min_score] = DIELECTRIC
+    labels_img = labels.reshape(shape)
+    if len(shape) == 2 and majority_size > 1:
+        labels_img = majority_filter(labels_img, majority_size, inside.reshape(shape))
+    return Classification(labels_img, score.reshape(shape), rms.reshape(shape), intercept.reshape(shape))
+
+
+def majority_filter(labels: npt.ArrayLike, size: int = 3, mask: npt.ArrayLike | None = None) -> LabelArray:
+    """Give each pixel the label held by more than half of the pixels in its window.
+
+    Parameters
+    ----------
+    labels
+        (H, W) image of ``METAL`` / ``DIELECTRIC`` / ``UNKNOWN``.
+    size
+        Odd window side in pixels.
+    mask
+        Optional (H, W) boolean mask; pixels outside neither vote nor change.
+
+    Returns
+    -------
+    numpy.ndarray
+        (H, W) int8 labels. A pixel without a majority keeps its label; an UNKNOWN pixel whose
+        window is mostly of one class takes it. Windows are clipped at the image and mask borders.
+
+    Raises
+    ------
+    ValueError
+        If ``labels`` is not 2-D or ``size`` is not a positive odd number.
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 2:
+        raise ValueError(f"labels must have shape (H, W), got {lab.shape}")
+    if size < 1 or size % 2 == 0:
+        raise ValueError(f"size must be a positive odd number, got {size}")
+    inside = _check_mask(mask, lab.shape)
+    voters = uniform_filter(inside.astype(np.float64), size, mode="constant")
+    out = lab.astype(np.int8, copy=True)
+    for value in (METAL, DIELECTRIC):
+        share = uniform_filter(((lab == value) & inside).astype(np.float64), size, mode="constant")
+        out[(share > 0.5 * voters + 1e-9) & inside] = value
+    return out
+
+
+def _check_mask(mask: npt.ArrayLike | None, shape: tuple[int, ...]) -> BoolArray:
+    if mask is None:
+        return np.ones(shape, dtype=bool)
+    m = np.asarray(mask)
+    if m.shape != shape:
+        raise ValueError(f"mask must have the pixel shape {shape}, got {m.shape}")
+    return m.astype(bool)
