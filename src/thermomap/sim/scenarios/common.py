@@ -35,21 +35,40 @@ MATERIAL = {m.name: material_index(DEFAULT_MATERIALS, m.name) for m in DEFAULT_M
 
 
 def _painted_texture(
-    painted: Callable[[FloatArray], npt.NDArray[np.bool_]], paint: int, base: int, temperature_k: float
+    painted: Callable[[FloatArray], npt.NDArray[np.bool_]],
+    paint: int,
+    base: int,
+    temperature_k: float,
+    paint_temperature_k: float | None = None,
 ) -> Texture:
+    def mask_at(s: FloatArray, t: FloatArray) -> npt.NDArray[np.bool_]:
+        return painted(np.column_stack([np.ravel(s), np.ravel(t)])).reshape(np.shape(s))
+
     def material(s: FloatArray, t: FloatArray) -> npt.NDArray[np.intp]:
-        mask = painted(np.column_stack([np.ravel(s), np.ravel(t)])).reshape(np.shape(s))
-        return np.where(mask, paint, base).astype(np.intp)
+        return np.where(mask_at(s, t), paint, base).astype(np.intp)
 
-    return Texture(material, temperature_k)
+    if paint_temperature_k is None:
+        return Texture(material, temperature_k)
+    hot = float(paint_temperature_k)
+
+    def temperature(s: FloatArray, t: FloatArray) -> FloatArray:
+        return np.where(mask_at(s, t), hot, temperature_k)
+
+    return Texture(material, temperature)
 
 
-def target_primitives(target: Target, T_world_target: Transform, temperature_k: float) -> list[Primitive]:
+def target_primitives(
+    target: Target,
+    T_world_target: Transform,
+    temperature_k: float,
+    paint_temperature_k: float | None = None,
+) -> list[Primitive]:
     """The target's faces as scene primitives, placed at ``T_world_target``.
 
     Plate and trihedron: heated high-emissivity PVC with a low-emissivity aluminium-paint pattern
     (``polarity: hot`` swaps the two). Marked plate: bare aluminium with high-emissivity duct-tape
-    markers and shapes.
+    markers and shapes. ``paint_temperature_k`` gives the pattern its own temperature (tape on a
+    heated plate is a little cooler than the plate); by default it is the plate's.
     """
     R, t = T_world_target.R, T_world_target.t
     if isinstance(target, PlateTarget | MarkedPlateTarget):
@@ -59,7 +78,7 @@ def target_primitives(target: Target, T_world_target: Transform, temperature_k: 
             paint, base = MATERIAL["aluminium_paint"], MATERIAL["pvc"]
             if target.pattern.polarity == "hot":
                 paint, base = base, paint
-        texture = _painted_texture(target.painted_mask, paint, base, temperature_k)
+        texture = _painted_texture(target.painted_mask, paint, base, temperature_k, paint_temperature_k)
         return [Rectangle.from_corner(t, R[:, 0], R[:, 1], target.plate_size_m, texture)]
     if isinstance(target, TrihedronTarget):
         paint, base = MATERIAL["aluminium_paint"], MATERIAL["pvc"]
