@@ -45,6 +45,12 @@ BoolArray = npt.NDArray[np.bool_]
 # A far neighbour lies off the near point's tangent plane when farther from it than the noise slack plus
 # this fraction of their distance (surfaces bend by up to ~3° between two rings).
 _TANGENT_SLOPE = 0.05
+# Normals: azimuth steps either side of a point in its patch; a patch whose middle principal axis is
+# shorter than this fraction of the longest one is a line, without a defined normal.
+_NORMAL_HALF_WIDTH = 8
+_PLANARITY = 0.01
+_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+_SYMMETRIC = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # (3, 3) matrix from the 6 products
 
 
 @dataclass(frozen=True)
@@ -244,6 +250,74 @@ class RangeImage:
         for a, b in ((0, 1), (1, 2), (2, 0)):
             ok &= self.joined(tri[:, a], tri[:, b])
         out: IntArray = self.index[tri[ok]]
+        return out
+
+    def normals(self, half_width: int = _NORMAL_HALF_WIDTH) -> FloatArray:
+        """Surface normals by principal components over a patch of the range image.
+
+        The patch of a point holds the points up to ``half_width`` azimuth steps away on its own ring and
+        on the rings just above and below, as far as they are joined to it (same surface): ~1.6° by 4° on
+        a VLP-16. Normals of single triangles are useless on such a scan, whose ring neighbours are ~20
+        times closer than its ring spacing and barely farther apart than the range noise.
+
+        Parameters
+        ----------
+        half_width
+            Azimuth steps either side.
+
+        Returns
+        -------
+        (M, 3) unit normals (M: the points the range image was built from, input order), LiDAR frame,
+        turned towards the sensor; NaN where the patch is (nearly) a line: a surface crossed by one
+        ring only, or the patch has fewer than 3 points.
+        """
+        m = len(self)
+        n_in = int(self.index.max()) + 1 if m else 0
+        out = np.full((n_in, 3), np.nan)
+        if m < 3 or self.step_rad <= 0.0:
+            return out
+        points = self.unit * self.range_m[:, None]
+        joined_next = np.zeros(m, dtype=bool)  # point i and i + 1: one ring, one surface
+        a, b = self.neighbours(3)
+        joined_next[a[self.joined(a, b)]] = True
+        # runs of joined points along a ring, and each point's run bounds
+        run_start = np.flatnonzero(np.concatenate([[True], ~joined_next[:-1]]))
+        run_of = np.cumsum(np.concatenate([[True], ~joined_next[:-1]])) - 1
+        first_of = run_start[run_of]
+        last_of = np.concatenate([run_start[1:], [m]])[run_of] - 1
+        # window sums from prefix sums of the coordinates and their products
+        products = np.column_stack([points[:, i] * points[:, j] for i, j in _PAIRS])
+        prefix1 = np.concatenate([np.zeros((1, 3)), np.cumsum(points, axis=0)])
+        prefix2 = np.concatenate([np.zeros((1, 6)), np.cumsum(products, axis=0)])
+        total = np.zeros(m)
+        first = np.zeros((m, 3))
+        second6 = np.zeros((m, 6))
+        centres = [np.arange(m)]
+        for kind in (0, 1):
+            a, b = self.neighbours(kind)
+            other = np.full(m, -1, dtype=np.intp)
+            ok = self.joined(a, b)
+            other[a[ok]] = b[ok]
+            centres.append(other)
+        for centre in centres:
+            has = centre >= 0
+            c = np.maximum(centre, 0)
+            lo = np.maximum(c - half_width, first_of[c])
+            hi = np.minimum(c + half_width, last_of[c]) + 1
+            total += np.where(has, hi - lo, 0)
+            first += np.where(has[:, None], prefix1[hi] - prefix1[lo], 0.0)
+            second6 += np.where(has[:, None], prefix2[hi] - prefix2[lo], 0.0)
+        second = second6[:, _SYMMETRIC]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = first / total[:, None]
+            cov = second / total[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        good = total >= 3
+        eigenvalues, eigenvectors = np.linalg.eigh(np.where(good[:, None, None], cov, np.eye(3)))
+        normal = eigenvectors[:, :, 0]
+        # a line-like patch (one ring) has two small eigenvalues: its normal is undetermined
+        good &= eigenvalues[:, 1] > _PLANARITY * eigenvalues[:, 2]
+        normal *= np.where(np.einsum("ij,ij->i", normal, points) > 0.0, -1.0, 1.0)[:, None]
+        out[self.index[good]] = normal[good]
         return out
 
     def neighbours(self, kind: int) -> tuple[IntArray, IntArray]:

@@ -69,6 +69,7 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 SilhouetteMode = Literal["image", "midpoint", "none"]
 SILHOUETTE_MODES: tuple[SilhouetteMode, ...] = ("image", "midpoint", "none")
+_SPLAT_GUARD = 4  # splats are kept off the deeper ones among this many times k nearest neighbours
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,7 @@ class OcclusionConfig:
     max_incidence_deg: float = 80.0
     max_gap_steps: float = 2.5
     silhouette: SilhouetteMode = "image"
+    footprint: Literal["bilinear", "nearest"] = "bilinear"
     edge_contrast_k: float = 0.5
     silhouette_samples: int = 33
     splat_neighbours: int = 8
@@ -281,14 +283,24 @@ def depth_image(
 
 
 def _splat_radius_px(points: FloatArray, uv: FloatArray, cfg: OcclusionConfig) -> FloatArray:
-    """Image distance (Chebyshev, pixels) from each point to its k-th nearest 3D neighbour, capped."""
+    """Splat half-sizes, pixels: the image reach of the k nearest 3D neighbours, capped.
+
+    A splat stops a pixel short of any of its 4 k nearest neighbours that lies deeper than the tolerance
+    (the same surface seen obliquely), which it would otherwise hide.
+    """
     n = points.shape[0]
     k = min(cfg.splat_neighbours, n - 1)
     if k < 1:
         return np.zeros(n)
-    _, nearest = cKDTree(points).query(points, k=k + 1)
-    reach = np.abs(uv[nearest[:, 1:]] - uv[:, None, :]).max(axis=2).max(axis=1)
-    out: FloatArray = np.minimum(reach, cfg.max_splat_radius_px)
+    k_guard = min(_SPLAT_GUARD * k, n - 1)
+    _, nearest = cKDTree(points).query(points, k=k_guard + 1)
+    neighbours = nearest[:, 1:]
+    distance = np.abs(uv[neighbours] - uv[:, None, :]).max(axis=2)  # Chebyshev, (n, k_guard)
+    z = points[:, 2]
+    deeper = z[neighbours] - z[:, None] > cfg.tolerance_m(z[neighbours])
+    limit = np.where(deeper, np.maximum(distance - 1.0, 0.0), np.inf).min(axis=1)
+    reach = distance[:, :k].max(axis=1)
+    out: FloatArray = np.minimum(np.minimum(reach, limit), cfg.max_splat_radius_px)
     return out
 
 
@@ -321,9 +333,17 @@ def occluded_points(
     cfg = config or OcclusionConfig()
     height, width = inv_depth.shape
     idx = np.flatnonzero(in_image)
-    col = np.clip(np.rint(uv[idx, 0]).astype(np.intp), 0, width - 1)
-    row = np.clip(np.rint(uv[idx, 1]).astype(np.intp), 0, height - 1)
-    w = inv_depth[row, col]
+    if cfg.footprint == "nearest":
+        col = np.clip(np.rint(uv[idx, 0]).astype(np.intp), 0, width - 1)
+        row = np.clip(np.rint(uv[idx, 1]).astype(np.intp), 0, height - 1)
+        w = inv_depth[row, col]
+    else:  # the four pixels the temperature is interpolated from (as in sample_bilinear)
+        col = np.clip(np.floor(uv[idx, 0]), 0, width - 2).astype(np.intp)
+        row = np.clip(np.floor(uv[idx, 1]), 0, height - 2).astype(np.intp)
+        w = np.maximum(
+            np.maximum(inv_depth[row, col], inv_depth[row, col + 1]),
+            np.maximum(inv_depth[row + 1, col], inv_depth[row + 1, col + 1]),
+        )
     z = points_cam[idx, 2]
     # z > 1/w + tol  <=>  w (z - tol) > 1 for w > 0; empty pixels (w = 0) hide nothing.
     hidden = w * (z - cfg.tolerance_m(z)) > 1.0

@@ -20,7 +20,7 @@ import numpy.typing as npt
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_points
-from thermomap.mapping.mesh import RangeImage, Silhouettes, check_ring, vertex_normals
+from thermomap.mapping.mesh import RangeImage, Silhouettes, check_ring
 from thermomap.mapping.occlusion import (
     OcclusionConfig,
     depth_image,
@@ -233,8 +233,10 @@ def _ring_mesh(
         P[idx], rings[idx], cfg.mesh_options, seam_azimuth_rad=_seam_azimuth(T)
     )
     triangles = idx[range_image.triangles()]
-    normals = vertex_normals(P, triangles)
-    local = range_image.silhouettes(normals[idx])
+    local_normals = range_image.normals()
+    normals = np.full(P.shape, np.nan)
+    normals[idx[: local_normals.shape[0]]] = local_normals
+    local = range_image.silhouettes(local_normals)
     return _RingMesh(triangles, normals, local.reindexed(idx))
 
 
