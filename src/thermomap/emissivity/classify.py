@@ -15,7 +15,8 @@ Two rules are offered:
   (the relative emissivity change of a typical metal and dielectric, zero along the normal), using
   every view; the slope's signal-to-noise ratio (noise measured from the residuals, never below the
   camera's NETD) is the score, and pixels whose evidence is weaker than ``min_score`` are UNKNOWN.
-  An optional majority vote over the label image removes isolated errors.
+  On images, undecided pixels take the pooled evidence of their neighbourhood, and a majority vote
+  over the label image removes isolated errors.
 """
 
 from __future__ import annotations
@@ -202,6 +203,7 @@ def classify_materials(
     min_score: float = 5.0,
     hotter_than_ambient: bool = True,
     mask: npt.ArrayLike | None = None,
+    pool_size: int = 3,
     majority_size: int = 3,
 ) -> Classification:
     """Classify every pixel as metal, dielectric or unknown from its angular signal change.
@@ -222,6 +224,10 @@ def classify_materials(
     mask
         Optional boolean mask of the pixel shape: pixels outside are UNKNOWN with NaN score, and
         take no part in the majority vote.
+    pool_size
+        On (F, H, W) stacks, a pixel whose own evidence is too weak is decided by the pooled evidence
+        ``Σ z / √count`` of the undecided pixels in the ``pool_size × pool_size`` window around it
+        (1: no pooling). Decided pixels keep their label and do not vote, so borders stay sharp.
     majority_size
         Side of the square window of the majority vote on (F, H, W) stacks (1: no vote).
         A pixel takes the label held by more than half of the (masked) pixels in its window.
@@ -267,6 +273,17 @@ def classify_materials(
     labels[score >= min_score] = METAL
     labels[score <= -min_score] = DIELECTRIC
     labels_img = labels.reshape(shape)
+    if len(shape) == 2 and pool_size > 1:
+        # undecided pixels pool the evidence of the undecided pixels around them (independent noise
+        # adds in quadrature); decided pixels, e.g. the strong dielectric across a border, do not vote
+        weak = (labels_img == UNKNOWN) & inside.reshape(shape) & np.isfinite(score.reshape(shape))
+        z = np.where(weak, score.reshape(shape), 0.0)
+        area = float(pool_size * pool_size)
+        n_weak = uniform_filter(weak.astype(np.float64), pool_size, mode="constant") * area
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pooled = uniform_filter(z, pool_size, mode="constant") * area / np.sqrt(n_weak)
+        labels_img[weak & (pooled >= min_score)] = METAL
+        labels_img[weak & (pooled <= -min_score)] = DIELECTRIC
     if len(shape) == 2 and majority_size > 1:
         labels_img = majority_filter(labels_img, majority_size, inside.reshape(shape))
     return Classification(labels_img, score.reshape(shape), rms.reshape(shape), intercept.reshape(shape))

@@ -205,7 +205,10 @@ class EmissivityResult:
         Corrected surface temperature in kelvin; NaN where not corrected (UNKNOWN, outside the
         mask, too few views, or a signal that cannot be inverted).
     sigma_k
-        Standard deviation of ``corrected_k`` in kelvin.
+        Standard deviation of ``corrected_k`` in kelvin: the pixel's own noise and the shared
+        parameters' uncertainty (common to a whole region).
+    sigma_noise_k
+        The pixel's own part of ``sigma_k`` (independent between pixels), kelvin.
     apparent_k
         Mean apparent temperature over the views (what an ``ε = 1`` camera shows), kelvin.
     residual_rms_k
@@ -230,6 +233,7 @@ class EmissivityResult:
     score: FloatArray
     corrected_k: FloatArray
     sigma_k: FloatArray
+    sigma_noise_k: FloatArray
     apparent_k: FloatArray
     residual_rms_k: FloatArray
     n_views: IntArray
@@ -669,6 +673,7 @@ def fit_constrained(
     P = T.shape[1]
     corrected = np.full(P, np.nan)
     sigma = np.full(P, np.nan)
+    sigma_noise = np.full(P, np.nan)
     rms = np.full(P, np.nan)
     materials = []
     T_amb = float(g[0])
@@ -678,7 +683,9 @@ def fit_constrained(
         cov_i = cov[np.ix_(sub, sub)]
         for start in range(0, cols.size, _CHUNK_PIXELS):
             c = cols[start : start + _CHUNK_PIXELS]
-            corrected[c], sigma[c], rms[c] = _correct_chunk(T[:, c], th[:, c], table, T_amb, cov_i, constants)
+            corrected[c], sigma[c], sigma_noise[c], rms[c] = _correct_chunk(
+                T[:, c], th[:, c], table, T_amb, cov_i, constants
+            )
         cov_q = cov[np.ix_(sub[1:], sub[1:])]
         eps_n, sigma_eps_n = _normal_emissivity_with_sigma(table.n, table.k, cov_q)
         materials.append(
@@ -697,6 +704,7 @@ def fit_constrained(
         score=score_out,
         corrected_k=corrected.reshape(shape),
         sigma_k=sigma.reshape(shape),
+        sigma_noise_k=sigma_noise.reshape(shape),
         apparent_k=mean_k.reshape(shape),
         residual_rms_k=rms.reshape(shape),
         n_views=n_views.reshape(shape),
@@ -726,8 +734,8 @@ def _correct_chunk(
     T_amb: float,
     cov: FloatArray,
     constants: PlanckConstants,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Closed-form ``T_obj`` (K), its standard deviation (K) and the residual RMS (K) of a chunk of pixels."""
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Closed-form ``T_obj``, its standard deviation (total and noise-only) and the residual RMS (all K)."""
     valid = np.isfinite(T) & np.isfinite(th)
     T0 = np.where(valid, T, 300.0)
     S = signal_from_temperature(T0, constants)
@@ -754,12 +762,14 @@ def _correct_chunk(
             ],
             axis=1,
         )
-        var = rms * rms / A + np.einsum("qi,ij,qj->q", J, cov, J)
-        sigma = np.sqrt(var) / signal_derivative(t_obj, constants)
+        var_noise = rms * rms / A
+        dS_dT = signal_derivative(t_obj, constants)
+        sigma = np.sqrt(var_noise + np.einsum("qi,ij,qj->q", J, cov, J)) / dS_dT
+        sigma_noise = np.sqrt(var_noise) / dS_dT
     bad = (m < 3) | ~np.isfinite(t_obj)
-    t_obj[bad] = np.nan
-    sigma[bad] = np.nan
-    return t_obj, sigma, np.where(m >= 2, rms, np.nan)
+    for a in (t_obj, sigma, sigma_noise):
+        a[bad] = np.nan
+    return t_obj, sigma, sigma_noise, np.where(m >= 2, rms, np.nan)
 
 
 def _normal_emissivity_with_sigma(n: float, k: float, cov_q: FloatArray) -> tuple[float, float]:

@@ -1,7 +1,8 @@
 """A batched Levenberg–Marquardt solver for many small, independent least-squares problems.
 
 Each of ``P`` problems (one per pixel) has ``D`` parameters and ``M`` residuals. Every iteration
-forms all ``P`` normal equations ``(JᵀJ + λ·diag(JᵀJ)) δ = −Jᵀr`` at once, solves the ``(P, D, D)``
+forms all ``P`` normal equations ``(JᵀJ + λ·D) δ = −Jᵀr`` at once (``D``: the largest
+``diag(JᵀJ)`` met so far, as in MINPACK), solves the ``(P, D, D)``
 stack with :func:`numpy.linalg.solve`, evaluates every trial point in one call of the residual
 function and accepts or rejects each problem's step on its own, with its own damping ``λ``
 (Nielsen's update: shrink after a good step, double the growth factor after each rejection).
@@ -85,7 +86,7 @@ def batched_least_squares(
     gtol
         Stop when ``max |Jᵀr|`` falls below ``gtol``.
     lambda0
-        Initial damping relative to ``diag(JᵀJ)``.
+        Initial damping relative to the scaling ``D``.
 
     Returns
     -------
@@ -113,6 +114,7 @@ def batched_least_squares(
     converged = np.max(np.abs(g), axis=1) < gtol
     active = ~converged
     eye = np.eye(D)
+    scale = np.einsum("pii->pi", H).copy()
     with np.errstate(over="ignore", invalid="ignore"):  # trial points may overflow: they are rejected
         for _ in range(max_iter):
             idx = np.flatnonzero(active)
@@ -120,7 +122,10 @@ def batched_least_squares(
                 break
             n_iter[idx] += 1
             Hi, gi = H[idx], g[idx]
-            diag = np.maximum(np.einsum("pii->pi", Hi), _DIAG_FLOOR)
+            # Marquardt scaling by the largest diag(JᵀJ) seen so far (as MINPACK): a parameter whose
+            # column fades away (k → 0) keeps its damping instead of taking an unbounded step
+            scale[idx] = np.maximum(scale[idx], np.einsum("pii->pi", Hi))
+            diag = np.maximum(scale[idx], _DIAG_FLOOR)
             A = Hi + lam[idx, None, None] * diag[:, :, None] * eye
             step = _solve(A, -gi)
             x_try = x[idx] + step
