@@ -41,7 +41,7 @@ pattern: {kind: checkerboard, inner_corners: [7, 9], square_m: 0.06, origin_m: [
 type: trihedron                  # three mutually orthogonal heated faces meeting at a concave corner
 face_size_m: 0.60
 pattern: {kind: circles_symmetric, grid: [4, 4], spacing_m: 0.08, diameter_m: 0.04, origin_m: [0.14, 0.14]}   # first circle centre
-"""  # noqa: E501
+"""
 
 MARKED_PLATE = """\
 type: marked_plate
