@@ -29,7 +29,8 @@ gap chosen by ``silhouette``:
 - ``"midpoint"``: ``f = 1/2``, the edge's expected position without an image.
 - ``"none"``: no extension.
 
-Tolerance. A point is occluded when ``z_point > z_buffer + tol``, with
+Tolerance. A point is occluded when ``z_point > z_buffer + tol`` at any of the four pixels its
+temperature would be interpolated from, with
 ``tol = noise_sigmas · √2 · range_noise_m + relative_tolerance · z_point``: the first term absorbs the
 range noise of the point and of the surface's vertices, the second the depth change across a pixel on
 surfaces seen obliquely and the linear interpolation of curved surfaces. A surface therefore never
@@ -51,17 +52,17 @@ from scipy.spatial import cKDTree
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
 from thermomap.mapping.mesh import MeshOptions, Silhouettes
-from thermomap.mapping.raster import rasterize_splats, rasterize_triangles
+from thermomap.mapping.raster import rasterize_splats
 from thermomap.mapping.sampling import sample_bilinear
 
 __all__ = [
     "SILHOUETTE_MODES",
     "OcclusionConfig",
     "SilhouetteMode",
-    "depth_image",
     "extend_silhouettes",
     "occluded_points",
     "silhouette_fractions",
+    "splat_depth_image",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -91,6 +92,9 @@ class OcclusionConfig:
         Ring mesh: neighbours more than this many azimuth steps apart are not joined.
     silhouette
         How far a surface reaches past its last ring: ``"image"``, ``"midpoint"`` or ``"none"``.
+    footprint
+        The z-buffer pixels a point is tested against: ``"bilinear"`` (the four its temperature is
+        interpolated from, so that no reading mixes in a nearer surface) or ``"nearest"``.
     edge_contrast_k
         ``"image"``: least contrast along a silhouette arc that locates an edge, kelvin.
     silhouette_samples
@@ -121,6 +125,8 @@ class OcclusionConfig:
             )
         if self.silhouette not in SILHOUETTE_MODES:
             raise ValueError(f"silhouette must be one of {SILHOUETTE_MODES}, got {self.silhouette!r}")
+        if self.footprint not in ("bilinear", "nearest"):
+            raise ValueError(f"footprint must be 'bilinear' or 'nearest', got {self.footprint!r}")
         if not (self.edge_contrast_k > 0.0 and self.silhouette_samples >= 2):
             raise ValueError(
                 f"need edge_contrast_k > 0 and silhouette_samples >= 2, got "
@@ -239,50 +245,43 @@ def extend_silhouettes(
     return edge, tri.astype(np.intp)
 
 
-def depth_image(
-    points_cam: FloatArray,
+def splat_depth_image(
+    points: FloatArray,
+    z_cam: FloatArray,
     uv: FloatArray,
     usable: BoolArray,
     width: int,
     height: int,
-    *,
-    triangles: IntArray | None = None,
     config: OcclusionConfig | None = None,
 ) -> FloatArray:
-    """Inverse-depth z-buffer of the cloud's surfaces in the camera image.
+    """Inverse-depth z-buffer of square splats, one per usable point (the fallback without rings).
 
     Parameters
     ----------
-    points_cam
-        (N, 3) vertices in the camera frame, metres.
+    points
+        (N, 3) the points in any rigid frame (for their nearest neighbours), metres.
+    z_cam
+        (N,) their camera depths, metres.
     uv
-        (N, 2) their projections, pixels (NaN where not projectable).
+        (N, 2) their projections, pixels.
     usable
-        (N,) vertices that may take part (projected validly, near enough to the image).
+        (N,) points that take part (projected validly, near enough to the image).
     width, height
         Image size, pixels.
-    triangles
-        (T, 3) triangles over the vertices; ``None`` draws a splat per vertex instead.
     config
         Splat sizes.
 
     Returns
     -------
-    (height, width) largest ``1 / z`` per pixel, 1/metres; 0 where no surface is drawn.
+    (height, width) largest ``1 / z`` per pixel, 1/metres; 0 where no splat is drawn.
     """
     cfg = config or OcclusionConfig()
-    z = points_cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_z = np.where(usable & (z > 0.0), 1.0 / z, 0.0)
-    if triangles is not None:
-        tri = triangles[usable[triangles].all(axis=1)] if triangles.size else triangles
-        return rasterize_triangles(uv, inv_z, tri, width, height)
-    idx = np.flatnonzero(usable & (z > 0.0))
-    radius = _splat_radius_px(points_cam[idx], uv[idx], cfg)
-    return rasterize_splats(uv[idx], inv_z[idx], radius, width, height)
+    idx = np.flatnonzero(usable & (z_cam > 0.0))
+    radius = _splat_radius_px(points[idx], z_cam[idx], uv[idx], cfg)
+    return rasterize_splats(uv[idx], 1.0 / z_cam[idx], radius, width, height)
 
 
-def _splat_radius_px(points: FloatArray, uv: FloatArray, cfg: OcclusionConfig) -> FloatArray:
+def _splat_radius_px(points: FloatArray, z: FloatArray, uv: FloatArray, cfg: OcclusionConfig) -> FloatArray:
     """Splat half-sizes, pixels: the image reach of the k nearest 3D neighbours, capped.
 
     A splat stops a pixel short of any of its 4 k nearest neighbours that lies deeper than the tolerance
@@ -296,7 +295,6 @@ def _splat_radius_px(points: FloatArray, uv: FloatArray, cfg: OcclusionConfig) -
     _, nearest = cKDTree(points).query(points, k=k_guard + 1)
     neighbours = nearest[:, 1:]
     distance = np.abs(uv[neighbours] - uv[:, None, :]).max(axis=2)  # Chebyshev, (n, k_guard)
-    z = points[:, 2]
     deeper = z[neighbours] - z[:, None] > cfg.tolerance_m(z[neighbours])
     limit = np.where(deeper, np.maximum(distance - 1.0, 0.0), np.inf).min(axis=1)
     reach = distance[:, :k].max(axis=1)
@@ -305,7 +303,7 @@ def _splat_radius_px(points: FloatArray, uv: FloatArray, cfg: OcclusionConfig) -
 
 
 def occluded_points(
-    points_cam: FloatArray,
+    z_cam: FloatArray,
     uv: FloatArray,
     in_image: BoolArray,
     inv_depth: FloatArray,
@@ -315,20 +313,22 @@ def occluded_points(
 
     Parameters
     ----------
-    points_cam
-        (N, 3) points in the camera frame, metres.
+    z_cam
+        (N,) camera depths of the points, metres.
     uv
         (N, 2) projections, pixels.
     in_image
         (N,) points to test (projected inside the image); the others are reported not occluded.
     inv_depth
-        (H, W) inverse-depth z-buffer from :func:`depth_image`.
+        (H, W) inverse-depth z-buffer (0 where empty).
     config
-        The tolerance.
+        The tolerance and the footprint.
 
     Returns
     -------
-    (N,) bool: ``z_point > z_buffer + tolerance`` at the point's nearest pixel.
+    (N,) bool: ``z > z_buffer + tolerance`` at any of the four pixels the point's temperature would be
+    interpolated from (``footprint="bilinear"``: a reading that would mix in a nearer surface is not
+    taken), or at its nearest pixel (``"nearest"``).
     """
     cfg = config or OcclusionConfig()
     height, width = inv_depth.shape
@@ -344,9 +344,9 @@ def occluded_points(
             np.maximum(inv_depth[row, col], inv_depth[row, col + 1]),
             np.maximum(inv_depth[row + 1, col], inv_depth[row + 1, col + 1]),
         )
-    z = points_cam[idx, 2]
+    z = z_cam[idx]
     # z > 1/w + tol  <=>  w (z - tol) > 1 for w > 0; empty pixels (w = 0) hide nothing.
     hidden = w * (z - cfg.tolerance_m(z)) > 1.0
-    out = np.zeros(points_cam.shape[0], dtype=bool)
+    out = np.zeros(z_cam.shape[0], dtype=bool)
     out[idx[hidden]] = True
     return out

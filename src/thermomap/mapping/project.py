@@ -20,15 +20,22 @@ import numpy.typing as npt
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_points
+from thermomap.mapping._kernels import (
+    STATUS_BEHIND,
+    STATUS_IN_IMAGE,
+    STATUS_INVALID,
+    STATUS_OUTSIDE_FOV,
+    STATUS_OUTSIDE_IMAGE,
+)
+from thermomap.mapping.backends import Backend, lookup, project, rasterize, resolve_backend
 from thermomap.mapping.mesh import RangeImage, Silhouettes, check_ring
 from thermomap.mapping.occlusion import (
     OcclusionConfig,
-    depth_image,
     extend_silhouettes,
-    occluded_points,
     silhouette_fractions,
+    splat_depth_image,
 )
-from thermomap.mapping.sampling import check_frame_kelvin, sample_bilinear
+from thermomap.mapping.sampling import check_frame_kelvin
 from thermomap.types import ThermalFrame
 
 __all__ = ["COUNT_KEYS", "MappingResult", "map_temperatures"]
@@ -116,6 +123,7 @@ def map_temperatures(
     *,
     occlusion: bool | OcclusionConfig = True,
     ring: npt.ArrayLike | None = None,
+    backend: Backend = "auto",
 ) -> MappingResult:
     """Read a temperature for every LiDAR point from a synchronised thermal frame.
 
@@ -127,7 +135,7 @@ def map_temperatures(
         (H, W) image in kelvin, or a radiometric :class:`~thermomap.types.ThermalFrame`; (H, W) must be
         the camera's image size.
     camera
-        The camera model (its ``project`` is used as is: distortion, valid field of view).
+        The camera model (distortion and valid field of view as the model defines them).
     T_cam_lidar
         LiDAR → camera transform, a :class:`~thermomap.geometry.Transform` or a (4, 4) matrix.
     occlusion
@@ -137,6 +145,9 @@ def map_temperatures(
         (N,) laser index of every point (the ``ring`` field). With it the depth test triangulates the
         scan in its range image, which is what a sparse multi-ring cloud needs, and ``cos_incidence`` is
         filled in; without it the depth test uses splats.
+    backend
+        ``"auto"``, ``"numpy"`` or ``"kernels"`` (:mod:`thermomap.mapping.backends`); all give the same
+        result to rounding.
 
     Returns
     -------
@@ -158,63 +169,76 @@ def map_temperatures(
     image = check_frame_kelvin(frame_kelvin, width, height)
     rings = None if ring is None else check_ring(ring, n)
     config = _occlusion_config(occlusion)
+    resolve_backend(backend)
     T = _as_transform(T_cam_lidar)
 
-    finite = np.asarray(np.isfinite(P).all(axis=1))
+    uv, z_cam, status = project(P, camera, T, backend)
+    finite = status != STATUS_INVALID
     P = np.where(finite[:, None], P, np.nan)
-    points_cam = np.full((n, 3), np.nan)
-    points_cam[finite] = T.apply(P[finite])  # (NaN rows would make matmul warn)
-    uv, projected = camera.project(points_cam)
-    in_front = finite & (points_cam[:, 2] > 0.0)
-    in_image = projected & camera.in_image(uv)
-    range_m = np.sqrt(np.einsum("ij,ij->i", points_cam, points_cam))
+    projected = status >= STATUS_OUTSIDE_IMAGE
     near = projected & camera.in_image(uv, margin_px=-_SURFACE_MARGIN * math.hypot(width, height))
+    ray = P - T.inverse().t  # from the camera centre, LiDAR frame
+    range_m = np.sqrt(np.einsum("ij,ij->i", ray, ray))
 
     cos_incidence = np.full(n, np.nan)
-    occluded = np.zeros(n, dtype=bool)
     mesh = None
     if rings is not None:
         mesh = _ring_mesh(P, rings, near, T, config or OcclusionConfig())
-        normals_cam = T.apply_direction(mesh.normals_lidar)
         with np.errstate(invalid="ignore", divide="ignore"):
-            cos = np.abs(np.einsum("ij,ij->i", normals_cam, points_cam)) / range_m
+            cos = np.abs(np.einsum("ij,ij->i", mesh.normals_lidar, ray)) / range_m
         cos_incidence = np.clip(cos, 0.0, 1.0)
+    zbuf = None
     if config is not None:
         if mesh is None:
-            zbuf = depth_image(points_cam, uv, near, width, height, config=config)
+            zbuf = splat_depth_image(P, z_cam, uv, near, width, height, config)
         else:
-            fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config)
-            edge, strips = extend_silhouettes(P, mesh.silhouettes, fraction)
-            edge_cam = T.apply(edge)
-            edge_uv, edge_ok = camera.project(edge_cam)
-            zbuf = depth_image(
-                np.concatenate([points_cam, edge_cam]),
-                np.concatenate([uv, edge_uv]),
-                np.concatenate([near, edge_ok]),
-                width,
-                height,
-                triangles=np.concatenate([mesh.triangles, strips]),
-                config=config,
-            )
-            logger.debug("%d triangles, %d silhouette strips", mesh.triangles.shape[0], strips.shape[0])
-        occluded = occluded_points(points_cam, uv, in_image, zbuf, config)
-    visible = in_image & ~occluded
+            zbuf = _mesh_depth_image(P, z_cam, uv, near, mesh, camera, T, image, config, backend)
+    temperature, occluded = lookup(uv, z_cam, status, image, zbuf, config, backend)
 
-    temperature = np.full(n, np.nan)
-    temperature[visible] = sample_bilinear(image, uv[visible])
+    in_image = status == STATUS_IN_IMAGE
+    visible = in_image & ~occluded
     mapped = np.isfinite(temperature)
     counts = {
         "total": n,
-        "invalid": int(np.count_nonzero(~finite)),
-        "behind_camera": int(np.count_nonzero(finite & ~in_front)),
-        "outside_fov": int(np.count_nonzero(in_front & ~projected)),
-        "outside_image": int(np.count_nonzero(projected & ~in_image)),
+        "invalid": int(np.count_nonzero(status == STATUS_INVALID)),
+        "behind_camera": int(np.count_nonzero(status == STATUS_BEHIND)),
+        "outside_fov": int(np.count_nonzero(status == STATUS_OUTSIDE_FOV)),
+        "outside_image": int(np.count_nonzero(status == STATUS_OUTSIDE_IMAGE)),
         "occluded": int(np.count_nonzero(occluded)),
         "no_data": int(np.count_nonzero(visible & ~mapped)),
         "mapped": int(np.count_nonzero(mapped)),
     }
     logger.debug("mapped %d of %d points: %s", counts["mapped"], n, counts)
+    uv[~projected] = np.nan
     return MappingResult(temperature, uv, range_m, in_image, visible, occluded, cos_incidence, counts)
+
+
+def _mesh_depth_image(
+    P: FloatArray,
+    z_cam: FloatArray,
+    uv: FloatArray,
+    near: BoolArray,
+    mesh: _RingMesh,
+    camera: CameraModel,
+    T: Transform,
+    image: FloatArray,
+    config: OcclusionConfig,
+    backend: Backend,
+) -> FloatArray:
+    """Z-buffer of the ring mesh plus the silhouette strips (:mod:`thermomap.mapping.occlusion`)."""
+    width, height = int(camera.width), int(camera.height)
+    fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config)
+    edge, strips = extend_silhouettes(P, mesh.silhouettes, fraction)
+    edge_uv, edge_z, edge_status = project(edge, camera, T, "numpy")
+    vertices_uv = np.concatenate([uv, edge_uv])
+    usable = np.concatenate([near, edge_status >= STATUS_OUTSIDE_IMAGE])
+    z = np.concatenate([z_cam, edge_z])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_z = np.where(usable & (z > 0.0), 1.0 / z, 0.0)
+    triangles = np.concatenate([mesh.triangles, strips])
+    triangles = triangles[usable[triangles].all(axis=1)] if triangles.size else triangles
+    logger.debug("%d triangles, %d silhouette strips", mesh.triangles.shape[0], strips.shape[0])
+    return rasterize(vertices_uv, inv_z, triangles, width, height, backend)
 
 
 @dataclass(frozen=True)

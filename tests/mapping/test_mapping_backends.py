@@ -1,0 +1,165 @@
+"""The compiled loops agree with the NumPy path; so do the same loops run as plain Python."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+from conftest import ParallaxCase
+
+from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
+from thermomap.geometry import Transform, so3_exp
+from thermomap.mapping import OcclusionConfig, map_temperatures
+from thermomap.mapping import _kernels as kernels
+from thermomap.mapping.backends import lookup, project, rasterize, resolve_backend
+from thermomap.sim.rig import lens_intrinsics
+
+Array = npt.NDArray[np.float64]
+R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(123)
+
+
+def _cameras() -> dict[str, CameraModel]:
+    seed = lens_intrinsics("seed")
+    return {
+        "seed": PinholeCamera(seed),
+        "folding": PinholeCamera(Intrinsics("pinhole", seed.K, [-0.3, 0.0, 0.001, -0.002, 0.0], 640, 480)),
+        "fisheye": FisheyeCamera(lens_intrinsics("fisheye")),
+    }
+
+
+def _points(rng: np.random.Generator, n: int) -> Array:
+    """Points all around the sensor (many behind the camera or outside its view), some invalid."""
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.5, 10.0, size=(n, 1))
+    points[: n // 3, 0] = np.abs(points[: n // 3, 0]) + 1.0  # a third in front
+    points[rng.choice(n, 5, replace=False)] = np.nan
+    points[rng.choice(n, 3, replace=False), 1] = np.inf
+    return points
+
+
+def _rig(rng: np.random.Generator) -> Transform:
+    return Transform(so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, [0.02, 0.1, -0.03])
+
+
+@pytest.mark.parametrize("lens", ["seed", "folding", "fisheye"])
+def test_projection_kernels_match_the_camera_models(rng: np.random.Generator, lens: str) -> None:
+    camera = _cameras()[lens]
+    T = _rig(rng)
+    points = _points(rng, 20_000)
+    uv_np, z_np, status_np = project(points, camera, T, "numpy")
+    uv_k, z_k, status_k = project(points, camera, T, "kernels")
+    np.testing.assert_array_equal(status_k, status_np)
+    counts = np.bincount(status_np, minlength=5)
+    assert counts[kernels.STATUS_INVALID] == 8
+    assert counts[[kernels.STATUS_BEHIND, kernels.STATUS_OUTSIDE_IMAGE, kernels.STATUS_IN_IMAGE]].min() > 100
+    assert (counts[kernels.STATUS_OUTSIDE_FOV] > 0) == (lens == "folding")  # only that lens folds back
+    np.testing.assert_allclose(z_k, z_np, rtol=1e-15, atol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(uv_k, uv_np, rtol=1e-12, atol=1e-9, equal_nan=True)  # far off-image: huge
+
+
+def test_rasterize_and_lookup_kernels_match_numpy(rng: np.random.Generator) -> None:
+    width, height = 90, 70
+    uv = rng.uniform([-5.0, -5.0], [width + 5.0, height + 5.0], size=(300, 2))
+    inv_z = rng.uniform(0.1, 1.0, 300)
+    inv_z[:3] = 0.0  # vertices behind: their triangles are skipped
+    tri = np.array([rng.choice(300, 3, replace=False) for _ in range(200)])
+    zbuf = rasterize(uv, inv_z, tri, width, height, "numpy")
+    np.testing.assert_allclose(rasterize(uv, inv_z, tri, width, height, "kernels"), zbuf, rtol=0, atol=1e-12)
+    image = rng.normal(300.0, 3.0, (height, width))
+    image[10, 10:14] = np.nan
+    n = 5000
+    q_uv = rng.uniform(-0.5, [width - 0.5, height - 0.5], size=(n, 2))
+    q_uv[:50, 1] = 10.0  # on the row holding NaN pixels: only zero-weight neighbours may be NaN
+    q_z = rng.uniform(0.5, 12.0, n)
+    status = np.full(n, kernels.STATUS_IN_IMAGE, dtype=np.int8)
+    status[::7] = kernels.STATUS_OUTSIDE_IMAGE
+    for config in (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1)):
+        for depth in (zbuf, None):
+            t_np, occ_np = lookup(q_uv, q_z, status, image, depth, config, "numpy")
+            t_k, occ_k = lookup(q_uv, q_z, status, image, depth, config, "kernels")
+            np.testing.assert_array_equal(occ_k, occ_np)
+            np.testing.assert_allclose(t_k, t_np, rtol=0, atol=1e-9, equal_nan=True)
+            assert occ_np.any() == (depth is not None)
+            assert np.isnan(t_np).sum() > n // 7
+
+
+def _plain(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """The Python function under a numba dispatcher (or the function itself without numba)."""
+    py_func: Callable[..., Any] = getattr(fn, "py_func", fn)
+    return py_func
+
+
+def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.random.Generator) -> None:
+    """What runs when numba is missing: the same loops, uncompiled (small inputs only)."""
+    camera = _cameras()["folding"]
+    i = camera.intrinsics
+    T = _rig(rng)
+    points = _points(rng, 400)
+    intr = np.array([i.fx, i.fy, 0.0, i.cx, i.cy])
+    args = (points, T.R, T.t, intr, np.array(i.dist), camera.max_normalised_radius**2, 640, 480)
+    compiled = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
+    plain = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
+    kernels.project_pinhole_kernel(*args, *compiled)
+    _plain(kernels.project_pinhole_kernel)(*args, *plain)
+    for a, b in zip(compiled, plain, strict=True):
+        np.testing.assert_array_equal(a, b)
+    fisheye = _cameras()["fisheye"]
+    fi = fisheye.intrinsics
+    f_args = (
+        points,
+        T.R,
+        T.t,
+        np.array([fi.fx, fi.fy, 0.0, fi.cx, fi.cy]),
+        np.array(fi.dist),
+        fisheye.max_incidence_rad,
+    )
+    f_compiled = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
+    f_plain = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
+    kernels.project_fisheye_kernel(*f_args, 640, 480, *f_compiled)
+    _plain(kernels.project_fisheye_kernel)(*f_args, 640, 480, *f_plain)
+    for a, b in zip(f_compiled, f_plain, strict=True):
+        np.testing.assert_array_equal(a, b)
+    uv, z, status = compiled
+    image = rng.normal(300.0, 1.0, (480, 640))
+    tri = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    tri_uv = rng.uniform(0, [640, 480], size=(9, 2))
+    w = rng.uniform(0.2, 1.0, 9)
+    zbuf, zbuf_plain = np.zeros((480, 640)), np.zeros((480, 640))
+    kernels.rasterize_kernel(tri_uv, w, tri, zbuf)
+    _plain(kernels.rasterize_kernel)(tri_uv, w, tri, zbuf_plain)
+    np.testing.assert_array_equal(zbuf_plain, zbuf)
+    out_c = (np.empty(400), np.empty(400, bool))
+    out_p = (np.empty(400), np.empty(400, bool))
+    kernels.lookup_kernel(uv, z, status, image, zbuf, True, True, 0.06, 0.03, *out_c)
+    _plain(kernels.lookup_kernel)(uv, z, status, image, zbuf, True, True, 0.06, 0.03, *out_p)
+    for a, b in zip(out_c, out_p, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_whole_mapping_is_the_same_with_either_backend(parallax_case: ParallaxCase) -> None:
+    case = parallax_case
+    results = [
+        map_temperatures(
+            case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, ring=case.ring, backend=b
+        )
+        for b in ("numpy", "kernels")
+    ]
+    assert results[0].counts == results[1].counts
+    np.testing.assert_allclose(results[0].temperature_k, results[1].temperature_k, atol=1e-9, equal_nan=True)
+    np.testing.assert_array_equal(results[0].occluded, results[1].occluded)
+    np.testing.assert_allclose(results[0].uv, results[1].uv, atol=1e-9, equal_nan=True)
+
+
+def test_backend_names() -> None:
+    assert resolve_backend("numpy") == "numpy"
+    assert resolve_backend("kernels") == "kernels"
+    assert resolve_backend("auto") == ("kernels" if kernels.HAVE_NUMBA else "numpy")
+    with pytest.raises(ValueError, match="backend"):
+        resolve_backend("cuda")  # type: ignore[arg-type]
