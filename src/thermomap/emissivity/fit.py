@@ -48,6 +48,7 @@ from thermomap.emissivity.classify import (
     classify_materials,
 )
 from thermomap.emissivity.model import AngleLookup, EmissivityTable
+from thermomap.emissivity.viewing import border_distance_in_views
 from thermomap.errors import CalibrationError
 from thermomap.radiometry import (
     DEFAULT_CONSTANTS,
@@ -75,6 +76,7 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
 _CHUNK_PIXELS = 16384
+_LOG_BOUND = 12.0  # |ln n|, |ln k| beyond this is no material: such trial steps are rejected
 _DECREMENT_TOL = 1e-6  # in units of χ²/2: far below any statistical meaning
 
 
@@ -418,7 +420,8 @@ class _Shared:
         mean_dt = []
         S_amb = float(signal_from_temperature(g[0], self.constants))
         for i, (views, table) in enumerate(zip(self.views, self.tables(g), strict=True)):
-            prof = _profile(views, table, float(g[0]), self.constants, derivs)
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # bad trial points: NaN cost
+                prof = _profile(views, table, float(g[0]), self.constants, derivs)
             profiles.append(prof)
             cost += 0.5 * float(prof.rss.sum()) / noise_k**2
             idx = np.array([0, 1 + 2 * i, 2 + 2 * i])
@@ -467,7 +470,11 @@ class _Shared:
             except np.linalg.LinAlgError:
                 step = np.full_like(g, np.nan)
             g_new = g + step
-            ok = bool(np.all(np.isfinite(step))) and g_new[0] > 0
+            ok = (
+                bool(np.all(np.isfinite(step)))
+                and g_new[0] > 0
+                and bool(np.all(np.abs(g_new[1:]) < _LOG_BOUND))
+            )
             if ok:
                 cost_new, H_new, grad_new, _ = self.evaluate(g_new, noise_k, True)
                 ok = math.isfinite(cost_new) and cost_new <= cost and bool(np.all(np.isfinite(H_new)))
@@ -791,8 +798,10 @@ def correct_emissivity(
     options: FitOptions | None = None,
     min_score: float = 5.0,
     hotter_than_ambient: bool = True,
+    view_pixels: npt.ArrayLike | None = None,
+    mixed_px: float = 2.0,
 ) -> EmissivityResult:
-    """Classify the pixels (unless ``labels`` are given) and correct their temperatures.
+    """Classify the pixels (unless ``labels`` are given), drop mixed views and correct the temperatures.
 
     Parameters
     ----------
@@ -802,6 +811,13 @@ def correct_emissivity(
         Known material labels; ``None`` to classify with :func:`classify_materials`.
     min_score, hotter_than_ambient
         Passed to :func:`classify_materials`.
+    view_pixels
+        (F, H, W, 2) where each reference pixel appears in each view (the registration, e.g.
+        :func:`~thermomap.emissivity.viewing.reference_pixels_in_frames`). When given, views in which
+        a pixel lies closer than ``mixed_px`` view pixels to another material (or the mask border)
+        are left out of the fit: oblique views foreshorten the surface and mix materials at borders.
+    mixed_px
+        Distance in view pixels below which a view counts as mixed.
 
     Returns
     -------
@@ -819,6 +835,17 @@ def correct_emissivity(
             mask=mask,
         )
         labels, score = cls.labels, cls.score
+    if view_pixels is not None:
+        T = np.array(apparent_k, dtype=np.float64)
+        lab = np.asarray(labels)
+        if T.ndim != 3:
+            raise ValueError(f"view_pixels needs an (F, H, W) stack, got shape {T.shape}")
+        region = np.where(
+            np.ones(lab.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool), lab, -1
+        )
+        distance = border_distance_in_views(region, view_pixels)
+        T[~(distance >= mixed_px)] = np.nan
+        apparent_k = T
     return fit_constrained(
         apparent_k, theta_rad, labels, mask=mask, constants=constants, options=opts, score=score
     )

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 import numpy.typing as npt
+from scipy.ndimage import distance_transform_edt
 
 from thermomap.camera import CameraModel
 from thermomap.camera.base import check_uv
@@ -27,6 +28,7 @@ from thermomap.geometry.checks import check_array
 
 __all__ = [
     "PlaneLike",
+    "border_distance_in_views",
     "check_poses",
     "homography_pixels",
     "plate_plane",
@@ -355,3 +357,54 @@ def resample_to_reference(images: npt.ArrayLike, pixels: npt.ArrayLike) -> Float
         )
     out[np.isnan(maps[..., 0])] = np.nan
     return out
+
+
+def border_distance_in_views(labels: npt.ArrayLike, pixels: npt.ArrayLike) -> FloatArray:
+    """How far, in each view's pixels, every reference pixel lies from a pixel of another label.
+
+    Near a material border a view mixes both materials (optics blur, the pixel footprint, the
+    resampling); in an oblique view the surface is foreshortened, so a pixel that is well inside a
+    region in the reference view can be a mixed pixel there. The distance in the reference view
+    (to the nearest pixel of another label, e.g. from :func:`~.classify.classify_materials`) is
+    scaled by the smallest local stretch of the registration (singular value of the Jacobian of the
+    map from reference pixels to view pixels), a lower bound of the distance in the view.
+
+    Parameters
+    ----------
+    labels
+        (H, W) label image in the reference view (any integer labels; off-surface pixels should
+        carry a label of their own).
+    pixels
+        (F, H, W, 2) coordinates of the reference pixels in each view (NaN: not visible), e.g. from
+        :func:`reference_pixels_in_frames`.
+
+    Returns
+    -------
+    numpy.ndarray
+        (F, H, W) distances in view pixels; NaN where the mapping is not known around the pixel.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes.
+    """
+    lab = np.asarray(labels)
+    maps = np.asarray(pixels, dtype=np.float64)
+    if lab.ndim != 2 or maps.ndim != 4 or maps.shape[1:3] != lab.shape or maps.shape[3] != 2:
+        raise ValueError(
+            f"labels must be (H, W) and pixels (F, H, W, 2) of that size, got {lab.shape}, {maps.shape}"
+        )
+    distance = np.zeros(lab.shape)
+    for value in np.unique(lab):
+        region = lab == value
+        distance[region] = distance_transform_edt(region)[region]
+    du = np.gradient(maps, axis=2)  # d(u_f, v_f)/du_ref: (F, H, W, 2)
+    dv = np.gradient(maps, axis=1)
+    a, c = du[..., 0], du[..., 1]
+    b, d = dv[..., 0], dv[..., 1]
+    # smallest singular value of [[a, b], [c, d]]
+    s1 = a * a + b * b + c * c + d * d
+    det = a * d - b * c
+    with np.errstate(invalid="ignore"):
+        s_min = np.sqrt(np.maximum(0.5 * (s1 - np.sqrt(np.maximum(s1 * s1 - 4.0 * det * det, 0.0))), 0.0))
+    return np.asarray(distance[None] * s_min, dtype=np.float64)
