@@ -18,6 +18,7 @@ __all__ = ["SUBCOMMANDS", "main"]
 # name -> (module under thermomap.cli, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate", "simulate a recording of the sensor stack with exact ground truth"),
+    "map": ("map", "map thermal images onto LiDAR clouds: coloured and temperature clouds, fused 3D map"),
     "inspect": ("inspect", "summarise a bag, cloud, image, calibration or target file"),
 }
 

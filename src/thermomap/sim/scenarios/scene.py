@@ -11,8 +11,10 @@ What is in the room (world frame ``map``: floor at z = -0.75 m, the rig starts a
 
 The rig stops at ``stops`` viewpoints (held ``hold_s``) and drives between them (``move_s``); its
 poses go to ``/tf`` (``map`` → ``velodyne``) at 50 Hz. Truth per LiDAR point of every cloud: the
-true surface temperature, whether the point is inside the paired (nearest) image, and whether the
-camera at that image's time can see it (a ray from the camera centre reaches the point first).
+true surface temperature, the apparent temperature an ideal camera reads there (what mapping can
+recover: the camera assumes ε = 1), whether the point is inside the paired (nearest) image, and
+whether the camera at that image's time can see it (a ray from the camera centre reaches the point
+first).
 """
 
 from __future__ import annotations
@@ -25,11 +27,13 @@ import numpy as np
 from thermomap.camera import camera_from_intrinsics
 from thermomap.geometry import Transform, so3_exp
 from thermomap.io.ros_messages import TransformRecord
+from thermomap.radiometry import temperature_from_signal
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.recording import Recording
 from thermomap.sim.rig import Lens, Rig, lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios.common import MATERIAL, PoseTimeline, Room, noisy_frame, render_sequence
 from thermomap.sim.scene import Box, Cylinder, Primitive, Rectangle, Scene, Texture
+from thermomap.sim.thermal import shade_rays
 
 __all__ = ["SceneOptions", "scene_primitives", "simulate_scene"]
 
@@ -140,6 +144,7 @@ def simulate_scene(options: SceneOptions, seed: int, progress: object = None) ->
     in_image: list[np.ndarray] = []
     visible: list[np.ndarray] = []
     primitive: list[np.ndarray] = []
+    apparent_truth: list[np.ndarray] = []
     pair_image = np.empty(len(cloud_stamps), dtype=np.int64)
     cloud_static = np.empty(len(cloud_stamps), dtype=bool)
     for k, stamp in enumerate(cloud_stamps):
@@ -175,6 +180,9 @@ def simulate_scene(options: SceneOptions, seed: int, progress: object = None) ->
         seen = scene.cast(np.broadcast_to(T_world_cam.t, world.shape), to_point)
         in_image.append(inside)
         visible.append(inside & (seen.t > dist - _VISIBLE_TOLERANCE_M))
+        # What an ideal camera (no noise, no blur, ε = 1 assumed) reads along the ray to the point.
+        signal, _ = shade_rays(scene, np.broadcast_to(T_world_cam.t, world.shape), to_point, rig.constants)
+        apparent_truth.append(temperature_from_signal(signal, rig.constants))
         offsets.append(offsets[-1] + len(scan))
         tick(len(image_stamps) + k + 1, total)
 
@@ -200,6 +208,7 @@ def simulate_scene(options: SceneOptions, seed: int, progress: object = None) ->
         "cloud_pair_image": pair_image,
         "cloud_point_offsets": np.asarray(offsets, dtype=np.int64),
         "point_true_temperature_k": np.concatenate(true_temperature),
+        "point_apparent_temperature_k": np.concatenate(apparent_truth),
         "point_in_image": np.concatenate(in_image),
         "point_camera_visible": np.concatenate(visible),
         "point_primitive": np.concatenate(primitive).astype(np.int64),

@@ -1,0 +1,80 @@
+"""``thermomap map INPUT --calibration calibration_file.yml --out OUT``: temperatures for every LiDAR point."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "input", type=Path, help="a ROS 1/2 bag, or a folder of images and clouds paired by stem"
+    )
+    parser.add_argument(
+        "--calibration", type=Path, required=True, help="calibration_file.yml (intrinsics + extrinsic)"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    parser.add_argument("--image-topic", default="/camnode/image_raw")
+    parser.add_argument("--cloud-topic", default="/velodyne_points")
+    parser.add_argument(
+        "--max-dt-ms", type=float, default=30.0, help="largest image-cloud time difference (30)"
+    )
+    parser.add_argument(
+        "--range", nargs=2, type=float, metavar=("LO_K", "HI_K"), help="fixed colour range, kelvin"
+    )
+    parser.add_argument(
+        "--format", choices=("pcd", "ply", "bag"), default="pcd", help="per-frame output (pcd)"
+    )
+    parser.add_argument("--no-occlusion", action="store_true", help="naive projection (no depth test)")
+    parser.add_argument("--fuse", action="store_true", help="also fuse all frames into one voxel map")
+    parser.add_argument(
+        "--poses", default=None, help="'tf' (the bag's /tf, default) or a TUM trajectory file"
+    )
+    parser.add_argument("--voxel-m", type=float, default=0.05, help="voxel size of the fused map (0.05 m)")
+    parser.add_argument("--kelvin-per-count", type=float, default=0.01, help="mono16 scale (0.01 K/count)")
+    parser.add_argument("--cloud-suffix", default=None, help="folders: cloud stem = image stem + suffix")
+
+
+def run(args: argparse.Namespace) -> int:
+    from thermomap.cli.progress import bar
+    from thermomap.errors import InputError
+    from thermomap.pipeline.mapping import MapRunOptions, map_recording
+
+    if not 0 < args.max_dt_ms <= 1000:
+        raise InputError(f"--max-dt-ms must be in (0, 1000], got {args.max_dt_ms}")
+    if args.voxel_m <= 0:
+        raise InputError(f"--voxel-m must be positive, got {args.voxel_m}")
+    if args.range is not None and not args.range[0] < args.range[1]:
+        raise InputError(f"--range needs LO < HI, got {args.range}")
+    if not args.calibration.exists():
+        raise InputError("no such file", args.calibration)
+    if args.out.exists():
+        raise InputError("exists already (choose another --out)", args.out)
+    options = MapRunOptions(
+        image_topic=args.image_topic,
+        cloud_topic=args.cloud_topic,
+        max_dt_ns=round(args.max_dt_ms * 1e6),
+        occlusion=not args.no_occlusion,
+        range_k=tuple(args.range) if args.range else None,
+        cloud_format=args.format,
+        fuse=args.fuse,
+        poses=args.poses,
+        voxel_m=args.voxel_m,
+        kelvin_per_count=args.kelvin_per_count,
+        cloud_suffix=args.cloud_suffix,
+    )
+    with bar("map", unit="frame") as tick:
+        result = map_recording(args.input, args.calibration, args.out, options, tick)
+    c = result.counts
+    lo, hi = result.range_k or (float("nan"), float("nan"))
+    print(f"{result.out_dir}: {result.frames} frames mapped, colour range {lo:.2f}-{hi:.2f} K")
+    print("  points: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+    if options.fuse:
+        print(
+            f"  fused map: {result.fused_voxels} voxels of {options.voxel_m:g} m -> {result.out_dir / 'fused_map.ply'}"
+        )
+    for p in result.pictures:
+        print(f"  picture: {p}")
+    return 0

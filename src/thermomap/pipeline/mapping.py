@@ -1,0 +1,242 @@
+"""``thermomap map``: temperatures for every LiDAR point of a recording, per frame and fused."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.camera import camera_from_intrinsics
+from thermomap.errors import InputError
+from thermomap.geometry import Transform
+from thermomap.io.atomic import atomic_dir
+from thermomap.io.bags import BagWriter
+from thermomap.io.calibration_file import read_calibration
+from thermomap.io.clouds import write_cloud
+from thermomap.mapping import COUNT_KEYS, map_temperatures
+from thermomap.mapping.colormap import colorize
+from thermomap.mapping.fusion import VoxelMap, observation_weights
+from thermomap.pipeline.sources import PoseTrack, SyncedPair, load_tum, poses_from_bag, synced_pairs
+from thermomap.types import PointCloud
+
+__all__ = ["MapRunOptions", "MapRunResult", "map_recording"]
+
+log = logging.getLogger(__name__)
+
+_RANGE_FRAMES = 10  # frames the automatic colour range is taken from
+
+
+@dataclass(frozen=True)
+class MapRunOptions:
+    image_topic: str = "/camnode/image_raw"
+    cloud_topic: str = "/velodyne_points"
+    max_dt_ns: int = 30_000_000
+    occlusion: bool = True
+    range_k: tuple[float, float] | None = None
+    cloud_format: str = "pcd"  # pcd | ply | bag
+    fuse: bool = False
+    poses: str | None = None  # "tf" or a TUM file
+    voxel_m: float = 0.05
+    kelvin_per_count: float = 0.01
+    cloud_suffix: str | None = None
+    max_frames: int | None = None
+
+
+@dataclass
+class MapRunResult:
+    out_dir: Path
+    frames: int = 0
+    counts: dict[str, int] = field(default_factory=dict)
+    range_k: tuple[float, float] | None = None
+    fused_voxels: int = 0
+    pictures: list[Path] = field(default_factory=list)
+
+
+def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseTrack:
+    if options.poses in (None, "tf"):
+        return poses_from_bag(source, child_frame)
+    path = Path(options.poses)
+    if not path.exists():
+        raise InputError("no such trajectory file", path)
+    return load_tum(path)
+
+
+def map_recording(
+    source: Path,
+    calibration: Path,
+    out_dir: Path,
+    options: MapRunOptions = MapRunOptions(),
+    progress: Callable[[int, int], None] | None = None,
+) -> MapRunResult:
+    """Map every synchronised pair of ``source`` and write the clouds, pictures and (optionally) the fused map.
+
+    Output folder (written atomically)::
+
+        OUT/pointcloud_rgb/NNNNNN_<stamp>.pcd        x y z rgb (false colour, uint32 0x00RRGGBB)
+        OUT/pointcloud_intensity/NNNNNN_<stamp>.pcd  x y z intensity temperature (kelvin; NaN = none)
+        OUT/mapped.bag                               /pointcloud_rgb and /pointcloud_intensity (--format bag)
+        OUT/fused_map.ply                            x y z temperature count spread (--fuse)
+        OUT/overlay.png, OUT/cloud_view.png          pictures of the first pair and of the mapped clouds
+        OUT/summary.yml
+    """
+    calib = read_calibration(calibration)
+    if calib.T_cam_lidar is None:
+        raise InputError(
+            "has no extrinsicRotTrans (a thermal_intrinsics.yml? map needs calibration_file.yml)", calibration
+        )
+    intr = calib.intrinsics
+    if intr.width <= 0 or intr.height <= 0:
+        log.warning("%s has no imageSize; taking it from the first image", calibration)
+    T = Transform.from_matrix(calib.T_cam_lidar)
+    result = MapRunResult(out_dir)
+    totals = dict.fromkeys(COUNT_KEYS, 0)
+    fused = VoxelMap(voxel_m=options.voxel_m) if options.fuse else None
+    track: PoseTrack | None = None
+    range_k = options.range_k
+    pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
+    with atomic_dir(out_dir) as tmp:
+        bag = BagWriter(tmp / "mapped.bag") if options.cloud_format == "bag" else None
+        if options.cloud_format != "bag":
+            (tmp / "pointcloud_rgb").mkdir()
+            (tmp / "pointcloud_intensity").mkdir()
+        camera = None
+        last: list[PointCloud] = []
+
+        def emit(pair: SyncedPair, temperature: npt.NDArray[np.float64]) -> None:
+            assert range_k is not None
+            rgb, _ = colorize(temperature, range_k)
+            cloud = pair.cloud
+            rgb_cloud = PointCloud(cloud.points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
+            last[:] = [rgb_cloud]
+            t32 = temperature.astype(np.float32)
+            int_cloud = PointCloud(
+                cloud.points, {"intensity": t32, "temperature": t32}, cloud.stamp_ns, cloud.frame_id
+            )
+            if bag is not None:
+                bag.write_cloud("/pointcloud_rgb", rgb_cloud)
+                bag.write_cloud("/pointcloud_intensity", int_cloud)
+            else:
+                name = f"{pair.index:06d}_{cloud.stamp_ns}.{options.cloud_format}"
+                write_cloud(tmp / "pointcloud_rgb" / name, rgb_cloud)
+                write_cloud(tmp / "pointcloud_intensity" / name, int_cloud)
+
+        try:
+            for pair in synced_pairs(
+                source,
+                image_topic=options.image_topic,
+                cloud_topic=options.cloud_topic,
+                max_dt_ns=options.max_dt_ns,
+                cloud_suffix=options.cloud_suffix,
+                kelvin_per_count=options.kelvin_per_count,
+            ):
+                if options.max_frames is not None and result.frames >= options.max_frames:
+                    break
+                if not pair.frame.is_radiometric:
+                    raise InputError(
+                        f"image encoding {pair.frame.encoding!r} carries no temperature (mono16 or 32FC1 needed)",
+                        source,
+                    )
+                if camera is None:
+                    if intr.width <= 0:
+                        from thermomap.camera import Intrinsics
+
+                        fixed = Intrinsics(intr.model, intr.K, intr.dist, pair.frame.width, pair.frame.height)
+                        camera = camera_from_intrinsics(fixed)
+                    else:
+                        camera = camera_from_intrinsics(intr)
+                    if (camera.width, camera.height) != (pair.frame.width, pair.frame.height):
+                        raise InputError(
+                            f"images are {pair.frame.width}x{pair.frame.height} but the calibration is for "
+                            f"{camera.width}x{camera.height}",
+                            calibration,
+                        )
+                ring = pair.cloud.fields.get("ring")
+                mapped = map_temperatures(
+                    pair.cloud.points,
+                    pair.frame.temperature_k(),
+                    camera,
+                    T,
+                    occlusion=options.occlusion,
+                    ring=ring,
+                )
+                for key in COUNT_KEYS:
+                    totals[key] += int(mapped.counts.get(key, 0))
+                if result.frames == 0:
+                    from thermomap.report.mapping_pictures import overlay_picture
+
+                    result.pictures.append(
+                        overlay_picture(tmp / "overlay.png", pair.frame.temperature_k(), mapped, range_k)
+                    )
+                if fused is not None:
+                    if track is None:
+                        track = _pose_track(source, options, pair.cloud.frame_id or "velodyne")
+                    T_world = track.at(pair.cloud.stamp_ns)
+                    if T_world is not None:
+                        weights = observation_weights(mapped.range_m, mapped.cos_incidence)
+                        fused.add(T_world.apply(pair.cloud.points), mapped.temperature_k, weights)
+                result.frames += 1
+                if range_k is None:
+                    pending.append((pair, mapped.temperature_k))
+                    if len(pending) >= _RANGE_FRAMES:
+                        _, range_k = colorize(np.concatenate([t for _, t in pending]))
+                        for p, t in pending:
+                            emit(p, t)
+                        pending.clear()
+                else:
+                    emit(pair, mapped.temperature_k)
+                if progress:
+                    progress(result.frames, 0)
+            if pending:
+                _, range_k = colorize(np.concatenate([t for _, t in pending]))
+                for p, t in pending:
+                    emit(p, t)
+        finally:
+            if bag is not None:
+                bag.close()
+        if result.frames == 0:
+            raise InputError(
+                f"no cloud has an image within {options.max_dt_ns / 1e6:g} ms (topics {options.image_topic}, "
+                f"{options.cloud_topic}); try a larger --max-dt-ms",
+                source,
+            )
+        result.range_k = range_k
+        result.counts = totals
+        if fused is not None:
+            fmap = fused.finalize()
+            result.fused_voxels = len(fmap)
+            write_cloud(
+                tmp / "fused_map.ply",
+                PointCloud(
+                    fmap.centres,
+                    {
+                        "temperature": fmap.temperature_k.astype(np.float32),
+                        "count": fmap.count.astype(np.uint32),
+                        "spread": fmap.spread_k.astype(np.float32),
+                    },
+                    frame_id=track.world_frame if track else "map",
+                ),
+            )
+        from thermomap.report.mapping_pictures import cloud_view_picture
+
+        result.pictures.append(cloud_view_picture(tmp / "cloud_view.png", last[0], range_k))
+        import yaml
+
+        (tmp / "summary.yml").write_text(
+            yaml.safe_dump(
+                {
+                    "source": str(source),
+                    "calibration": str(calibration),
+                    "frames": result.frames,
+                    "counts": totals,
+                    "colour_range_k": list(range_k) if range_k else None,
+                    "fused_voxels": result.fused_voxels,
+                },
+                sort_keys=False,
+            )
+        )
+    result.pictures = [out_dir / p.name for p in result.pictures]
+    return result

@@ -1,0 +1,132 @@
+"""Synchronised (image, cloud) pairs from a bag or a folder, and sensor poses from /tf or a TUM file."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.errors import InputError
+from thermomap.geometry import Transform, rotation_from_quat_xyzw
+from thermomap.io.bags import BagReader
+from thermomap.io.clouds import read_cloud
+from thermomap.io.folders import pair_folder
+from thermomap.io.images import read_image
+from thermomap.types import PointCloud, ThermalFrame
+
+__all__ = ["PoseTrack", "SyncedPair", "load_tum", "poses_from_bag", "synced_pairs"]
+
+
+@dataclass(frozen=True)
+class SyncedPair:
+    """A cloud and the image nearest to it in time."""
+
+    index: int
+    cloud: PointCloud
+    frame: ThermalFrame
+    dt_ns: int
+
+
+def _nearest(stamps: npt.NDArray[np.int64], t: int) -> int:
+    i = int(np.searchsorted(stamps, t))
+    if i == 0:
+        return 0
+    if i == len(stamps):
+        return len(stamps) - 1
+    return i if stamps[i] - t < t - stamps[i - 1] else i - 1
+
+
+def synced_pairs(
+    source: Path,
+    *,
+    image_topic: str = "/camnode/image_raw",
+    cloud_topic: str = "/velodyne_points",
+    max_dt_ns: int = 30_000_000,
+    cloud_suffix: str | None = None,
+    kelvin_per_count: float = 0.01,
+) -> Iterator[SyncedPair]:
+    """Pair each cloud with the nearest image within ``max_dt_ns`` (clouds without one are skipped).
+
+    A bag is read twice: once for the image stamps, then streaming clouds and the images they need,
+    so memory stays bounded by one image and one cloud at a time. A folder is paired by file stem.
+    """
+    if not source.exists():
+        raise InputError("no such file or folder", source)
+    if source.is_dir() and not (source / "metadata.yaml").exists():
+        for k, pair in enumerate(pair_folder(source, cloud_suffix=cloud_suffix)):
+            yield SyncedPair(k, read_cloud(pair.cloud_path), read_image(pair.image_path, kelvin_per_count), 0)
+        return
+    with BagReader(source) as bag:
+        stamps = np.sort(np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64))
+        wanted: set[int] = set()
+        for cloud in bag.clouds(cloud_topic):
+            j = _nearest(stamps, cloud.stamp_ns)
+            if abs(int(stamps[j]) - cloud.stamp_ns) <= max_dt_ns:
+                wanted.add(int(stamps[j]))
+        frames: dict[int, ThermalFrame] = {}
+        for frame in bag.images(image_topic, kelvin_per_count=kelvin_per_count):
+            if frame.stamp_ns in wanted:
+                frames[frame.stamp_ns] = frame
+        k = 0
+        for cloud in bag.clouds(cloud_topic):
+            j = _nearest(stamps, cloud.stamp_ns)
+            t = int(stamps[j])
+            if abs(t - cloud.stamp_ns) <= max_dt_ns and t in frames:
+                yield SyncedPair(k, cloud, frames[t], t - cloud.stamp_ns)
+                k += 1
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """Sensor poses ``T_world_sensor`` over time, interpolated on SE(3)."""
+
+    stamps_ns: npt.NDArray[np.int64]
+    poses: list[Transform]
+    world_frame: str = "map"
+
+    def at(self, stamp_ns: int) -> Transform | None:
+        """The pose at ``stamp_ns``, or ``None`` outside the track."""
+        if not self.poses or stamp_ns < self.stamps_ns[0] or stamp_ns > self.stamps_ns[-1]:
+            return None
+        i = int(np.searchsorted(self.stamps_ns, stamp_ns))
+        if i == 0 or self.stamps_ns[i] == stamp_ns:
+            return self.poses[i]
+        a, b = int(self.stamps_ns[i - 1]), int(self.stamps_ns[i])
+        return self.poses[i - 1].interpolate(self.poses[i], (stamp_ns - a) / (b - a))
+
+
+def poses_from_bag(path: Path, child_frame: str) -> PoseTrack:
+    """Poses of ``child_frame`` (e.g. ``velodyne``) from ``/tf`` of a bag (one parent)."""
+    records = []
+    with BagReader(path) as bag:
+        if "/tf" not in bag.topics():
+            raise InputError("no /tf topic for --poses tf; give a TUM trajectory file instead", path)
+        records = [r for r in bag.transforms(("/tf",)) if r.child == child_frame]
+    if not records:
+        raise InputError(f"/tf has no transform to frame {child_frame!r}", path)
+    records.sort(key=lambda r: r.stamp_ns)
+    return PoseTrack(
+        np.array([r.stamp_ns for r in records], dtype=np.int64),
+        [Transform.from_matrix(r.T) for r in records],
+        records[0].parent,
+    )
+
+
+def load_tum(path: Path) -> PoseTrack:
+    """A TUM trajectory: ``timestamp tx ty tz qx qy qz qw`` per line (seconds, metres), ``#`` comments."""
+    try:
+        data = np.loadtxt(path, comments="#", ndmin=2)
+    except (OSError, ValueError) as err:
+        raise InputError(f"not a TUM trajectory ({err})", path) from err
+    if data.shape[1] != 8 or data.shape[0] == 0:
+        raise InputError(f"a TUM trajectory has 8 columns per line, got {data.shape[1]}", path)
+    order = np.argsort(data[:, 0])
+    data = data[order]
+    try:
+        poses = [Transform(rotation_from_quat_xyzw(row[4:8]), row[1:4]) for row in data]
+    except ValueError as err:
+        raise InputError(f"bad quaternion ({err})", path) from err
+    return PoseTrack(np.round(data[:, 0] * 1e9).astype(np.int64), poses)

@@ -1,0 +1,82 @@
+"""``thermomap map`` end to end on a simulated scene, and its bad-input errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from thermomap.cli.main import main
+from thermomap.io.clouds import read_cloud
+from thermomap.sim.recording import write_recording
+from thermomap.sim.scenarios import SceneOptions, simulate_scene
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    rec = simulate_scene(SceneOptions(stops=2, hold_s=0.3, move_s=0.3), seed=7)
+    return write_recording(rec, tmp_path_factory.mktemp("map") / "scene")
+
+
+def test_map_writes_clouds_pictures_and_a_fused_map(
+    scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "mapped"
+    code = main(
+        [
+            "-q",
+            "map",
+            str(scene_dir / "scene.bag"),
+            "--calibration",
+            str(scene_dir / "true_calibration.yml"),
+            "--out",
+            str(out),
+            "--fuse",
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    printed = capsys.readouterr().out
+    assert "frames mapped" in printed and "fused map" in printed
+    truth = np.load(scene_dir / "ground_truth.npz")
+    names = sorted((out / "pointcloud_intensity").iterdir())
+    assert len(names) == len(truth["cloud_stamps_ns"]) == len(sorted((out / "pointcloud_rgb").iterdir()))
+    # A static pair's temperatures agree with the truth where the camera sees the point.
+    static_pairs = truth["cloud_static"] & (truth["image_pose_index"][truth["cloud_pair_image"]] >= 0)
+    k = int(np.flatnonzero(static_pairs)[0])
+    a, b = truth["cloud_point_offsets"][k], truth["cloud_point_offsets"][k + 1]
+    cloud = read_cloud(names[k], drop_invalid=False)
+    t = cloud.fields["temperature"].astype(np.float64)
+    visible = truth["point_camera_visible"][a:b]
+    err = np.abs(t[visible] - truth["point_apparent_temperature_k"][a:b][visible])
+    assert np.isfinite(t[visible]).mean() > 0.97
+    assert np.nanmean(err < 0.5) > 0.95
+    np.testing.assert_array_equal(cloud.fields["intensity"], cloud.fields["temperature"])
+    fused = read_cloud(out / "fused_map.ply")
+    assert len(fused) > 1000 and {"temperature", "count", "spread"} <= set(fused.fields)
+    assert (out / "overlay.png").stat().st_size > 10_000 and (out / "cloud_view.png").exists()
+
+
+def _one_line_exit_2(code: int, err: str, fragment: str) -> None:
+    assert code == 2 and len(err.strip().splitlines()) == 1 and fragment in err, err
+
+
+def test_map_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag, calib = str(scene_dir / "scene.bag"), str(scene_dir / "true_calibration.yml")
+    code = main(
+        ["map", bag, "--calibration", str(scene_dir / "true_intrinsics.yml"), "--out", str(tmp_path / "a")]
+    )
+    _one_line_exit_2(code, capsys.readouterr().err, "extrinsicRotTrans")
+    code = main(["map", bag, "--calibration", calib, "--out", str(tmp_path / "b"), "--image-topic", "/nope"])
+    _one_line_exit_2(code, capsys.readouterr().err, "/nope")
+    assert not (tmp_path / "b").exists()  # nothing half-written
+    code = main(["map", bag, "--calibration", calib, "--out", str(scene_dir)])
+    _one_line_exit_2(code, capsys.readouterr().err, "exists already")
+    code = main(["map", bag, "--calibration", calib, "--out", str(tmp_path / "c"), "--max-dt-ms", "0"])
+    _one_line_exit_2(code, capsys.readouterr().err, "--max-dt-ms")
+    tum = tmp_path / "traj.txt"
+    tum.write_text("0 1 2 3\n")
+    code = main(
+        ["map", bag, "--calibration", calib, "--out", str(tmp_path / "d"), "--fuse", "--poses", str(tum)]
+    )
+    _one_line_exit_2(code, capsys.readouterr().err, "8 columns")
