@@ -1,0 +1,141 @@
+"""What the ``thermal_mapping`` node does with one synchronised pair, without ROS.
+
+:class:`MappingPipeline` runs :func:`thermomap.mapping.map_temperatures` (full camera model,
+ring-mesh occlusion, bilinear kelvin lookup) and builds the two published clouds in the input
+cloud's frame and stamp:
+
+- ``/pointcloud_intensity``: ``x y z intensity`` with ``intensity`` = temperature in kelvin
+  (float32), the seed's intensity cloud;
+- ``/pointcloud_rgb``: ``x y z rgb`` with ``rgb`` packed ``0x00RRGGBB`` (sent as float32 bits, as
+  RViz expects), false colours from :func:`thermomap.mapping.colormap.colorize`.
+
+By default only points that got a temperature are kept (the seed published the points inside the
+image); ``keep_unmapped`` keeps every point (NaN intensity, grey colour).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.camera import CameraModel, camera_from_intrinsics
+from thermomap.geometry import Transform
+from thermomap.io.calibration_file import CalibrationFile
+from thermomap.mapping import MappingResult, map_temperatures
+from thermomap.mapping.colormap import colorize
+from thermomap.types import PointCloud, ThermalFrame
+
+__all__ = ["MappedClouds", "MappingParams", "MappingPipeline"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MappingParams:
+    """Settings of the mapping node (ROS parameters of the same names, see ``docs/ros.md``).
+
+    Attributes
+    ----------
+    range_k
+        ``(lo, hi)`` kelvin of the colour map ends, or ``None`` for the 1st-99th percentile of each cloud.
+    cmap
+        A matplotlib colour map name.
+    occlusion
+        Hide points the camera cannot see (parallax); ``False`` is the seed's naive projection.
+    keep_unmapped
+        Publish every point, not only those with a temperature.
+    """
+
+    range_k: tuple[float, float] | None = None
+    cmap: str = "inferno"
+    occlusion: bool = True
+    keep_unmapped: bool = False
+
+    def __post_init__(self) -> None:
+        if self.range_k is not None:
+            lo, hi = (float(v) for v in self.range_k)
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
+                raise ValueError(f"range_k must be finite kelvin with 0 <= lo < hi, got {self.range_k}")
+
+
+@dataclass(frozen=True)
+class MappedClouds:
+    """The two output clouds of one pair, the library's per-point result and the time spent (s)."""
+
+    rgb: PointCloud
+    intensity: PointCloud
+    result: MappingResult
+    seconds: float
+
+
+class MappingPipeline:
+    """Map synchronised (frame, cloud) pairs into the rgb and intensity clouds.
+
+    Parameters
+    ----------
+    camera
+        The thermal camera model (image size must match the frames).
+    T_cam_lidar
+        (4, 4) LiDAR → camera transform, metres.
+    params
+        Colour range, colour map, occlusion handling.
+    """
+
+    def __init__(
+        self, camera: CameraModel, T_cam_lidar: Transform | npt.ArrayLike, params: MappingParams | None = None
+    ) -> None:
+        self.camera = camera
+        self.T_cam_lidar = (
+            T_cam_lidar if isinstance(T_cam_lidar, Transform) else Transform.from_matrix(T_cam_lidar)
+        )
+        self.params = params or MappingParams()
+
+    @classmethod
+    def from_calibration(
+        cls, calibration: CalibrationFile, params: MappingParams | None = None
+    ) -> MappingPipeline:
+        """Build from a read ``calibration_file.yml``.
+
+        Raises
+        ------
+        ValueError
+            When the file has no extrinsics (an intrinsics-only file).
+        """
+        if calibration.T_cam_lidar is None:
+            raise ValueError("the calibration file has no extrinsicRotTrans (LiDAR → camera transform)")
+        return cls(camera_from_intrinsics(calibration.intrinsics), calibration.T_cam_lidar, params)
+
+    def process(self, frame: ThermalFrame, cloud: PointCloud) -> MappedClouds:
+        """Map one pair.
+
+        Parameters
+        ----------
+        frame
+            Radiometric frame (mono16 counts or 32FC1 kelvin) of the camera's image size.
+        cloud
+            LiDAR cloud (N points, metres); its ``ring`` field, when present, drives the occlusion mesh.
+
+        Returns
+        -------
+        MappedClouds
+            Clouds with ``cloud.stamp_ns`` and ``cloud.frame_id``; points in input order.
+        """
+        start = time.perf_counter()
+        ring = cloud.fields.get("ring")
+        result = map_temperatures(
+            cloud.points, frame, self.camera, self.T_cam_lidar, occlusion=self.params.occlusion, ring=ring
+        )
+        temperature_k = result.temperature_k
+        keep = np.ones(len(cloud), dtype=bool) if self.params.keep_unmapped else np.isfinite(temperature_k)
+        rgb, _ = colorize(temperature_k[keep], self.params.range_k, cmap=self.params.cmap)
+        points = cloud.points[keep]
+        rgb_cloud = PointCloud(points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
+        intensity = temperature_k[keep].astype(np.float32)
+        intensity_cloud = PointCloud(points, {"intensity": intensity}, cloud.stamp_ns, cloud.frame_id)
+        seconds = time.perf_counter() - start
+        logger.debug("mapped %d of %d points in %.1f ms", int(keep.sum()), len(cloud), 1e3 * seconds)
+        return MappedClouds(rgb_cloud, intensity_cloud, result, seconds)
