@@ -14,7 +14,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/thermomap simulate plate --out $(OUT) --overwrite
+	$(BIN)/thermomap demo --out $(OUT)
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q
