@@ -1,1 +1,34 @@
-"""reflection."""
+"""Thermal reflection removal on a marked plate seen from moving viewpoints (seed Appendix B §4.2)."""
+
+from thermomap.reflection.markers import MarkerDetection, MarkerNotFoundError, MarkerTracker, detect_markers
+from thermomap.reflection.metrics import RemovalScore, score_removal
+from thermomap.reflection.pipeline import (
+    CorrectedFrame,
+    Method,
+    ReflectionPipeline,
+    Remover,
+    homography_from_pose,
+    make_remover,
+)
+from thermomap.reflection.registration import FrameRegistration, PlateView
+from thermomap.reflection.remover import AverageRemover, EnvelopeRemover, RemovalStep
+
+__all__ = [
+    "AverageRemover",
+    "CorrectedFrame",
+    "EnvelopeRemover",
+    "FrameRegistration",
+    "MarkerDetection",
+    "MarkerNotFoundError",
+    "MarkerTracker",
+    "Method",
+    "PlateView",
+    "ReflectionPipeline",
+    "RemovalScore",
+    "RemovalStep",
+    "Remover",
+    "detect_markers",
+    "homography_from_pose",
+    "make_remover",
+    "score_removal",
+]

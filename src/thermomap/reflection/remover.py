@@ -1,0 +1,228 @@
+"""Streaming reflection removers working on registered frames (the plate's reference view).
+
+Both removers are small stateful objects: :meth:`update` takes one registered frame (kelvin, NaN where
+the frame does not cover the plate) and returns the corrected frame and the reflection mask, so a ROS
+node can call them per message.
+
+:class:`AverageRemover` is the paper's method (Appendix B Section 4.2, equation 10)::
+
+    I_avg1(t) = w_fast·I(t) + (1 − w_fast)·I_avg1(t − 1)            fast average, includes I(t)
+    mask(t)   = |I(t) − I_avg1(t)| > threshold_k                      reflection mask
+    I_avg2(t) = w_slow·I(t) + (1 − w_slow)·I_avg2(t − 1)  where not mask(t)
+              = I_avg2(t − 1)                                        where mask(t)   (keeps the background)
+    I_res(t)  = I_avg2(t) where mask(t), else I(t)
+
+:class:`EnvelopeRemover` uses the physics instead: on a reflector a warm reflection only ever adds
+signal, so the background of a pixel is the lower envelope of its values over the last ``window``
+frames (corrected for the bias of a minimum of noisy samples); a pixel is reflective where it exceeds
+that envelope by more than ``threshold_k`` (a multiple of the camera's NETD).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["AverageRemover", "EnvelopeRemover", "RemovalStep", "edge_threshold", "expected_min_normal"]
+
+ImageF = npt.NDArray[np.float32]
+Mask = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class RemovalStep:
+    """One corrected frame in the reference view.
+
+    Attributes
+    ----------
+    corrected_k
+        (rows, cols) float32 kelvin: the background where the mask is set, the input elsewhere.
+    mask
+        (rows, cols) bool reflection mask.
+    background_k
+        (rows, cols) float32 kelvin: the remover's background estimate (``I_avg2`` or the envelope).
+    """
+
+    corrected_k: ImageF
+    mask: Mask
+    background_k: ImageF
+
+
+def _check_frame(image_k: npt.ArrayLike, shape: tuple[int, int] | None) -> ImageF:
+    image = np.asarray(image_k, dtype=np.float32)
+    if image.ndim != 2:
+        raise ValueError(f"image_k must be a (rows, cols) reference image, got shape {image.shape}")
+    if shape is not None and image.shape != shape:
+        raise ValueError(f"image_k must have shape {shape} like the first frame, got {image.shape}")
+    return image
+
+
+def edge_threshold(background_k: ImageF, threshold_k: float, edge_px: float) -> ImageF:
+    """Per-pixel mask threshold: ``threshold_k + edge_px · (|∂I/∂u| + |∂I/∂v|)`` of the background.
+
+    Registration and resampling move a sharp edge by a fraction of a pixel from frame to frame, which
+    changes the value there by the gradient times that shift; ``edge_px`` is that tolerance (reference
+    pixels), so edges of the surface's own pattern are not taken for reflections.
+    """
+    if edge_px <= 0:
+        return np.full(background_k.shape, threshold_k, dtype=np.float32)
+    filled = np.nan_to_num(
+        background_k, nan=float(np.nanmedian(background_k)) if np.isfinite(background_k).any() else 0.0
+    )
+    gu = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gv = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    return np.float32(threshold_k) + np.float32(edge_px) * (np.abs(gu) + np.abs(gv))
+
+
+def _check_weight(value: float, name: str) -> float:
+    if not (0.0 < value <= 1.0):
+        raise ValueError(f"{name} must be in (0, 1], got {value}")
+    return float(value)
+
+
+class AverageRemover:
+    """The paper's two weighted moving averages.
+
+    Parameters
+    ----------
+    w_fast
+        Weight of the newest frame in ``I_avg1``. Larger: the mask follows the reflection closely but
+        a reflection that lingers on a pixel for about ``1/w_fast`` frames is absorbed into ``I_avg1``
+        and drops out of the mask (its middle reappears); smaller: a longer wake of masked pixels
+        behind a moving reflection (which is harmless: they show ``I_avg2``).
+    w_slow
+        Weight of the newest frame in ``I_avg2``. Smaller: a smoother fill with less noise but more
+        latency; the fill needs about ``1/w_slow`` reflection-free frames to settle (warm-up) and
+        blurs anything that moves in the reference view (registration error) over as many frames.
+    threshold_k
+        Mask threshold on ``|I − I_avg1|``, kelvin. Lower: catches the faint edges of a reflection
+        (which otherwise leak into ``I_avg2``) but flags noise; keep it above ~4 NETD.
+    edge_px
+        Registration tolerance, reference pixels: the threshold grows by ``edge_px`` times the local
+        gradient of ``I_avg2`` (:func:`edge_threshold`). Not in the paper (``0`` gives its exact rule);
+        without it the surface's own sharp edges are masked and blurred.
+    """
+
+    def __init__(
+        self, w_fast: float = 0.3, w_slow: float = 0.1, threshold_k: float = 0.15, edge_px: float = 0.5
+    ) -> None:
+        self.w_fast = _check_weight(w_fast, "w_fast")
+        self.w_slow = _check_weight(w_slow, "w_slow")
+        if not threshold_k > 0:
+            raise ValueError(f"threshold_k must be positive, got {threshold_k}")
+        self.threshold_k = float(threshold_k)
+        self.edge_px = float(edge_px)
+        self.reset()
+
+    def reset(self) -> None:
+        self._avg1: ImageF | None = None
+        self._avg2: ImageF | None = None
+        self.frames = 0
+
+    @property
+    def warmup_frames(self) -> int:
+        """Frames until ``I_avg2`` holds 90 % weight of frames after the first (≈ ln 0.1 / ln(1 − w_slow))."""
+        return 1 if self.w_slow >= 1 else math.ceil(math.log(0.1) / math.log(1 - self.w_slow))
+
+    def update(self, image_k: npt.ArrayLike) -> RemovalStep:
+        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame."""
+        image = _check_frame(image_k, None if self._avg1 is None else self._avg1.shape)
+        seen = np.isfinite(image)
+        if self._avg1 is None or self._avg2 is None:
+            self._avg1 = image.copy()
+            self._avg2 = image.copy()
+            self.frames = 1
+            return RemovalStep(image.copy(), np.zeros(image.shape, dtype=bool), self._avg2.copy())
+        avg1, avg2 = self._avg1, self._avg2
+        fresh = seen & ~np.isfinite(avg1)  # first sight of a pixel starts both averages
+        avg1[fresh] = image[fresh]
+        avg2[fresh] = image[fresh]
+        new1 = self.w_fast * image + (1 - self.w_fast) * avg1
+        np.copyto(avg1, new1, where=seen)
+        threshold = edge_threshold(avg2, self.threshold_k, self.edge_px)
+        with np.errstate(invalid="ignore"):
+            mask = seen & (np.abs(image - avg1) > threshold)
+        update2 = seen & ~mask
+        new2 = self.w_slow * image + (1 - self.w_slow) * avg2
+        np.copyto(avg2, new2, where=update2)
+        corrected = np.where(mask, avg2, image)
+        self.frames += 1
+        return RemovalStep(corrected, mask, avg2.copy())
+
+
+def expected_min_normal(n: int) -> float:
+    """E[min of n standard normal samples] (Blom's approximation; exact for n = 1, 2)."""
+    if n < 1:
+        raise ValueError(f"n must be at least 1, got {n}")
+    if n == 1:
+        return 0.0
+    if n == 2:
+        return -1.0 / math.sqrt(math.pi)
+    from scipy.stats import norm
+
+    return float(norm.ppf((1 - 0.375) / (n + 0.25)))
+
+
+class EnvelopeRemover:
+    """Lower temporal envelope per registered pixel, with a noise-calibrated mask.
+
+    Parameters
+    ----------
+    window
+        Frames the envelope spans. It must exceed the number of frames a reflection lingers on one
+        pixel (its width over its speed on the plate); longer: more robust, a little colder bias
+        and slower to follow a real temperature change of the surface (latency ``window`` frames).
+    netd_k
+        Noise (NETD) of one frame, kelvin: the envelope is raised by the expected minimum of
+        ``window`` noisy samples so that it is unbiased.
+    threshold_k
+        Excess over the envelope that marks a pixel as reflective, kelvin (default 5 NETD).
+    edge_px
+        Registration tolerance, reference pixels: the threshold grows by ``edge_px`` times the local
+        gradient of the envelope (:func:`edge_threshold`).
+    """
+
+    def __init__(
+        self, window: int = 24, netd_k: float = 0.03, threshold_k: float | None = None, edge_px: float = 0.5
+    ) -> None:
+        if window < 2:
+            raise ValueError(f"window must be at least 2 frames, got {window}")
+        if not netd_k >= 0:
+            raise ValueError(f"netd_k must be non-negative, got {netd_k}")
+        self.window = int(window)
+        self.netd_k = float(netd_k)
+        self.threshold_k = 5 * self.netd_k if threshold_k is None else float(threshold_k)
+        if not self.threshold_k > 0:
+            raise ValueError(f"threshold_k must be positive, got {self.threshold_k}")
+        self.edge_px = float(edge_px)
+        self.reset()
+
+    def reset(self) -> None:
+        self._stack: ImageF | None = None
+        self.frames = 0
+
+    @property
+    def warmup_frames(self) -> int:
+        """Frames until the envelope spans its full window."""
+        return self.window
+
+    def update(self, image_k: npt.ArrayLike) -> RemovalStep:
+        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame."""
+        image = _check_frame(image_k, None if self._stack is None else self._stack.shape[1:])
+        if self._stack is None:
+            self._stack = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
+        self._stack[self.frames % self.window] = image
+        self.frames += 1
+        n = min(self.frames, self.window)
+        with np.errstate(invalid="ignore"):
+            low = np.fmin.reduce(self._stack[:n], axis=0)
+        background = low - np.float32(expected_min_normal(n) * self.netd_k)
+        threshold = edge_threshold(background, self.threshold_k, self.edge_px)
+        with np.errstate(invalid="ignore"):
+            mask = image - background > threshold
+        corrected = np.where(mask, background, image)
+        return RemovalStep(corrected, mask, background)
