@@ -109,8 +109,9 @@ def _weighted_centre(signed: ImageF, threshold: float, x0: int, y0: int, bw: int
     ya, yb = max(y0 - pad, 0), min(y0 + bh + pad, signed.shape[0])
     xa, xb = max(x0 - pad, 0), min(x0 + bw + pad, signed.shape[1])
     window = signed[ya:yb, xa:xb].astype(np.float64)
-    low = float(np.percentile(window, 10))
-    plateau = float(np.median(window[window > threshold]))
+    low = float(window.min())
+    above = window[window > threshold]
+    plateau = float(above.mean()) if above.size else threshold
     weight = np.clip((window - low) / max(plateau - low, 1e-6), 0.0, 1.0)
     total = weight.sum()
     rows, cols = np.mgrid[ya:yb, xa:xb]
@@ -322,7 +323,7 @@ class MarkerTracker:
         if x1 - x0 < 4 or y1 - y0 < 4:
             return None
         window = signed[y0:y1, x0:x1]
-        lo, hi = float(np.percentile(window, 5)), float(window.max())
+        lo, hi = float(window.min()), float(window.max())
         centres, areas = _blobs(window, (lo + hi) / 2, (x0, y0))
         if len(centres) == 0:
             return None

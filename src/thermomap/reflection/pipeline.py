@@ -205,8 +205,9 @@ class ReflectionPipeline:
         corrected = image.copy()
         mask = np.zeros(image.shape, dtype=bool)
         if step.mask.any():
-            mask_patch, (rs, cs) = reg.from_reference(step.mask.astype(np.float32), H)
-            fill_patch, _ = reg.from_reference(step.background_k, H)
+            both = np.dstack([step.mask.astype(np.float32), step.background_k])
+            patch, (rs, cs) = reg.from_reference(both, H)
+            mask_patch, fill_patch = patch[..., 0], patch[..., 1]
             with np.errstate(invalid="ignore"):
                 m = (mask_patch > 0.5) & np.isfinite(fill_patch)
             sub = corrected[rs, cs]

@@ -206,13 +206,13 @@ class FrameRegistration:
         Returns
         -------
         patch
-            float32 image over ``rows × cols`` of the footprint; NaN outside the plate.
+            float32 image over ``rows × cols`` of the footprint (channels kept); NaN outside the plate.
         footprint
             ``(rows, cols)`` slices of the frame the patch covers.
         """
         ref = np.ascontiguousarray(image_ref, dtype=np.float32)
-        if ref.shape != self.view.shape:
-            raise ValueError(f"image_ref must have shape {self.view.shape}, got {ref.shape}")
+        if ref.shape[:2] != self.view.shape or ref.ndim not in (2, 3):
+            raise ValueError(f"image_ref must have shape {self.view.shape} (+ channels), got {ref.shape}")
         rs, cs = self.footprint(H_img_plate)
         coords = self._coords[rs, cs]
         if coords.size == 0:

@@ -199,6 +199,7 @@ class EnvelopeRemover:
         if not self.threshold_k > 0:
             raise ValueError(f"threshold_k must be positive, got {self.threshold_k}")
         self.edge_px = float(edge_px)
+        self._bias = np.array([expected_min_normal(n) for n in range(1, self.window + 1)]) * self.netd_k
         self.reset()
 
     def reset(self) -> None:
@@ -220,7 +221,7 @@ class EnvelopeRemover:
         n = min(self.frames, self.window)
         with np.errstate(invalid="ignore"):
             low = np.fmin.reduce(self._stack[:n], axis=0)
-        background = low - np.float32(expected_min_normal(n) * self.netd_k)
+        background = low - np.float32(self._bias[n - 1])
         threshold = edge_threshold(background, self.threshold_k, self.edge_px)
         with np.errstate(invalid="ignore"):
             mask = image - background > threshold
