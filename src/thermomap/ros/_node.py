@@ -36,7 +36,9 @@ def param(ros: Ros, name: str, default: Any) -> Any:
 class SyncedInputs:
     """Subscribe image and cloud topics and call ``on_pair`` with approximately synchronised raw messages.
 
-    ``on_pair`` runs in the subscriber thread that completed the pair, one pair at a time.
+    ``on_pair`` runs in one worker thread, one pair at a time, always on the newest pair: when
+    processing is slower than the clouds arrive, older waiting pairs are skipped (counted in
+    :attr:`skipped`) instead of piling up latency.
     """
 
     def __init__(
@@ -49,8 +51,13 @@ class SyncedInputs:
         on_pair: Callable[[Pair[Any, Any]], None],
     ) -> None:
         self.pairer: ApproximatePairer[Any, Any] = ApproximatePairer(round(slop_s * 1e9), int(queue_size))
+        self.skipped = 0
         self._on_pair = on_pair
-        self._busy = threading.Lock()
+        self._rospy = ros.rospy
+        self._pending: Pair[Any, Any] | None = None
+        self._wake = threading.Condition()
+        self._worker = threading.Thread(target=self._work, name="thermomap-pairs", daemon=True)
+        self._worker.start()
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.subscribers: Sequence[Any] = (
             rospy.Subscriber(
@@ -60,12 +67,27 @@ class SyncedInputs:
         )
 
     def _image(self, msg: Any) -> None:
-        self._run(self.pairer.add_image(msg, stamp_ns_of(msg)))
+        self._offer(self.pairer.add_image(msg, stamp_ns_of(msg)))
 
     def _cloud(self, msg: Any) -> None:
-        self._run(self.pairer.add_cloud(msg, stamp_ns_of(msg)))
+        self._offer(self.pairer.add_cloud(msg, stamp_ns_of(msg)))
 
-    def _run(self, pairs: list[Pair[Any, Any]]) -> None:
-        for pair in pairs:
-            with self._busy:
-                self._on_pair(pair)
+    def _offer(self, pairs: list[Pair[Any, Any]]) -> None:
+        if not pairs:
+            return
+        with self._wake:
+            self.skipped += len(pairs) - 1 + (self._pending is not None)
+            self._pending = pairs[-1]
+            self._wake.notify()
+
+    def _work(self) -> None:
+        while not self._rospy.is_shutdown():
+            with self._wake:
+                if self._pending is None:
+                    self._wake.wait(timeout=0.2)
+                pair, self._pending = self._pending, None
+            if pair is not None:
+                try:
+                    self._on_pair(pair)
+                except Exception:  # keep the node alive; the error is logged once per pair
+                    logger.exception("processing the pair of cloud %d failed", pair.cloud_stamp_ns)

@@ -104,12 +104,13 @@ class ThermalMappingNode:
         )
 
     def summary(self) -> str:
-        """One line: pairs published, dropped clouds, latency median and max (ms)."""
+        """One line: pairs published, unpaired clouds, skipped pairs, latency median and max (ms)."""
         lat = np.array(self.latency_s) * 1e3
         if lat.size == 0:
-            return f"thermal_mapping: no pair published, {self.inputs.pairer.dropped} clouds dropped"
+            return f"thermal_mapping: no pair published, {self.inputs.pairer.dropped} clouds unpaired"
         return (
-            f"thermal_mapping: {lat.size} pairs published, {self.inputs.pairer.dropped} clouds dropped, "
+            f"thermal_mapping: {lat.size} pairs published, {self.inputs.pairer.dropped} clouds unpaired, "
+            f"{self.inputs.skipped} pairs skipped while busy, "
             f"latency median {np.median(lat):.1f} ms, max {lat.max():.1f} ms"
         )
 
