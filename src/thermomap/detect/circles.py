@@ -61,8 +61,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 PolarityOption = Literal["auto", "cold", "hot"]
 
-_RAYS = 36
-_RAY_SAMPLES = 48
+_RAYS = 32
+_RAY_SAMPLES = 40
 _RAY_START = 0.25  # in units of the candidate's moment-ellipse semi-axes
 _RAY_END = 2.0
 _MAD_TO_SIGMA = 1.4826
@@ -690,14 +690,12 @@ def _outer_edges(
     prof = cv2.remap(response, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     prof = prof.reshape(n, _RAYS, _RAY_SAMPLES).astype(np.float64)
     grad = -(prof[..., 2:] - prof[..., :-2]) / (2 * step)  # falling edges positive; grad[s-1] is at sample s
-    # One pixel either side of a sample, in samples along each ray.
-    px_per_rho = np.linalg.norm(dirs, axis=2)  # (B, M)
-    width = np.clip(np.rint(1.0 / (step * px_per_rho)), 2, _RAY_SAMPLES // 4).astype(np.intp)
+    # About one pixel either side of a sample, in samples along the rays (one width per call).
+    px_per_rho = float(np.median(np.linalg.norm(dirs, axis=2)))
+    width = int(np.clip(np.rint(1.0 / (step * max(px_per_rho, 1e-9))), 2, _RAY_SAMPLES // 4))
     idx = np.arange(2, _RAY_SAMPLES - 2)
-    lo = np.clip(idx[None, None, :] - width[..., None], 0, None)
-    hi = np.clip(idx[None, None, :] + width[..., None], None, _RAY_SAMPLES - 1)
-    inner = np.take_along_axis(prof, lo, -1)
-    outer = np.take_along_axis(prof, hi, -1)
+    inner = prof[..., np.clip(idx - width, 0, None)]
+    outer = prof[..., np.clip(idx + width, None, _RAY_SAMPLES - 1)]
     middle = prof[..., idx]
     g = grad[..., idx - 1]
     peak = (g >= grad[..., idx - 2]) & (g > grad[..., idx])
@@ -846,6 +844,47 @@ class CircleGridDetection:
     def ordered(self, k: int) -> FloatArray:
         """(N, 2) centres in ordering ``k``."""
         return np.asarray(self.centres_uv[self.orderings[k]])
+
+    @classmethod
+    def from_centres(
+        cls, centres_uv: npt.ArrayLike, pattern: CircleGridPattern, polarity: Literal["cold", "hot"] = "cold"
+    ) -> CircleGridDetection:
+        """A detection from centres found elsewhere (e.g. ``cv2.findCirclesGrid``), in pattern order.
+
+        Parameters
+        ----------
+        centres_uv
+            (N, 2) pixels in the order of ``pattern.object_points()`` (NaN rows: not found; at least 4).
+
+        Raises
+        ------
+        ValueError
+            On a shape other than the pattern's (N, 2) or fewer than 4 finite centres.
+        """
+        centres = np.asarray(centres_uv, dtype=np.float64)
+        if centres.shape != (pattern.n_points, 2):
+            raise ValueError(f"centres_uv must have shape ({pattern.n_points}, 2), got {centres.shape}")
+        ok = np.asarray(np.isfinite(centres).all(axis=1))
+        if ok.sum() < 4:
+            raise ValueError(f"need at least 4 finite centres, got {int(ok.sum())}")
+        object_xy = pattern.object_points()[:, :2]
+        H = _fit_map(object_xy[ok], centres[ok])
+        steps = np.linalg.norm(_map_jacobians(H, object_xy) * pattern.neighbour_distance_m, axis=1).mean(
+            axis=1
+        )
+        residual = float(np.sqrt(np.mean(np.sum((centres[ok] - _apply(H, object_xy[ok])) ** 2, axis=1))))
+        symmetries = pattern_symmetries(pattern)
+        nan = np.full(pattern.n_points, np.nan)
+        return cls(
+            centres_uv=np.where(ok[:, None], centres, np.nan),
+            orderings=symmetries,
+            windings=_windings(object_xy, centres, symmetries),
+            polarity=polarity,
+            edge_rms_px=nan,
+            contrast=nan.copy(),
+            residual_px=residual,
+            step_px=float(np.median(steps)),
+        )
 
     def orderings_with_winding(self, winding: int) -> IntArray:
         """Indices ``k`` of the orderings whose winding is ``winding`` (+1 or −1)."""
@@ -1015,9 +1054,21 @@ def _detect_polarity(
             lattice, blobs, response, pattern, pattern_sites, symmetries, polarity, opts
         )
         for detection, used in results:
-            detections.append(detection)
             available[used] = False
+            # blobs on the grid's circles are spent too, whichever lattice site they came from
+            c = detection.centres_uv[detection.found]
+            near = np.linalg.norm(blobs.centres_uv[:, None, :] - c[None], axis=2).min(axis=1)
+            available[near < 0.3 * detection.step_px] = False
+            if not any(_same_grid(detection, other) for other in detections):
+                detections.append(detection)
     return detections
+
+
+def _same_grid(a: CircleGridDetection, b: CircleGridDetection) -> bool:
+    """Whether two detections share most of their circles (the same grid found twice)."""
+    ca, cb = a.centres_uv[a.found], b.centres_uv[b.found]
+    near = np.linalg.norm(ca[:, None, :] - cb[None], axis=2).min(axis=1) < 0.3 * min(a.step_px, b.step_px)
+    return bool(np.count_nonzero(near) >= 0.5 * min(ca.shape[0], cb.shape[0]))
 
 
 def detect_circle_grids(

@@ -53,7 +53,7 @@ from thermomap.detect.circles import (
     detect_circle_grids,
 )
 from thermomap.errors import CalibrationError
-from thermomap.geometry import Plane, Transform, hat
+from thermomap.geometry import Plane, Transform, hat, nearest_rotation, so3_exp
 from thermomap.targets import PlateTarget, TrihedronTarget
 
 __all__ = [
@@ -78,6 +78,10 @@ _MIN_SIGMA_PX = 0.02
 _LM_ITERATIONS = 15
 # A hypothesis predicts another face's circles to within this fraction of that grid's step, or not at all.
 _GATE_STEPS = 0.4
+# A grid centre farther than this in front of every face of a pose contradicts it.
+_FLOATING_MARGIN_M = 0.03
+# Hypotheses refined by LM: the best ones at the seed pose, in number of faces then reprojection error.
+_REFINED_HYPOTHESES = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,17 +206,30 @@ def _residuals(camera: CameraModel, T: Transform, object_points: FloatArray, uv:
     return np.asarray(res)
 
 
+def _pixel_residuals(
+    camera: CameraModel, R: FloatArray, t: FloatArray, X: FloatArray, uv: FloatArray
+) -> FloatArray:
+    projected, valid = camera.project(X @ R.T + t)
+    res = projected - uv
+    res[~valid] = np.nan
+    return np.asarray(res)
+
+
 def _refine(camera: CameraModel, T0: Transform, object_points: FloatArray, uv: FloatArray) -> _Fit:
-    """Levenberg–Marquardt on the pixel reprojection error with Huber weights; covariance at the end."""
-    T = T0
+    """Levenberg–Marquardt on the pixel reprojection error with Huber weights; covariance at the end.
+
+    Steps are left perturbations ``(R, t) ← (exp(φ) R, exp(φ) t + ρ)``, whose derivative at zero is that
+    of ``Transform.exp(ξ) @ T``, so the covariance refers to ``ξ = (ρ, φ)``.
+    """
+    R, t = T0.R.copy(), T0.t.copy()
     n = object_points.shape[0]
     lam = 1e-3
-    res = _residuals(camera, T, object_points, uv)
+    res = _pixel_residuals(camera, R, t, object_points, uv)
     w = _huber_weights(res)
     cost = _cost(res, w)
     J = np.zeros((n, 2, 6))
     for _ in range(_LM_ITERATIONS):
-        p = T.apply(object_points)
+        p = object_points @ R.T + t
         _, valid, Jp = camera.project_with_jacobian(p)
         J = np.concatenate([Jp, -Jp @ hat(p)], axis=2)  # d uv / d (rho, phi)
         J[~valid] = 0.0
@@ -222,11 +239,12 @@ def _refine(camera: CameraModel, T0: Transform, object_points: FloatArray, uv: F
         improved = False
         while lam < 1e8:
             delta = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
-            T_new = Transform.exp(delta) @ T
-            res_new = _residuals(camera, T_new, object_points, uv)
+            dR = so3_exp(delta[3:])
+            R_new, t_new = dR @ R, dR @ t + delta[:3]
+            res_new = _pixel_residuals(camera, R_new, t_new, object_points, uv)
             cost_new = _cost(res_new, w)
             if cost_new <= cost:
-                T, res, cost, lam, improved = T_new, res_new, cost_new, max(lam / 10, 1e-9), True
+                R, t, res, cost, lam, improved = R_new, t_new, res_new, cost_new, max(lam / 10, 1e-9), True
                 break
             lam *= 10
         if not improved:
@@ -245,7 +263,7 @@ def _refine(camera: CameraModel, T0: Transform, object_points: FloatArray, uv: F
     except np.linalg.LinAlgError:
         cov = np.full((6, 6), np.inf)
     rms = float(np.sqrt(np.mean(np.sum(r[finite] ** 2, axis=1)))) if finite.any() else math.inf
-    return _Fit(T, rms, cov, int(finite.sum()))
+    return _Fit(Transform(nearest_rotation(R), t), rms, cov, int(finite.sum()))
 
 
 def _huber_weights(res: FloatArray) -> FloatArray:
@@ -445,23 +463,47 @@ class _Views:
     allowed: tuple[npt.NDArray[np.intp], ...]  # per detection, its front-facing orderings
     face_points: tuple[FloatArray, FloatArray, FloatArray]
     face_axes: tuple[FloatArray, FloatArray, FloatArray]  # (2, 3) first and second axis per face
+    centres_cam: FloatArray  # (G, 3) each grid's centre placed by its own planar pose (NaN if none)
 
     @classmethod
     def build(
         cls, detections: Sequence[CircleGridDetection], target: TrihedronTarget, camera: CameraModel
     ) -> _Views:
         normalised, allowed = [], []
-        for det in detections:
+        pattern_points = target.pattern.object_points()
+        centres = np.full((len(detections), 3), np.nan)
+        for g, det in enumerate(detections):
             ok = det.found
             xy, rays_ok = _normalised(camera, np.where(ok[:, None], det.centres_uv, 0.0))
-            xy[~(ok & rays_ok)] = np.nan
+            ok = ok & rays_ok
+            xy[~ok] = np.nan
             normalised.append(xy)
             allowed.append(
                 det.orderings_with_winding(FRONT_WINDING) if det.n_found >= 4 else np.zeros(0, np.intp)
             )
+            poses = _initial_poses(pattern_points[ok], xy[ok], planar=True) if ok.sum() >= 4 else []
+            if poses:
+                centres[g] = poses[0].apply(pattern_points.mean(axis=0, keepdims=True))[0]
         points = tuple(target.face_object_points(f) for f in range(3))
         axes = tuple(target.face_transform(f)[:3, :2].T.copy() for f in range(3))
-        return cls(tuple(detections), tuple(normalised), tuple(allowed), points, axes)  # type: ignore[arg-type]
+        return cls(tuple(detections), tuple(normalised), tuple(allowed), points, axes, centres)  # type: ignore[arg-type]
+
+    def floating_grid(self, T: Transform, assignment: _Assignment, face_size_m: float) -> bool:
+        """Whether a grid left out of ``assignment`` floats inside the trihedron ``T`` places.
+
+        Mirror images lie behind the faces that show them, never inside the concave octant; a grid there
+        contradicts the pose. (Two faces' mirror images in the third fit, together, a trihedron pushed
+        back along the third face's normal: the real third grid then floats in front of it.)
+        """
+        used = {s[0] for s in assignment if s is not None}
+        others = [
+            g for g in range(len(self.detections)) if g not in used and np.isfinite(self.centres_cam[g]).all()
+        ]
+        if not others:
+            return False
+        q = T.inverse().apply(self.centres_cam[others])
+        inside = np.all((q > _FLOATING_MARGIN_M) & (q < face_size_m), axis=1)
+        return bool(inside.any())
 
     def points(self, assignment: _Assignment) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Object points (N, 3), pixels (N, 2), normalised coordinates (N, 2), in-plane axes (N, 2, 3)."""
@@ -608,14 +650,25 @@ def trihedron_pose(
         return PoseRejection("no circle grid detected")
     radius = target.pattern.diameter_m / 2
     views = _Views.build(dets, target, cam)
-    ranked: list[tuple[int, float, _Assignment, _Fit]] = []
+    candidates: list[tuple[int, float, _Assignment, Transform]] = []
     for assignment, T0 in _hypotheses(views, target, cam).items():
         n_faces = sum(s is not None for s in assignment)
-        if n_faces < 2:
-            continue
+        if n_faces >= 2:
+            obj, uv, _, _ = views.points(assignment)
+            candidates.append((n_faces, _trimmed_rms(_residuals(cam, T0, obj, uv)), assignment, T0))
+    candidates.sort(key=lambda c: (-c[0], c[1]))
+    # refine the plausible ones: as many faces as the best, within a factor of its error at the seed pose
+    top = (
+        [c for c in candidates if c[0] == candidates[0][0] and c[1] <= 10.0 * candidates[0][1]]
+        if candidates
+        else []
+    )
+    rest = [c for c in candidates if c not in top]
+    ranked: list[tuple[int, float, _Assignment, _Fit]] = []
+    for n_faces, _, assignment, T0 in (top + rest)[:_REFINED_HYPOTHESES]:
         obj, uv, _, axes = views.points(assignment)
         fit = _solve(cam, obj, uv, planar=False, T0=T0, circles=(axes, radius))
-        if fit is None or not _octant_ok(fit.T):
+        if fit is None or not _octant_ok(fit.T) or views.floating_grid(fit.T, assignment, target.face_size_m):
             continue
         ranked.append((n_faces, fit.rms_px, assignment, fit))
     if not ranked:
