@@ -1,0 +1,238 @@
+"""From a dataset's pairs to an extrinsic calibration: observations, the solve, leave-one-out, errors.
+
+The dataset folder itself is read by :func:`thermomap.acquire.dataset.read_dataset` (file formats are
+``io``'s business, and algorithms import nothing from ``io``); it hands over one :class:`PosePlanes` per
+calibration pair, which this module turns into :class:`~thermomap.calib.extrinsic.PlaneObservation` s
+and a result.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.calib.extrinsic import ExtrinsicResult, PlaneObservation
+from thermomap.calib.uncertainty import LeaveOneOut, leave_one_out
+from thermomap.errors import CalibrationError
+from thermomap.geometry import Transform, rpy_from_rotation
+from thermomap.geometry.checks import check_array, check_points
+
+__all__ = ["DatasetCalibration", "PosePlanes", "calibrate_pairs", "errors_to", "min_pairs_needed"]
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class PosePlanes:
+    """One calibration pair: the target's planes in the camera frame and the LiDAR points on them.
+
+    Attributes
+    ----------
+    pair_id
+        The pair's name (``pose_003``).
+    normals_cam
+        (G, 3) unit plane normals, camera frame (G = 1 for a plate, 3 for a trihedron).
+    distances_cam_m
+        (G,) Hesse distances ``n · p = d``, metres.
+    points_lidar
+        G arrays of (K, 3) LiDAR points, LiDAR frame, metres, K >= 3.
+    sigma_cam_m, sigma_cam_rad
+        (G,) the camera planes' offset and tilt standard deviations (metres, radians), or None.
+    """
+
+    pair_id: str
+    normals_cam: FloatArray
+    distances_cam_m: FloatArray
+    points_lidar: tuple[FloatArray, ...]
+    sigma_cam_m: FloatArray | None = None
+    sigma_cam_rad: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        normals = np.asarray(self.normals_cam, dtype=np.float64)
+        if normals.ndim != 2 or normals.shape[1] != 3:
+            raise ValueError(f"normals_cam must have shape (G, 3), got {normals.shape}")
+        g = normals.shape[0]
+        object.__setattr__(self, "normals_cam", normals)
+        object.__setattr__(
+            self, "distances_cam_m", check_array(self.distances_cam_m, (g,), "distances_cam_m")
+        )
+        if len(self.points_lidar) != g:
+            raise ValueError(
+                f"points_lidar must hold {g} arrays (one per plane), got {len(self.points_lidar)}"
+            )
+        object.__setattr__(
+            self,
+            "points_lidar",
+            tuple(
+                check_points(p, f"points_lidar[{j}]", min_count=3) for j, p in enumerate(self.points_lidar)
+            ),
+        )
+        for name in ("sigma_cam_m", "sigma_cam_rad"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, check_array(value, (g,), name, finite=False))
+
+    @property
+    def num_planes(self) -> int:
+        return int(self.normals_cam.shape[0])
+
+    def observations(self, use_camera_sigmas: bool = True) -> list[PlaneObservation]:
+        """One :class:`PlaneObservation` per plane (``plane_id`` = the plane's index)."""
+        out = []
+        for j in range(self.num_planes):
+            sig_m = (
+                None if self.sigma_cam_m is None or not use_camera_sigmas else _positive(self.sigma_cam_m[j])
+            )
+            sig_r = (
+                None
+                if self.sigma_cam_rad is None or not use_camera_sigmas
+                else _positive(self.sigma_cam_rad[j])
+            )
+            out.append(
+                PlaneObservation(
+                    self.normals_cam[j],
+                    float(self.distances_cam_m[j]),
+                    self.points_lidar[j],
+                    pair_id=self.pair_id,
+                    plane_id=j,
+                    sigma_cam_m=sig_m,
+                    sigma_cam_rad=sig_r,
+                )
+            )
+        return out
+
+
+def _positive(value: float) -> float | None:
+    return float(value) if math.isfinite(value) and value > 0 else None
+
+
+def min_pairs_needed(planes_per_pair: int) -> int:
+    """Fewest pairs that can constrain all six degrees of freedom: 3 plates, 1 trihedron."""
+    return 1 if planes_per_pair >= 3 else 3
+
+
+@dataclass(frozen=True, eq=False)
+class DatasetCalibration:
+    """The calibration of a dataset.
+
+    Attributes
+    ----------
+    result
+        The extrinsic solution, its covariance and residuals.
+    loo
+        The spread when each pair is left out, if asked for.
+    pair_ids
+        The pairs used.
+    per_pair_rms_m
+        Point-to-plane RMS of every pair's inliers at the solution, metres.
+    """
+
+    result: ExtrinsicResult
+    loo: LeaveOneOut | None
+    pair_ids: tuple[str, ...]
+    per_pair_rms_m: dict[str, float]
+
+    @property
+    def T_cam_lidar(self) -> Transform:
+        return self.result.T_cam_lidar
+
+    def summary_lines(self) -> list[str]:
+        """Human-readable lines: the transform, its σ, the residual, leave-one-out."""
+        r = self.result
+        T = r.T_cam_lidar
+        roll, pitch, yaw = np.degrees(rpy_from_rotation(T.R))
+        t_mm = 1000.0 * T.t
+        s_rot = r.std_rotation_deg
+        s_mm = 1000.0 * r.std_translation_m
+        lines = [
+            f"T_cam_lidar: rpy ({roll:.3f}, {pitch:.3f}, {yaw:.3f})°, t ({t_mm[0]:.1f}, {t_mm[1]:.1f}, {t_mm[2]:.1f}) mm",
+            f"uncertainty (1 σ): rotation ({s_rot[0]:.3f}, {s_rot[1]:.3f}, {s_rot[2]:.3f})° about the camera's x, y, z; "
+            f"translation ({s_mm[0]:.1f}, {s_mm[1]:.1f}, {s_mm[2]:.1f}) mm",
+            f"point-to-plane RMS {1000.0 * r.rms_m:.1f} mm over {int(r.inliers.sum())} inliers of "
+            f"{r.inliers.size} points, {len(self.pair_ids)} pairs; observability ratio {r.observability_ratio:.3f}",
+        ]
+        if self.loo is not None:
+            loo = self.loo
+            worst = loo.most_influential_pair if np.isfinite(loo.rotation_deg).any() else "-"
+            lines.append(
+                f"leave-one-out: σ rotation ({', '.join(f'{v:.3f}' for v in loo.std_rotation_deg)})°, "
+                f"σ translation ({', '.join(f'{1000 * v:.1f}' for v in loo.std_translation_m)}) mm; "
+                f"largest change {np.nanmax(loo.rotation_deg):.3f}° / {1000 * np.nanmax(loo.translation_m):.1f} mm "
+                f"without {worst}"
+            )
+            if loo.degenerate_pairs:
+                lines.append(
+                    f"  indispensable pairs (degenerate without them): {', '.join(loo.degenerate_pairs)}"
+                )
+        return lines
+
+
+def calibrate_pairs(
+    pairs: Sequence[PosePlanes],
+    *,
+    with_leave_one_out: bool = False,
+    use_camera_sigmas: bool = True,
+    initial: Transform | None = None,
+    **refine_kwargs: Any,
+) -> DatasetCalibration:
+    """Calibrate from a dataset's pairs.
+
+    Parameters
+    ----------
+    pairs
+        One :class:`PosePlanes` per calibration pair (unique ``pair_id``).
+    with_leave_one_out
+        Also re-solve with each pair left out (:func:`~thermomap.calib.uncertainty.leave_one_out`).
+    use_camera_sigmas
+        Pass the camera planes' own standard deviations to the noise model (else they are estimated from
+        the residuals).
+    initial
+        Starting transform (default: the closed-form initial guess).
+    **refine_kwargs
+        Passed to :meth:`ExtrinsicResult.from_estimate` (``loss``, ``loss_scale_m``, ...).
+
+    Raises
+    ------
+    CalibrationError
+        Too few pairs for the target type.
+    DegenerateError
+        The pairs leave a direction unconstrained (the message names it).
+    ValueError
+        Duplicate pair ids.
+    """
+    ids = [p.pair_id for p in pairs]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise ValueError(f"pair ids must be unique, got duplicates {dup}")
+    if not pairs:
+        raise CalibrationError("no calibration pairs")
+    planes = max(p.num_planes for p in pairs)
+    need = min_pairs_needed(planes)
+    if len(pairs) < need:
+        kind = "trihedron" if planes >= 3 else "plate"
+        raise CalibrationError(
+            f"{len(pairs)} {kind} pair(s) cannot constrain the calibration; need at least {need}"
+        )
+    observations = [o for p in pairs for o in p.observations(use_camera_sigmas)]
+    result = ExtrinsicResult.from_estimate(observations, initial, **refine_kwargs)
+    loo = None
+    if with_leave_one_out and len(pairs) >= 2:
+        loo = leave_one_out(result.problem, result, **refine_kwargs)
+    per_pair: dict[str, list[float]] = {}
+    for (pid, _), rms in zip(result.plane_keys, result.per_plane_rms_m.tolist(), strict=True):
+        per_pair.setdefault(pid, []).append(rms)
+    per_pair_rms = {pid: float(np.sqrt(np.mean(np.square(v)))) for pid, v in per_pair.items()}
+    return DatasetCalibration(result, loo, tuple(ids), per_pair_rms)
+
+
+def errors_to(T_cam_lidar: Transform, T_true: Transform) -> tuple[float, float]:
+    """Rotation angle (degrees) and translation distance (metres) between an estimate and the truth."""
+    return math.degrees(T_cam_lidar.rotation_angle_to(T_true)), T_cam_lidar.translation_distance_to(T_true)
