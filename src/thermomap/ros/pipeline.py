@@ -109,6 +109,18 @@ class MappingPipeline:
             raise ValueError("the calibration file has no extrinsicRotTrans (LiDAR → camera transform)")
         return cls(camera_from_intrinsics(calibration.intrinsics), calibration.T_cam_lidar, params)
 
+    def warm_up(self) -> float:
+        """Map a small synthetic pair once (compiles the kernels); return the seconds it took."""
+        start = time.perf_counter()
+        width, height = int(self.camera.width), int(self.camera.height)
+        frame = ThermalFrame(np.full((height, width), 300.0, dtype=np.float32), "32FC1", 0, "warm_up")
+        rows, cols = np.mgrid[-0.2:0.2:8j, -0.4:0.4:64j]
+        points_cam = np.stack([cols.ravel(), rows.ravel(), np.full(rows.size, 3.0)], axis=1)
+        points = self.T_cam_lidar.inverse().apply(points_cam)
+        ring = np.repeat(np.arange(8, dtype=np.uint16), 64)
+        self.process(frame, PointCloud(points, {"ring": ring}, 0, "warm_up"))
+        return time.perf_counter() - start
+
     def process(self, frame: ThermalFrame, cloud: PointCloud) -> MappedClouds:
         """Map one pair.
 

@@ -59,6 +59,7 @@ class ThermalMappingNode:
         calibration_path = str(param(ros, "calibration", "calibration_file.yml"))
         self.pipeline = MappingPipeline.from_calibration(read_calibration(calibration_path), params)
         self.kelvin_per_count = float(param(ros, "kelvin_per_count", 0.01))
+        ros.rospy.loginfo("thermal_mapping: warmed up in %.1f s", self.pipeline.warm_up())
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.pub_rgb = rospy.Publisher(
             str(param(ros, "rgb_topic", "/pointcloud_rgb")), msgs.PointCloud2, queue_size=2
