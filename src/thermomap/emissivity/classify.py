@@ -21,6 +21,9 @@ Two rules are offered:
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +41,8 @@ __all__ = [
     "classify_materials",
     "classify_paper",
     "majority_filter",
-    "template_fit",
+    "run_chunks",
+    "template_fits",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -54,7 +58,25 @@ LABEL_NAMES = {UNKNOWN: "unknown", DIELECTRIC: "dielectric", METAL: "metal"}
 TEMPLATE_METAL_NK = (20.0, 35.0)
 TEMPLATE_DIELECTRIC_NK = (1.5, 0.1)
 _MIN_VIEWS = 3
-_CHUNK_PIXELS = 32768
+_CHUNK_PIXELS = 2048  # pixels per chunk: the (F, chunk) temporaries stay in cache
+_T_REF_K = 300.0
+
+
+def run_chunks(fn: Callable[[int], None], starts: Iterable[int], workers: int | None) -> None:
+    """Call ``fn(start)`` for every chunk start, on ``workers`` threads (numpy releases the GIL).
+
+    ``None`` uses one thread per CPU, at most 4; 1 runs in the calling thread.
+    """
+    n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+    if n < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if n == 1:
+        for start in starts:
+            fn(start)
+        return
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        for future in [pool.submit(fn, start) for start in starts]:
+            future.result()
 
 
 def check_stack(
@@ -147,45 +169,49 @@ def classify_paper(apparent_k: npt.ArrayLike, theta_rad: npt.ArrayLike) -> Label
     return labels.reshape(shape)
 
 
-def template_fit(
-    apparent_k: FloatArray, template: FloatArray, valid: BoolArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Least-squares fit ``T_f = c + β·h_f`` per pixel over its valid views.
+def template_fits(
+    apparent_k: FloatArray, templates: list[FloatArray], valid: BoolArray
+) -> list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]]:
+    """Least-squares fits ``T_f = c + β·h_f`` per pixel over its valid views, one per template.
 
     Parameters
     ----------
     apparent_k
-        (F, P) apparent temperatures in kelvin.
-    template
-        (F, P) template values ``h`` at each view.
+        (F, P) apparent temperatures in kelvin (any value where not valid).
+    templates
+        (F, P) template values ``h`` at each view, one array per template (any value where not valid).
     valid
         (F, P) views to use.
 
     Returns
     -------
-    c, beta, sigma_beta_unit, rms
-        (P,) intercept and slope in kelvin, the slope's standard error for unit noise and the
-        residual RMS (``√(RSS / (F_valid − 2))``); NaN where fewer than 3 views are valid or the
-        template does not vary over them.
+    list of (c, beta, sigma_beta_unit, rms)
+        Per template, (P,) intercept and slope in kelvin, the slope's standard error for unit noise
+        and the residual RMS (``√(RSS / (F_valid − 2))``); NaN where fewer than 3 views are valid or
+        the template does not vary over them.
     """
-    m = valid.sum(axis=0).astype(np.float64)
-    h = np.where(valid, template, 0.0)
-    y = np.where(valid, apparent_k, 0.0)
+    v = valid.astype(np.float64)
+    m = v.sum(axis=0)
+    y = np.where(valid, apparent_k - _T_REF_K, 0.0)  # centred: the sums keep their precision
+    sy = y.sum(axis=0)
+    syy = np.einsum("fp,fp->p", y, y)
+    out = []
     with np.errstate(invalid="ignore", divide="ignore"):
-        h_mean = h.sum(axis=0) / m
-        y_mean = y.sum(axis=0) / m
-        dh = np.where(valid, h - h_mean, 0.0)
-        dy = np.where(valid, y - y_mean, 0.0)
-        shh = np.einsum("fp,fp->p", dh, dh)
-        beta = np.einsum("fp,fp->p", dh, dy) / shh
-        c = y_mean - beta * h_mean
-        rss = np.maximum(np.einsum("fp,fp->p", dy, dy) - beta * beta * shh, 0.0)
-        rms = np.sqrt(rss / (m - 2.0))
-        sigma_unit = 1.0 / np.sqrt(shh)
-    bad = (m < _MIN_VIEWS) | ~(shh > 1e-12 * np.maximum(m, 1.0))
-    for a in (c, beta, sigma_unit, rms):
-        a[bad] = np.nan
-    return c, beta, sigma_unit, rms
+        Syy = syy - sy * sy / m
+        for template in templates:
+            h = template * v
+            sh = h.sum(axis=0)
+            Shh = np.einsum("fp,fp->p", h, h) - sh * sh / m
+            Shy = np.einsum("fp,fp->p", h, y) - sh * sy / m
+            beta = Shy / Shh
+            c = (sy - beta * sh) / m + _T_REF_K
+            rms = np.sqrt(np.maximum(Syy - beta * Shy, 0.0) / (m - 2.0))
+            sigma_unit = 1.0 / np.sqrt(Shh)
+            bad = (m < _MIN_VIEWS) | ~(Shh > 1e-12 * np.maximum(m, 1.0))
+            for arr in (c, beta, sigma_unit, rms):
+                arr[bad] = np.nan
+            out.append((c, beta, sigma_unit, rms))
+    return out
 
 
 def _templates() -> tuple[FloatArray, FloatArray]:
@@ -205,6 +231,7 @@ def classify_materials(
     mask: npt.ArrayLike | None = None,
     pool_size: int = 3,
     majority_size: int = 3,
+    workers: int | None = None,
 ) -> Classification:
     """Classify every pixel as metal, dielectric or unknown from its angular signal change.
 
@@ -231,6 +258,8 @@ def classify_materials(
     majority_size
         Side of the square window of the majority vote on (F, H, W) stacks (1: no vote).
         A pixel takes the label held by more than half of the (masked) pixels in its window.
+    workers
+        Threads working on chunks of pixels (``None``: one per CPU, at most 4).
 
     Returns
     -------
@@ -243,31 +272,66 @@ def classify_materials(
         On inconsistent shapes, a negative ``netd_k`` or a non-positive ``min_score``.
     """
     T, th, shape = check_stack(apparent_k, theta_rad)
+    return classify_checked(
+        T,
+        th,
+        shape,
+        netd_k=netd_k,
+        min_score=min_score,
+        hotter_than_ambient=hotter_than_ambient,
+        mask=mask,
+        pool_size=pool_size,
+        majority_size=majority_size,
+        workers=workers,
+    )
+
+
+def classify_checked(
+    T: FloatArray,
+    th: FloatArray,
+    shape: tuple[int, ...],
+    *,
+    netd_k: float = 0.0,
+    min_score: float = 5.0,
+    hotter_than_ambient: bool = True,
+    mask: npt.ArrayLike | None = None,
+    pool_size: int = 3,
+    majority_size: int = 3,
+    workers: int | None = None,
+) -> Classification:
+    """:func:`classify_materials` on a stack already checked and flattened by :func:`check_stack`."""
     if not (np.isfinite(netd_k) and netd_k >= 0):
         raise ValueError(f"netd_k must be >= 0, got {netd_k}")
     if not (np.isfinite(min_score) and min_score > 0):
         raise ValueError(f"min_score must be > 0, got {min_score}")
     inside = _check_mask(mask, shape).reshape(-1)
     sign = 1.0 if hotter_than_ambient else -1.0
-    tables = _templates()
+    tables = list(_templates())
     P = T.shape[1]
     score = np.full(P, np.nan)
     rms = np.full(P, np.nan)
     intercept = np.full(P, np.nan)
-    cols_all = np.flatnonzero(inside)
-    for start in range(0, cols_all.size, _CHUNK_PIXELS):
-        cols = cols_all[start : start + _CHUNK_PIXELS]
+
+    def run(start: int) -> None:
+        cols = slice(start, min(start + _CHUNK_PIXELS, P))
         lookup = AngleLookup(th[:, cols])
-        Tc = T[:, cols]
-        fits = [template_fit(Tc, lookup(table), lookup.valid) for table in tables]
-        (c_m, b_m, s_m, r_m), (c_d, b_d, s_d, r_d) = fits
+        (c_m, b_m, s_m, r_m), (c_d, b_d, s_d, r_d) = template_fits(
+            T[:, cols], [lookup(table) for table in tables], lookup.valid
+        )
         use_metal = ~(r_d < r_m)
         # both templates grow towards grazing: a rising signal (β > 0) is metal evidence
-        z_m = sign * b_m / (s_m * np.fmax(r_m, netd_k))
-        z_d = sign * b_d / (s_d * np.fmax(r_d, netd_k))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z_m = sign * b_m / (s_m * np.fmax(r_m, netd_k))
+            z_d = sign * b_d / (s_d * np.fmax(r_d, netd_k))
         score[cols] = np.where(use_metal, z_m, z_d)
         rms[cols] = np.where(use_metal, r_m, r_d)
         intercept[cols] = np.where(use_metal, c_m, c_d)
+
+    run_chunks(run, range(0, P, _CHUNK_PIXELS), workers)
+    outside = ~inside
+    score[outside] = np.nan
+    rms[outside] = np.nan
+    intercept[outside] = np.nan
 
     labels = np.full(P, UNKNOWN, dtype=np.int8)
     labels[score >= min_score] = METAL

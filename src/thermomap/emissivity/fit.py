@@ -43,11 +43,11 @@ from thermomap.emissivity.classify import (
     LABEL_NAMES,
     METAL,
     UNKNOWN,
-    Classification,
     check_stack,
-    classify_materials,
+    classify_checked,
+    run_chunks,
 )
-from thermomap.emissivity.model import AngleLookup, EmissivityTable
+from thermomap.emissivity.model import GRID_SIZE, AngleLookup, EmissivityTable
 from thermomap.emissivity.viewing import border_distance_in_views
 from thermomap.errors import CalibrationError
 from thermomap.radiometry import (
@@ -75,7 +75,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
-_CHUNK_PIXELS = 16384
+_CHUNK_PIXELS = 2048  # pixels per chunk: the (F, chunk) temporaries stay in cache
 _LOG_BOUND = 12.0  # |ln n|, |ln k| beyond this is no material: such trial steps are rejected
 _DECREMENT_TOL = 1e-6  # in units of χ²/2: far below any statistical meaning
 
@@ -141,7 +141,7 @@ class FitOptions:
     ambient_sigma_k: float = math.inf
     priors: dict[int, MaterialPrior] = field(default_factory=lambda: dict(DEFAULT_PRIORS))
     contact_sigma_k: float | None = None
-    max_sample_pixels: int = 20000
+    max_sample_pixels: int = 10000
     border_px: int = 2
     max_chi2: float = 4.0
     max_iter: int = 200
@@ -285,9 +285,7 @@ class _Views:
     @classmethod
     def of(cls, T: FloatArray, th: FloatArray, constants: PlanckConstants) -> _Views:
         valid = np.isfinite(T) & np.isfinite(th)
-        T0 = np.where(valid, T, 300.0)
-        S = signal_from_temperature(T0, constants)
-        W = np.where(valid, signal_derivative(T0, constants) ** -2, 0.0)
+        S, W = _signal_and_weight(T, valid, constants)
         sW = W.sum(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean_signal = np.einsum("fq,fq->q", W, S) / sW
@@ -583,6 +581,7 @@ def fit_constrained(
     constants: PlanckConstants = DEFAULT_CONSTANTS,
     options: FitOptions | None = None,
     score: npt.ArrayLike | None = None,
+    workers: int | None = None,
 ) -> EmissivityResult:
     """Correct the temperatures of labelled pixels with the constrained multi-view model.
 
@@ -604,6 +603,8 @@ def fit_constrained(
         Fit settings (:class:`FitOptions`).
     score
         Optional classification scores, passed through to the result.
+    workers
+        Threads for the per-pixel stage (``None``: one per CPU, at most 4).
 
     Returns
     -------
@@ -617,8 +618,22 @@ def fit_constrained(
     CalibrationError
         When no labelled pixel has enough views, or the reflected temperature cannot be started.
     """
-    opts = options or FitOptions()
     T, th, shape = check_stack(apparent_k, theta_rad)
+    return _fit(T, th, shape, labels, mask, constants, options or FitOptions(), score, workers)
+
+
+def _fit(
+    T: FloatArray,
+    th: FloatArray,
+    shape: tuple[int, ...],
+    labels: npt.ArrayLike,
+    mask: npt.ArrayLike | None,
+    constants: PlanckConstants,
+    opts: FitOptions,
+    score: npt.ArrayLike | None,
+    workers: int | None,
+) -> EmissivityResult:
+    """:func:`fit_constrained` on a stack already checked and flattened by :func:`check_stack`."""
     lab = np.asarray(labels).astype(np.int8)
     if lab.shape != shape:
         raise ValueError(f"labels must have the pixel shape {shape}, got {lab.shape}")
@@ -676,27 +691,41 @@ def fit_constrained(
             "emissivity fit: the shared parameters did not converge in %d iterations", opts.max_iter
         )
 
-    # stage 2: every usable labelled pixel, closed form with the shared parameters fixed
+    # stage 2: every usable labelled pixel, closed form with the shared parameters fixed. Chunks are
+    # contiguous pixel ranges; each pixel reads the tables of its own region (stacked end to end).
     P = T.shape[1]
+    T_amb = float(g[0])
+    tables = problem.tables(g)
+    region = np.full(P, -1, dtype=np.intp)
+    covs = np.empty((len(region_labels), 3, 3))
+    for i, L in enumerate(region_labels):
+        region[(flat_lab == L) & usable] = i
+        sub = np.array([0, 1 + 2 * i, 2 + 2 * i])
+        covs[i] = cov[np.ix_(sub, sub)]
+    stacked = _StackedTables(tables)
     corrected = np.full(P, np.nan)
     sigma = np.full(P, np.nan)
     sigma_noise = np.full(P, np.nan)
     rms = np.full(P, np.nan)
+
+    def run(start: int) -> None:
+        cols = slice(start, min(start + _CHUNK_PIXELS, P))
+        reg = region[cols]
+        use = reg >= 0
+        if not use.any():
+            return
+        out = _correct_chunk(T[:, cols], th[:, cols], stacked, reg.clip(0), T_amb, covs, constants)
+        for dst, src in zip((corrected, sigma, sigma_noise, rms), out, strict=True):
+            dst[cols] = np.where(use, src, np.nan)
+
+    run_chunks(run, range(0, P, _CHUNK_PIXELS), workers)
     materials = []
-    T_amb = float(g[0])
-    for i, (L, table) in enumerate(zip(region_labels, problem.tables(g), strict=True)):
-        cols = np.flatnonzero((flat_lab == L) & usable)
-        sub = np.array([0, 1 + 2 * i, 2 + 2 * i])
-        cov_i = cov[np.ix_(sub, sub)]
-        for start in range(0, cols.size, _CHUNK_PIXELS):
-            c = cols[start : start + _CHUNK_PIXELS]
-            corrected[c], sigma[c], sigma_noise[c], rms[c] = _correct_chunk(
-                T[:, c], th[:, c], table, T_amb, cov_i, constants
-            )
-        cov_q = cov[np.ix_(sub[1:], sub[1:])]
+    for i, (L, table) in enumerate(zip(region_labels, tables, strict=True)):
+        cov_q = covs[i, 1:, 1:]
         eps_n, sigma_eps_n = _normal_emissivity_with_sigma(table.n, table.k, cov_q)
+        n_pixels = int(np.count_nonzero(region == i))
         materials.append(
-            MaterialFit(L, table.n, table.k, cov_q, eps_n, sigma_eps_n, int(kept[i].m.size), int(cols.size))
+            MaterialFit(L, table.n, table.k, cov_q, eps_n, sigma_eps_n, int(kept[i].m.size), n_pixels)
         )
 
     lab_out = flat_lab.copy()
@@ -734,49 +763,83 @@ def _noise(problem: _Shared, g: FloatArray) -> float:
     return max(math.sqrt(rss / max(n_obs - n_par, 1)), 1e-9)
 
 
+@dataclass(frozen=True)
+class _StackedTables:
+    """Several regions' tables end to end, so that one gather serves pixels of any region."""
+
+    eps: FloatArray
+    eps_eps_ln_n: FloatArray  # ε · n ∂ε/∂n
+    eps_eps_ln_k: FloatArray  # ε · k ∂ε/∂k
+
+    def __init__(self, tables: list[EmissivityTable]) -> None:
+        object.__setattr__(self, "eps", np.concatenate([t.eps for t in tables]))
+        object.__setattr__(self, "eps_eps_ln_n", np.concatenate([t.eps * t.eps_ln_n for t in tables]))
+        object.__setattr__(self, "eps_eps_ln_k", np.concatenate([t.eps * t.eps_ln_k for t in tables]))
+
+
 def _correct_chunk(
     T: FloatArray,
     th: FloatArray,
-    table: EmissivityTable,
+    tables: _StackedTables,
+    region: IntArray,
     T_amb: float,
-    cov: FloatArray,
+    covs: FloatArray,
     constants: PlanckConstants,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Closed-form ``T_obj``, its standard deviation (total and noise-only) and the residual RMS (all K)."""
-    valid = np.isfinite(T) & np.isfinite(th)
-    T0 = np.where(valid, T, 300.0)
-    S = signal_from_temperature(T0, constants)
-    W = np.where(valid, signal_derivative(T0, constants) ** -2, 0.0)
-    lookup = AngleLookup(np.where(valid, th, np.nan))
-    eps, en, ek = lookup(table.eps), lookup(table.eps_ln_n), lookup(table.eps_ln_k)
+    """Closed-form ``T_obj``, its standard deviation (total and noise-only) and the residual RMS (all K).
+
+    With ``d = S − S_amb`` and weights ``W``: ``Δ = Σ W ε d / Σ W ε²``, ``RSS = Σ W d² − Δ Σ W ε d``.
+    ``region`` (Q,) selects each pixel's table and its (3, 3) block of ``covs`` (shared parameters
+    ``T_amb, ln n, ln k``).
+    """
+    valid = np.isfinite(T)
+    S, W = _signal_and_weight(T, valid, constants)
+    lookup = AngleLookup(th, offset=region * GRID_SIZE)
+    eps = lookup(tables.eps)
     S_amb = float(signal_from_temperature(T_amb, constants))
     d = S - S_amb
     We = W * eps
     A = np.einsum("fq,fq->q", We, eps)
+    B = np.einsum("fq,fq->q", We, d)
     m = valid.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        delta = np.einsum("fq,fq->q", We, d) / A
-        resid = d - eps * delta
-        rms = np.sqrt(np.einsum("fq,fq->q", W * resid, resid) / np.maximum(m - 1, 1))
+        delta = B / A
+        rss = np.maximum(np.einsum("fq,fq->q", W * d, d) - delta * B, 0.0)
+        rms = np.sqrt(rss / np.maximum(m - 1, 1))
         t_obj = temperature_from_signal(S_amb + delta, constants)
-        # the shared parameters' covariance, propagated through the closed form (implicit function theorem)
-        lever = d - 2.0 * eps * delta
+        # the shared parameters' covariance, propagated through the closed form: ∂S_obj/∂T_amb and, at
+        # the solution (Gauss–Newton: residuals neglected against the model), ∂Δ/∂q = −Δ Σ W ε ε_q / Σ W ε²
         J = np.stack(
             [
                 (1.0 - We.sum(axis=0) / A) * float(signal_derivative(T_amb, constants)),
-                np.einsum("fq,fq->q", W * en, lever) / A,
-                np.einsum("fq,fq->q", W * ek, lever) / A,
+                -delta * np.einsum("fq,fq->q", W, lookup(tables.eps_eps_ln_n)) / A,
+                -delta * np.einsum("fq,fq->q", W, lookup(tables.eps_eps_ln_k)) / A,
             ],
             axis=1,
         )
         var_noise = rms * rms / A
         dS_dT = signal_derivative(t_obj, constants)
-        sigma = np.sqrt(var_noise + np.einsum("qi,ij,qj->q", J, cov, J)) / dS_dT
+        sigma = np.sqrt(var_noise + np.einsum("qi,qij,qj->q", J, covs[region], J)) / dS_dT
         sigma_noise = np.sqrt(var_noise) / dS_dT
     bad = (m < 3) | ~np.isfinite(t_obj)
-    for a in (t_obj, sigma, sigma_noise):
-        a[bad] = np.nan
+    for arr in (t_obj, sigma, sigma_noise):
+        arr[bad] = np.nan
     return t_obj, sigma, sigma_noise, np.where(m >= 2, rms, np.nan)
+
+
+def _signal_and_weight(
+    T: FloatArray, valid: BoolArray, constants: PlanckConstants
+) -> tuple[FloatArray, FloatArray]:
+    """Signal ``S(T)`` and weight ``W = (dS/dT)⁻²`` (0 where not valid) from one exponential."""
+    c = constants
+    T0 = np.where(valid, T, 300.0)
+    e = np.exp(c.B / T0)
+    em = e - c.F
+    S = c.R / em - c.O
+    W = T0 * T0 * em * em / (c.R * c.B * e)  # 1 / (dS/dT)
+    W *= W
+    W[~valid] = 0.0
+    return S, W
 
 
 def _normal_emissivity_with_sigma(n: float, k: float, cov_q: FloatArray) -> tuple[float, float]:
@@ -800,6 +863,7 @@ def correct_emissivity(
     hotter_than_ambient: bool = True,
     view_pixels: npt.ArrayLike | None = None,
     mixed_px: float = 2.0,
+    workers: int | None = None,
 ) -> EmissivityResult:
     """Classify the pixels (unless ``labels`` are given), drop mixed views and correct the temperatures.
 
@@ -818,34 +882,38 @@ def correct_emissivity(
         are left out of the fit: oblique views foreshorten the surface and mix materials at borders.
     mixed_px
         Distance in view pixels below which a view counts as mixed.
+    workers
+        Threads for the per-pixel work (``None``: one per CPU, at most 4).
 
     Returns
     -------
     EmissivityResult
     """
     opts = options or FitOptions()
+    T, th, shape = check_stack(apparent_k, theta_rad)
     score: FloatArray | None = None
     if labels is None:
-        cls: Classification = classify_materials(
-            apparent_k,
-            theta_rad,
+        cls = classify_checked(
+            T,
+            th,
+            shape,
             netd_k=opts.netd_k,
             min_score=min_score,
             hotter_than_ambient=hotter_than_ambient,
             mask=mask,
+            workers=workers,
         )
         labels, score = cls.labels, cls.score
     if view_pixels is not None:
-        T = np.array(apparent_k, dtype=np.float64)
         lab = np.asarray(labels)
-        if T.ndim != 3:
-            raise ValueError(f"view_pixels needs an (F, H, W) stack, got shape {T.shape}")
+        if len(shape) != 2 or lab.shape != shape:
+            raise ValueError(
+                f"view_pixels needs an (F, H, W) stack and (H, W) labels, got {shape}, {lab.shape}"
+            )
         region = np.where(
-            np.ones(lab.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool), lab, -1
+            np.ones(shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool), lab, -1
         )
-        distance = border_distance_in_views(region, view_pixels)
-        T[~(distance >= mixed_px)] = np.nan
-        apparent_k = T
-    return fit_constrained(
-        apparent_k, theta_rad, labels, mask=mask, constants=constants, options=opts, score=score
-    )
+        mixed = ~(border_distance_in_views(region, view_pixels) >= mixed_px).reshape(T.shape)
+        T[mixed] = np.nan
+        th[mixed] = np.nan
+    return _fit(T, th, shape, labels, mask, constants, opts, score, workers)

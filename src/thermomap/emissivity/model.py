@@ -114,29 +114,41 @@ class AngleLookup:
     Parameters
     ----------
     theta_rad
-        (F, Q) angles in radians; NaN (a missing view) gets zero weight.
+        (F, Q) angles in radians; NaN marks a missing view.
+    offset
+        Optional (Q,) multiples of ``GRID_SIZE``: pixel ``q`` reads tables stacked end to end at
+        that offset (one gather serves pixels of several materials).
     """
 
-    def __init__(self, theta_rad: FloatArray) -> None:
+    def __init__(self, theta_rad: FloatArray, offset: npt.NDArray[np.intp] | None = None) -> None:
         th = np.asarray(theta_rad, dtype=np.float64)
         self.valid = np.isfinite(th)
-        pos = np.where(self.valid, np.clip(th, 0.0, np.pi / 2), 0.0) / _GRID_STEP
-        self.index = np.minimum(pos.astype(np.int32), GRID_SIZE - 2)
-        self.frac = pos - self.index
+        pos = np.where(self.valid, np.clip(th, 0.0, np.pi / 2), 0.0) * (1.0 / _GRID_STEP)
+        index = np.minimum(pos.astype(np.intp), GRID_SIZE - 2)
+        self.frac = pos - index
+        if offset is not None:
+            index += np.asarray(offset, dtype=np.intp)[None, :]
+        self.index = index
 
     @property
     def shape(self) -> tuple[int, ...]:
         return tuple(self.index.shape)
 
     def __call__(self, table: FloatArray) -> FloatArray:
-        """Interpolate a (GRID_SIZE,) table at every angle: (F, Q), 0 where the view is missing."""
-        lo = table[self.index]
-        out = lo + self.frac * (table[self.index + 1] - lo)
-        out[~self.valid] = 0.0
+        """Interpolate a (GRID_SIZE,) table (or stacked tables, see ``offset``) at every angle: (F, Q).
+
+        Values at missing views are those of ``θ = 0``: callers weight missing views by zero.
+        """
+        slope = np.diff(table, append=table[-1])
+        out = np.take(table, self.index)
+        out += self.frac * np.take(slope, self.index)
         return np.asarray(out, dtype=np.float64)
 
     def sum_matrix(self, weights: FloatArray) -> sparse.csr_matrix:
-        """(Q, GRID_SIZE) sparse matrix ``M`` with ``(M @ φ)_q = Σ_f weights_fq φ(θ_fq)`` for any table ``φ``."""
+        """(Q, GRID_SIZE) sparse matrix ``M`` with ``(M @ φ)_q = Σ_f weights_fq φ(θ_fq)`` for any table ``φ``.
+
+        Missing views get zero weight. Only for lookups without an offset.
+        """
         F, Q = self.index.shape
         w = np.where(self.valid, weights, 0.0)
         indices = np.empty((Q, 2 * F), dtype=np.int32)
