@@ -15,6 +15,8 @@ if ! command -v apt-get >/dev/null 2>&1 || [ "$(id -u)" != 0 ]; then
     exit 0
 fi
 export DEBIAN_FRONTEND=noninteractive
-apt-get update -qq
-apt-get install -y -qq --no-install-recommends "${PACKAGES[@]}" >/dev/null
-echo "install-ros: installed ${PACKAGES[*]}"
+if apt-get update -qq && apt-get install -y -qq --no-install-recommends "${PACKAGES[@]}" >/dev/null; then
+    echo "install-ros: installed ${PACKAGES[*]}"
+else
+    echo "install-ros: WARNING: apt-get failed; the ROS tests will skip with a reason"
+fi
