@@ -116,7 +116,7 @@ def _process(args: argparse.Namespace, bag: Any, pipe: Any, out: Path, writer: A
     return written, picture
 
 
-def _before_after(before_k: object, after_k: object) -> object:
+def _before_after(before_k: Any, after_k: Any) -> Any:
     import cv2
     import numpy as np
 

@@ -127,7 +127,7 @@ def _homography(src: Array, dst: Array) -> Array | None:
 
 def _apply(H: Array, points: Array) -> Array:
     p = points @ H[:, :2].T + H[:, 2]
-    return p[:, :2] / p[:, 2:3]
+    return np.asarray(p[:, :2] / p[:, 2:3], dtype=np.float64)
 
 
 def _area_scale(H: Array, points: Array) -> Array:
@@ -135,7 +135,7 @@ def _area_scale(H: Array, points: Array) -> Array:
     p = points @ H[:, :2].T + H[:, 2]
     w = p[:, 2]
     det_h = np.linalg.det(H)
-    return np.abs(det_h / w**3)
+    return np.asarray(np.abs(det_h / w**3), dtype=np.float64)
 
 
 class _ShapeProbe:

@@ -219,4 +219,4 @@ class ReflectionPipeline:
 def _jacobian(H: Array, xy: Array) -> Array:
     p = H @ np.array([xy[0], xy[1], 1.0])
     w = p[2]
-    return (H[:2, :2] * w - np.outer(p[:2], H[2, :2])) / w**2
+    return np.asarray((H[:2, :2] * w - np.outer(p[:2], H[2, :2])) / w**2, dtype=np.float64)

@@ -77,7 +77,7 @@ class PlateView:
         """(rows·cols, 2) plate coordinates of the reference pixel centres, metres, row-major."""
         rows, cols = self.shape
         u, v = np.meshgrid(np.arange(cols), np.arange(rows))
-        return (np.column_stack([u.ravel(), v.ravel()]) + 0.5) * self.m_per_px
+        return np.asarray((np.column_stack([u.ravel(), v.ravel()]) + 0.5) * self.m_per_px, dtype=np.float64)
 
 
 def _inverse_maps(camera: CameraModel | None, width: int, height: int) -> npt.NDArray[np.float32]:
@@ -89,7 +89,7 @@ def _inverse_maps(camera: CameraModel | None, width: int, height: int) -> npt.ND
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = rays[:, :2] / rays[:, 2:3]
         uv[~np.isfinite(uv)] = 1e6
-    return uv.reshape(height, width, 2).astype(np.float32)
+    return np.asarray(uv.reshape(height, width, 2), dtype=np.float32)
 
 
 class FrameRegistration:
@@ -174,8 +174,8 @@ class FrameRegistration:
             out = cv2.remap(
                 src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan")
             )
-        valid = np.isfinite(out)
-        return out, valid
+        image_ref = np.asarray(out, dtype=np.float32)
+        return image_ref, np.isfinite(image_ref)
 
     def footprint(self, H_img_plate: npt.ArrayLike, margin_px: int = 2) -> tuple[slice, slice]:
         """Row and column slices of the frame that hold the plate (plus a margin)."""
@@ -221,4 +221,4 @@ class FrameRegistration:
         ref_uv = cv2.perspectiveTransform(coords, H_ref_img)
         flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
         patch = cv2.remap(ref, ref_uv, None, flags, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
-        return patch, (rs, cs)
+        return np.asarray(patch, dtype=np.float32), (rs, cs)

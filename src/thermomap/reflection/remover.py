@@ -75,7 +75,7 @@ def edge_threshold(background_k: ImageF, threshold_k: float, edge_px: float) -> 
     )
     gu = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gv = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    return np.float32(threshold_k) + np.float32(edge_px) * (np.abs(gu) + np.abs(gv))
+    return np.asarray(threshold_k + edge_px * (np.abs(gu) + np.abs(gv)), dtype=np.float32)
 
 
 def _check_weight(value: float, name: str) -> float:
