@@ -14,7 +14,7 @@ from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCame
 from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import OcclusionConfig, map_temperatures
 from thermomap.mapping import _kernels as kernels
-from thermomap.mapping.backends import lookup, project, rasterize, resolve_backend
+from thermomap.mapping.backends import _camera_vector, lookup, map_points, project, rasterize, resolve_backend
 from thermomap.sim.rig import lens_intrinsics
 
 Array = npt.NDArray[np.float64]
@@ -98,35 +98,8 @@ def _plain(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.random.Generator) -> None:
     """What runs when numba is missing: the same loops, uncompiled (small inputs only)."""
-    camera = _cameras()["folding"]
-    i = camera.intrinsics
     T = _rig(rng)
-    points = _points(rng, 400)
-    intr = np.array([i.fx, i.fy, 0.0, i.cx, i.cy])
-    args = (points, T.R, T.t, intr, np.array(i.dist), camera.max_normalised_radius**2, 640, 480)
-    compiled = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
-    plain = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
-    kernels.project_pinhole_kernel(*args, *compiled)
-    _plain(kernels.project_pinhole_kernel)(*args, *plain)
-    for a, b in zip(compiled, plain, strict=True):
-        np.testing.assert_array_equal(a, b)
-    fisheye = _cameras()["fisheye"]
-    fi = fisheye.intrinsics
-    f_args = (
-        points,
-        T.R,
-        T.t,
-        np.array([fi.fx, fi.fy, 0.0, fi.cx, fi.cy]),
-        np.array(fi.dist),
-        fisheye.max_incidence_rad,
-    )
-    f_compiled = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
-    f_plain = (np.empty((400, 2)), np.empty(400), np.empty(400, np.int8))
-    kernels.project_fisheye_kernel(*f_args, 640, 480, *f_compiled)
-    _plain(kernels.project_fisheye_kernel)(*f_args, 640, 480, *f_plain)
-    for a, b in zip(f_compiled, f_plain, strict=True):
-        np.testing.assert_array_equal(a, b)
-    uv, z, status = compiled
+    points = _points(rng, 3000)  # more than one block
     image = rng.normal(300.0, 1.0, (480, 640))
     tri = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
     tri_uv = rng.uniform(0, [640, 480], size=(9, 2))
@@ -135,12 +108,52 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
     kernels.rasterize_kernel(tri_uv, w, tri, zbuf)
     _plain(kernels.rasterize_kernel)(tri_uv, w, tri, zbuf_plain)
     np.testing.assert_array_equal(zbuf_plain, zbuf)
-    out_c = (np.empty(400), np.empty(400, bool))
-    out_p = (np.empty(400), np.empty(400, bool))
-    kernels.lookup_kernel(uv, z, status, image, zbuf, True, True, 0.06, 0.03, *out_c)
-    _plain(kernels.lookup_kernel)(uv, z, status, image, zbuf, True, True, 0.06, 0.03, *out_p)
-    for a, b in zip(out_c, out_p, strict=True):
-        np.testing.assert_array_equal(a, b)
+    lookup_args = (image, zbuf, True, True, 0.06, 0.03)
+    for name in ("folding", "fisheye"):
+        camera = _cameras()[name]
+        model = kernels.MODEL_PINHOLE if name == "folding" else kernels.MODEL_FISHEYE
+        cam = _camera_vector(camera, T)
+        outputs = []
+        for kernel in (kernels.project_kernel, _plain(kernels.project_kernel)):
+            out = (np.empty((3000, 2)), np.empty(3000), np.empty(3000, np.int8))
+            kernel(model, cam, points, *out)
+            outputs.append(out)
+        for a, b in zip(*outputs, strict=True):
+            np.testing.assert_array_equal(a, b)
+        uv, z, status = outputs[0]
+        looked = []
+        for kernel in (kernels.lookup_kernel, _plain(kernels.lookup_kernel)):
+            out2 = (np.empty(3000), np.empty(3000, bool))
+            kernel(uv, z, status, *lookup_args, *out2)
+            looked.append(out2)
+        for a, b in zip(*looked, strict=True):
+            np.testing.assert_array_equal(a, b)
+        fused = (np.empty((3000, 2)), np.empty(3000, np.int8), np.empty(3000), np.empty(3000, bool))
+        _plain(kernels.map_points_kernel)(model, cam, points, *lookup_args, *fused)
+        np.testing.assert_array_equal(fused[0], uv)
+        np.testing.assert_array_equal(fused[1], status)
+        np.testing.assert_array_equal(fused[2], looked[0][0])
+        np.testing.assert_array_equal(fused[3], looked[0][1])
+
+
+def test_the_fused_pass_equals_project_then_lookup(rng: np.random.Generator) -> None:
+    camera = _cameras()["seed"]
+    T = _rig(rng)
+    points = _points(rng, 50_000)
+    image = rng.normal(300.0, 1.0, (480, 640))
+    zbuf = np.where(rng.random((480, 640)) < 0.3, 0.4, 0.0)  # a surface at 2.5 m over a third of the pixels
+    config = OcclusionConfig()
+    uv, z, status = project(points, camera, T, "numpy")
+    temperature, occluded = lookup(uv, z, status, image, zbuf, config, "numpy")
+    assert occluded.sum() > 1000
+    for backend in ("numpy", "kernels"):
+        f_uv, f_status, f_temperature, f_occluded = map_points(
+            points, camera, T, image, zbuf, config, backend
+        )
+        np.testing.assert_array_equal(f_status, status)
+        np.testing.assert_array_equal(f_occluded, occluded)
+        np.testing.assert_allclose(f_uv, uv, rtol=1e-12, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(f_temperature, temperature, rtol=0, atol=1e-9, equal_nan=True)
 
 
 def test_whole_mapping_is_the_same_with_either_backend(parallax_case: ParallaxCase) -> None:

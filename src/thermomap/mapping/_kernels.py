@@ -1,13 +1,20 @@
 """Compiled loops for the per-point path (projection, depth test, bilinear lookup) and the rasteriser.
 
-These are the same computations as the NumPy path, written as scalar loops that numba compiles
-(``numba.njit``) when it is installed; without numba they stay plain Python functions, far too slow
-for real clouds but still runnable, which is how the tests check them against the NumPy path on small
-inputs. :data:`HAVE_NUMBA` says which is the case. Every expression follows the NumPy code's order of
-operations (``thermomap.camera.pinhole``, ``thermomap.camera.fisheye``, :mod:`.sampling`,
-:mod:`.occlusion`, :mod:`.raster`), so the two paths agree to rounding.
+These are the same computations as the NumPy path, written as loops that numba compiles (``numba.njit``)
+when it is installed; without numba they stay plain Python functions, far too slow for real clouds but
+still runnable, which is how the tests check them against the NumPy path on small inputs.
+:data:`HAVE_NUMBA` says which is the case. Every expression follows the NumPy code's order of operations
+(``thermomap.camera.pinhole``, ``thermomap.camera.fisheye``, :mod:`.sampling`, :mod:`.occlusion`,
+:mod:`.raster`), so the two paths agree to rounding.
 
-Point status codes written by the projection kernels: see the ``STATUS_*`` constants.
+Layout for speed: points arrive as (N, 3) rows; they are copied block by block (:data:`BLOCK` points)
+into separate x, y, z buffers, so that the projection loop over a block is branch-free and runs in SIMD
+lanes, then the results are written back. The lookup (random access into the image and the z-buffer)
+is scalar. :func:`map_points_kernel` fuses projection, depth test and lookup in one pass over the
+points for a z-buffer known in advance.
+
+Camera parameters travel as one float64 vector (:func:`camera_vector`); point status codes are the
+``STATUS_*`` constants.
 """
 
 from __future__ import annotations
@@ -16,6 +23,8 @@ import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
+import numpy as np
+
 __all__ = [
     "HAVE_NUMBA",
     "STATUS_BEHIND",
@@ -23,9 +32,10 @@ __all__ = [
     "STATUS_IN_IMAGE",
     "STATUS_OUTSIDE_FOV",
     "STATUS_OUTSIDE_IMAGE",
+    "camera_vector",
     "lookup_kernel",
-    "project_fisheye_kernel",
-    "project_pinhole_kernel",
+    "map_points_kernel",
+    "project_kernel",
     "rasterize_kernel",
 ]
 
@@ -43,127 +53,160 @@ STATUS_OUTSIDE_FOV = 2  # in front, beyond the model's valid field of view
 STATUS_OUTSIDE_IMAGE = 3  # projected, outside the image
 STATUS_IN_IMAGE = 4
 _EDGE_EPS = 1e-9  # as raster._EDGE_EPS
+BLOCK = 1024
+MODEL_PINHOLE = 0
+MODEL_FISHEYE = 1
+# camera vector: R (9, row-major), t (3), fx, fy, skew, cx, cy, distortion (5; fisheye: 4 + 0), limit, width, height
+_CAMERA_VECTOR_SIZE = 25
 
 
 def _jit(fn: F) -> F:
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[return-value]
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
+
+
+def camera_vector(
+    R: Any,
+    t: Any,
+    intr: tuple[float, float, float, float, float],
+    dist: Any,
+    limit: float,
+    width: int,
+    height: int,
+) -> Any:
+    """The kernels' camera parameters as one float64 vector.
+
+    ``intr`` = (fx, fy, skew, cx, cy); ``dist`` = (k1, k2, p1, p2, k3) for the pinhole model or
+    (k1, k2, k3, k4) for the fisheye model; ``limit`` = the squared valid normalised radius (pinhole) or
+    the valid incidence angle in radians (fisheye).
+    """
+    d = list(dist) + [0.0] * (5 - len(dist))
+    values = [
+        *np.asarray(R, dtype=np.float64).ravel(),
+        *np.asarray(t, dtype=np.float64),
+        *intr,
+        *d,
+        limit,
+        width,
+        height,
+    ]
+    return np.array(values, dtype=np.float64)
 
 
 @_jit
-def project_pinhole_kernel(
-    points: Any,
-    R: Any,
-    t: Any,
-    intr: Any,
-    dist: Any,
-    r_max2: float,
-    width: int,
-    height: int,
-    uv: Any,
-    z_cam: Any,
-    status: Any,
+def _project_block(
+    model: int, cam: Any, bx: Any, by: Any, bz: Any, m: int, bu: Any, bv: Any, bw: Any, bs: Any
 ) -> None:
-    """Pinhole + radial-tangential projection of (n, 3) LiDAR points (``PinholeCamera._project_chunk``).
+    """Project ``m`` points given as x, y, z buffers: pixels ``bu``, ``bv``, depth ``bw``, status ``bs``.
 
-    ``intr`` = (fx, fy, skew, cx, cy), ``dist`` = (k1, k2, p1, p2, k3); ``r_max2`` the squared valid
-    normalised radius. Writes ``uv`` (n, 2, NaN unless projected), ``z_cam`` (n,) and ``status`` (n,).
+    Branch-free per point (a SIMD loop when compiled); ``bu``/``bv`` are NaN unless projected.
     """
-    fx, fy, skew, cx, cy = intr[0], intr[1], intr[2], intr[3], intr[4]
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    for i in range(points.shape[0]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        X = px * R[0, 0] + py * R[0, 1] + pz * R[0, 2] + t[0]
-        Y = px * R[1, 0] + py * R[1, 1] + pz * R[1, 2] + t[1]
-        Z = px * R[2, 0] + py * R[2, 1] + pz * R[2, 2] + t[2]
-        uv[i, 0] = math.nan
-        uv[i, 1] = math.nan
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-            z_cam[i] = math.nan
-            status[i] = STATUS_INVALID
-            continue
-        z_cam[i] = Z
-        if not Z > 0.0:
-            status[i] = STATUS_BEHIND
-            continue
-        inv_z = 1.0 / Z
-        x = X * inv_z
-        y = Y * inv_z
-        xx = x * x
-        yy = y * y
-        xy = x * y
-        s = xx + yy
-        radial = 1.0 + s * (k1 + s * (k2 + s * k3))
-        dradial = k1 + s * (2.0 * k2 + s * (3.0 * k3))
-        xd = x * radial + 2.0 * p1 * xy + p2 * (s + 2.0 * xx)
-        yd = y * radial + p1 * (s + 2.0 * yy) + 2.0 * p2 * xy
-        j00 = radial + 2.0 * xx * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-        j01 = 2.0 * xy * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-        j11 = radial + 2.0 * yy * dradial + 6.0 * p1 * y + 2.0 * p2 * x
-        if not (x * x + y * y < r_max2 and j00 * j11 - j01 * j01 > 0.0):
-            status[i] = STATUS_OUTSIDE_FOV
-            continue
-        u = fx * xd + skew * yd + cx
-        v = fy * yd + cy
-        uv[i, 0] = u
-        uv[i, 1] = v
-        inside = u >= -0.5 and u < width - 0.5 and v >= -0.5 and v < height - 0.5
-        status[i] = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        cam[0],
+        cam[1],
+        cam[2],
+        cam[3],
+        cam[4],
+        cam[5],
+        cam[6],
+        cam[7],
+        cam[8],
+    )
+    t0, t1, t2 = cam[9], cam[10], cam[11]
+    fx, fy, skew, cx, cy = cam[12], cam[13], cam[14], cam[15], cam[16]
+    c1, c2, c3, c4, c5 = cam[17], cam[18], cam[19], cam[20], cam[21]
+    limit = cam[22]
+    u_hi = cam[23] - 0.5
+    v_hi = cam[24] - 0.5
+    if model == MODEL_PINHOLE:
+        k1, k2, p1, p2, k3 = c1, c2, c3, c4, c5
+        for k in range(m):
+            px, py, pz = bx[k], by[k], bz[k]
+            finite = (abs(px) < math.inf) & (abs(py) < math.inf) & (abs(pz) < math.inf)
+            X = px * r00 + py * r01 + pz * r02 + t0
+            Y = px * r10 + py * r11 + pz * r12 + t1
+            Z = px * r20 + py * r21 + pz * r22 + t2
+            inv_z = 1.0 / Z
+            x = X * inv_z
+            y = Y * inv_z
+            xx = x * x
+            yy = y * y
+            xy = x * y
+            s = xx + yy
+            radial = 1.0 + s * (k1 + s * (k2 + s * k3))
+            dradial = k1 + s * (2.0 * k2 + s * (3.0 * k3))
+            xd = x * radial + 2.0 * p1 * xy + p2 * (s + 2.0 * xx)
+            yd = y * radial + p1 * (s + 2.0 * yy) + 2.0 * p2 * xy
+            j00 = radial + 2.0 * xx * dradial + 2.0 * p1 * y + 6.0 * p2 * x
+            j01 = 2.0 * xy * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+            j11 = radial + 2.0 * yy * dradial + 6.0 * p1 * y + 2.0 * p2 * x
+            u = fx * xd + skew * yd + cx
+            v = fy * yd + cy
+            front = Z > 0.0
+            valid = front & (x * x + y * y < limit) & (j00 * j11 - j01 * j01 > 0.0)
+            inside = (u >= -0.5) & (u < u_hi) & (v >= -0.5) & (v < v_hi)
+            code = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
+            code = code if valid else STATUS_OUTSIDE_FOV
+            code = code if front else STATUS_BEHIND
+            code = code if finite else STATUS_INVALID
+            ok = valid & finite
+            bs[k] = code
+            bw[k] = Z if finite else math.nan
+            bu[k] = u if ok else math.nan
+            bv[k] = v if ok else math.nan
+    else:
+        k1, k2, k3, k4 = c1, c2, c3, c4
+        for k in range(m):
+            px, py, pz = bx[k], by[k], bz[k]
+            finite = (abs(px) < math.inf) & (abs(py) < math.inf) & (abs(pz) < math.inf)
+            X = px * r00 + py * r01 + pz * r02 + t0
+            Y = px * r10 + py * r11 + pz * r12 + t1
+            Z = px * r20 + py * r21 + pz * r22 + t2
+            rho = math.hypot(X, Y)
+            theta = math.atan2(rho, Z)
+            s = theta * theta
+            acc = (((k4 * s + k3) * s + k2) * s + k1) * s  # odd_poly's Horner loop, unrolled
+            theta_d = theta * (1.0 + acc)
+            g = theta_d / rho if rho > 0.0 else 1.0 / Z
+            u = fx * (g * X) + skew * (g * Y) + cx
+            v = fy * (g * Y) + cy
+            front = Z > 0.0
+            valid = front & (theta < limit)
+            inside = (u >= -0.5) & (u < u_hi) & (v >= -0.5) & (v < v_hi)
+            code = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
+            code = code if valid else STATUS_OUTSIDE_FOV
+            code = code if front else STATUS_BEHIND
+            code = code if finite else STATUS_INVALID
+            ok = valid & finite
+            bs[k] = code
+            bw[k] = Z if finite else math.nan
+            bu[k] = u if ok else math.nan
+            bv[k] = v if ok else math.nan
 
 
 @_jit
-def project_fisheye_kernel(
-    points: Any,
-    R: Any,
-    t: Any,
-    intr: Any,
-    dist: Any,
-    theta_max: float,
-    width: int,
-    height: int,
-    uv: Any,
-    z_cam: Any,
-    status: Any,
-) -> None:
-    """OpenCV fisheye projection of (n, 3) LiDAR points (``FisheyeCamera._project_chunk``).
+def project_kernel(model: int, cam: Any, points: Any, uv: Any, z_cam: Any, status: Any) -> None:
+    """Project (n, 3) LiDAR points: ``uv`` (n, 2, NaN unless projected), ``z_cam`` (n,), ``status`` (n,).
 
-    ``intr`` = (fx, fy, skew, cx, cy), ``dist`` = (k1, k2, k3, k4); outputs as the pinhole kernel.
+    ``model``: :data:`MODEL_PINHOLE` or :data:`MODEL_FISHEYE`; ``cam``: :func:`camera_vector`.
     """
-    fx, fy, skew, cx, cy = intr[0], intr[1], intr[2], intr[3], intr[4]
-    k1, k2, k3, k4 = dist[0], dist[1], dist[2], dist[3]
-    for i in range(points.shape[0]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        X = px * R[0, 0] + py * R[0, 1] + pz * R[0, 2] + t[0]
-        Y = px * R[1, 0] + py * R[1, 1] + pz * R[1, 2] + t[1]
-        Z = px * R[2, 0] + py * R[2, 1] + pz * R[2, 2] + t[2]
-        uv[i, 0] = math.nan
-        uv[i, 1] = math.nan
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-            z_cam[i] = math.nan
-            status[i] = STATUS_INVALID
-            continue
-        z_cam[i] = Z
-        if not Z > 0.0:
-            status[i] = STATUS_BEHIND
-            continue
-        rho = math.hypot(X, Y)
-        theta = math.atan2(rho, Z)
-        if not theta < theta_max:
-            status[i] = STATUS_OUTSIDE_FOV
-            continue
-        s = theta * theta
-        acc = (((k4 * s + k3) * s + k2) * s + k1) * s  # odd_poly's Horner loop, unrolled
-        theta_d = theta * (1.0 + acc)
-        g = theta_d / rho if rho > 0.0 else 1.0 / Z
-        xd = g * X
-        yd = g * Y
-        u = fx * xd + skew * yd + cx
-        v = fy * yd + cy
-        uv[i, 0] = u
-        uv[i, 1] = v
-        inside = u >= -0.5 and u < width - 0.5 and v >= -0.5 and v < height - 0.5
-        status[i] = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
+    n = points.shape[0]
+    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bs = np.empty(BLOCK, dtype=np.int8)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        for k in range(m):
+            bx[k] = points[start + k, 0]
+            by[k] = points[start + k, 1]
+            bz[k] = points[start + k, 2]
+        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
+        for k in range(m):
+            uv[start + k, 0] = bu[k]
+            uv[start + k, 1] = bv[k]
+            z_cam[start + k] = bw[k]
+            status[start + k] = bs[k]
 
 
 @_jit
@@ -184,50 +227,92 @@ def lookup_kernel(
 
     As :func:`.occlusion.occluded_points` (with ``tolerance = noise_m + relative_tolerance · z``) and
     :func:`.sampling.sample_bilinear`. Writes ``temperature`` (NaN unless read) and ``occluded``.
+    Branch-free per point but for the rare NaN pixel: outside points read pixel (0, 0) and are masked.
     """
     height, width = image.shape[0], image.shape[1]
+    img = image.reshape(image.size)
+    zb = inv_depth.reshape(inv_depth.size) if use_depth else img
+    nearest = not bilinear_footprint
     for i in range(uv.shape[0]):
-        temperature[i] = math.nan
-        occluded[i] = False
-        if status[i] != STATUS_IN_IMAGE:
-            continue
-        u, v = uv[i, 0], uv[i, 1]
+        good = status[i] == STATUS_IN_IMAGE
+        u = uv[i, 0] if good else 0.0
+        v = uv[i, 1] if good else 0.0
         u0 = min(max(math.floor(u), 0.0), width - 2.0)
         v0 = min(max(math.floor(v), 0.0), height - 2.0)
-        c0 = int(u0)
-        r0 = int(v0)
-        if use_depth:
-            if bilinear_footprint:
-                w = max(
-                    max(inv_depth[r0, c0], inv_depth[r0, c0 + 1]),
-                    max(inv_depth[r0 + 1, c0], inv_depth[r0 + 1, c0 + 1]),
-                )
-            else:
-                col = min(max(round(u), 0), width - 1)
-                row = min(max(round(v), 0), height - 1)
-                w = inv_depth[row, col]
-            z = z_cam[i]
-            if w * (z - (noise_m + relative_tolerance * z)) > 1.0:
-                occluded[i] = True
-                continue
+        idx = int(v0) * width + int(u0)
         fu = min(max(u - u0, 0.0), 1.0)
         fv = min(max(v - v0, 0.0), 1.0)
-        a, b = image[r0, c0], image[r0, c0 + 1]
-        c, d = image[r0 + 1, c0], image[r0 + 1, c0 + 1]
-        top = a * (1.0 - fu) + b * fu
-        bottom = c * (1.0 - fu) + d * fu
+        top = img[idx] * (1.0 - fu) + img[idx + 1] * fu
+        bottom = img[idx + width] * (1.0 - fu) + img[idx + width + 1] * fu
         value = top * (1.0 - fv) + bottom * fv
-        if math.isnan(value):  # leave out NaN pixels of zero weight, as sampling._careful
+        hidden = False
+        if use_depth:
+            if nearest:
+                w = zb[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
+            else:
+                w = max(max(zb[idx], zb[idx + 1]), max(zb[idx + width], zb[idx + width + 1]))
+            z = z_cam[i]
+            hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
+        if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
             value = 0.0
             if (1.0 - fu) * (1.0 - fv) > 0.0:
-                value += a * ((1.0 - fu) * (1.0 - fv))
+                value += img[idx] * ((1.0 - fu) * (1.0 - fv))
             if fu * (1.0 - fv) > 0.0:
-                value += b * (fu * (1.0 - fv))
+                value += img[idx + 1] * (fu * (1.0 - fv))
             if (1.0 - fu) * fv > 0.0:
-                value += c * ((1.0 - fu) * fv)
+                value += img[idx + width] * ((1.0 - fu) * fv)
             if fu * fv > 0.0:
-                value += d * (fu * fv)
-        temperature[i] = value
+                value += img[idx + width + 1] * (fu * fv)
+        occluded[i] = hidden
+        temperature[i] = value if (good and not hidden) else math.nan
+
+
+@_jit
+def map_points_kernel(
+    model: int,
+    cam: Any,
+    points: Any,
+    image: Any,
+    inv_depth: Any,
+    use_depth: bool,
+    bilinear_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    uv: Any,
+    status: Any,
+    temperature: Any,
+    occluded: Any,
+) -> None:
+    """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output)."""
+    n = points.shape[0]
+    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bs = np.empty(BLOCK, dtype=np.int8)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        stop = start + m
+        for k in range(m):
+            bx[k] = points[start + k, 0]
+            by[k] = points[start + k, 1]
+            bz[k] = points[start + k, 2]
+        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
+        for k in range(m):
+            uv[start + k, 0] = bu[k]
+            uv[start + k, 1] = bv[k]
+            status[start + k] = bs[k]
+        lookup_kernel(
+            uv[start:stop],
+            bw[:m],
+            status[start:stop],
+            image,
+            inv_depth,
+            use_depth,
+            bilinear_footprint,
+            noise_m,
+            relative_tolerance,
+            temperature[start:stop],
+            occluded[start:stop],
+        )
 
 
 @_jit

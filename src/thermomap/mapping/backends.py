@@ -5,7 +5,8 @@ Three operations do per-point or per-pixel work and have two implementations:
 - ``project``: LiDAR points → camera depth, pixel and status (:data:`thermomap.mapping._kernels`
   status codes: invalid, behind the camera, beyond the valid field of view, outside the image, inside);
 - ``rasterize``: triangles → inverse-depth z-buffer;
-- ``lookup``: the depth test against the z-buffer, then the bilinear temperature lookup.
+- ``lookup``: the depth test against the z-buffer, then the bilinear temperature lookup;
+- ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance.
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
 the vectorised NumPy code; ``"kernels"`` runs the loops of :mod:`thermomap.mapping._kernels`, compiled by
@@ -28,7 +29,7 @@ from thermomap.mapping.occlusion import OcclusionConfig, occluded_points
 from thermomap.mapping.raster import rasterize_triangles
 from thermomap.mapping.sampling import sample_bilinear
 
-__all__ = ["BACKENDS", "Backend", "lookup", "project", "rasterize", "resolve_backend"]
+__all__ = ["BACKENDS", "Backend", "lookup", "map_points", "project", "rasterize", "resolve_backend"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -45,6 +46,32 @@ def resolve_backend(backend: Backend) -> Literal["numpy", "kernels"]:
     if backend in ("numpy", "kernels"):
         return backend
     raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+
+
+def _kernel_model(camera: CameraModel, backend: Backend) -> int | None:
+    """The kernels' model code for ``camera``, or None when the NumPy path is to be used."""
+    if resolve_backend(backend) != "kernels":
+        return None
+    if isinstance(camera, PinholeCamera):
+        return kernels.MODEL_PINHOLE
+    if isinstance(camera, FisheyeCamera):
+        return kernels.MODEL_FISHEYE
+    return None
+
+
+def _camera_vector(camera: CameraModel, T_cam_lidar: Transform) -> FloatArray:
+    if not isinstance(camera, PinholeCamera | FisheyeCamera):
+        raise TypeError(f"the kernels know PinholeCamera and FisheyeCamera, got {type(camera).__name__}")
+    i = camera.intrinsics
+    intr = (i.fx, i.fy, float(i.K[0, 1]), i.cx, i.cy)
+    if isinstance(camera, PinholeCamera):
+        limit = camera.max_normalised_radius**2
+    else:
+        limit = camera.max_incidence_rad
+    out: FloatArray = kernels.camera_vector(
+        T_cam_lidar.R, T_cam_lidar.t, intr, i.dist, limit, i.width, i.height
+    )
+    return out
 
 
 def project(
@@ -73,23 +100,11 @@ def project(
         (N,) int8 status codes (``_kernels.STATUS_*``).
     """
     n = points_lidar.shape[0]
-    width, height = int(camera.width), int(camera.height)
-    if resolve_backend(backend) == "kernels" and isinstance(camera, PinholeCamera | FisheyeCamera):
-        i = camera.intrinsics
-        intr = np.array([i.fx, i.fy, float(i.K[0, 1]), i.cx, i.cy])
+    model = _kernel_model(camera, backend)
+    if model is not None:
         uv, z_cam, status = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=np.int8)
         P = np.ascontiguousarray(points_lidar, dtype=np.float64)
-        R, t = np.ascontiguousarray(T_cam_lidar.R), np.ascontiguousarray(T_cam_lidar.t)
-        if isinstance(camera, PinholeCamera):
-            r_max2 = camera.max_normalised_radius**2
-            kernels.project_pinhole_kernel(
-                P, R, t, intr, np.array(i.dist), r_max2, width, height, uv, z_cam, status
-            )
-        else:
-            theta_max = camera.max_incidence_rad
-            kernels.project_fisheye_kernel(
-                P, R, t, intr, np.array(i.dist), theta_max, width, height, uv, z_cam, status
-            )
+        kernels.project_kernel(model, _camera_vector(camera, T_cam_lidar), P, uv, z_cam, status)
         return uv, z_cam, status
     finite = np.isfinite(points_lidar).all(axis=1)
     points_cam = np.full((n, 3), np.nan)
@@ -124,6 +139,15 @@ def rasterize(
     return buf
 
 
+def _lookup_arguments(
+    image_k: FloatArray, inv_depth: FloatArray | None, cfg: OcclusionConfig
+) -> tuple[FloatArray, FloatArray, bool, bool, float, float]:
+    zbuf = np.ascontiguousarray(inv_depth, dtype=np.float64) if inv_depth is not None else np.zeros((2, 2))
+    image = np.ascontiguousarray(image_k, dtype=np.float64)
+    noise = float(cfg.tolerance_m(0.0))
+    return image, zbuf, inv_depth is not None, cfg.footprint == "bilinear", noise, cfg.relative_tolerance
+
+
 def lookup(
     uv: FloatArray,
     z_cam: FloatArray,
@@ -147,20 +171,11 @@ def lookup(
     cfg = config or OcclusionConfig()
     if resolve_backend(backend) == "kernels":
         temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
-        use_depth = inv_depth is not None
-        zbuf = np.ascontiguousarray(inv_depth) if inv_depth is not None else np.zeros((2, 2))
-        noise = float(cfg.tolerance_m(0.0))
-        bilinear = cfg.footprint == "bilinear"
         kernels.lookup_kernel(
             np.ascontiguousarray(uv),
             np.ascontiguousarray(z_cam),
             status,
-            np.ascontiguousarray(image_k),
-            zbuf,
-            use_depth,
-            bilinear,
-            noise,
-            cfg.relative_tolerance,
+            *_lookup_arguments(image_k, inv_depth, cfg),
             temperature,
             occluded,
         )
@@ -172,3 +187,42 @@ def lookup(
     temperature = np.full(n, np.nan)
     temperature[visible] = sample_bilinear(image_k, uv[visible])
     return temperature, occluded
+
+
+def map_points(
+    points_lidar: FloatArray,
+    camera: CameraModel,
+    T_cam_lidar: Transform,
+    image_k: FloatArray,
+    inv_depth: FloatArray | None,
+    config: OcclusionConfig | None,
+    backend: Backend = "auto",
+) -> tuple[FloatArray, StatusArray, FloatArray, BoolArray]:
+    """:func:`project` then :func:`lookup`, fused into one pass over the points by the kernels.
+
+    Returns
+    -------
+    uv, status
+        As :func:`project`.
+    temperature_k, occluded
+        As :func:`lookup`.
+    """
+    model = _kernel_model(camera, backend)
+    if model is None:
+        uv, z_cam, status = project(points_lidar, camera, T_cam_lidar, "numpy")
+        temperature, occluded = lookup(uv, z_cam, status, image_k, inv_depth, config, "numpy")
+        return uv, status, temperature, occluded
+    n = points_lidar.shape[0]
+    uv, status = np.empty((n, 2)), np.empty(n, dtype=np.int8)
+    temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
+    kernels.map_points_kernel(
+        model,
+        _camera_vector(camera, T_cam_lidar),
+        np.ascontiguousarray(points_lidar, dtype=np.float64),
+        *_lookup_arguments(image_k, inv_depth, config or OcclusionConfig()),
+        uv,
+        status,
+        temperature,
+        occluded,
+    )
+    return uv, status, temperature, occluded
