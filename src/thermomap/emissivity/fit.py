@@ -5,23 +5,35 @@ Model (seed, equations 6-9): view ``f`` of pixel ``p`` measures
 
 The seed fits ``p = {n, k, T_obj, T_amb}`` for every pixel on its own (:mod:`.perpixel`). For bare
 metal that problem is nearly singular: with ``|N| ≫ 1``, ``ε(θ) ≈ ε_n·(cos θ + 1/cos θ)/2`` has a
-shape that hardly depends on ``n, k``, so ``ε_n`` trades against ``T_obj − T_amb`` and a small error
-in ``T_amb`` is multiplied by ``(1 − ε)/ε ≈ 24``. This module uses the constraints the physics gives:
+shape that hardly depends on ``n, k``, so ``ε_n`` trades against ``T_obj − T_amb``. This module uses
+the constraints the physics gives:
 
 - ``T_amb`` is one number for the scene (what every surface reflects, after reflection removal);
 - ``n, k`` are shared by every pixel of a material region (metal, dielectric);
 - per pixel only ``T_obj`` is free, so per-pixel problems are one-dimensional and well posed;
 - ``n = exp(q_n)``, ``k = exp(q_k)`` keeps them positive (a smooth bound), and weak log-normal priors
-  fix the one direction the data cannot see (``k/n`` at constant ``n/|N|²`` for a metal).
+  bound the directions the data cannot see.
 
-Stage 1 estimates the shared parameters jointly with the ``T_obj`` of a sample of interior pixels of
-each region (pixels near a material border mix two materials through the optics and are left out):
-a Levenberg–Marquardt on the arrow-shaped normal equations, solved by the Schur complement of the
-per-pixel blocks. The residual noise is measured, the sample is trimmed of pixels that fit badly and
-the fit repeated. Stage 2 then solves every pixel's ``T_obj`` in closed form (the model is linear in
-``S(T_obj)`` once the shared parameters are fixed; ``ε(θ)`` comes from a per-material table), and its
-uncertainty: the Gauss–Newton variance with the pixel's own residual noise, plus the shared
-parameters' covariance propagated through the closed form.
+Even so one direction stays almost unobservable for bare aluminium (``n = 30, k = 45``) seen up to
+70°: ``T_amb + 10 mK`` with ``n × 0.25, k × 0.8`` and ``T_obj(metal) + 3.8 K`` changes the signals by
+a few µK rms.
+The dielectric pixels pin ``T_amb`` only to some 30 mK (their ``k`` trades against it in turn), so
+from radiometry alone the metal temperature is known to a few kelvin, and the reported uncertainty
+says so. Two scene constraints remove the ambiguity, when they hold: a measured reflected
+temperature (``FitOptions.ambient_k``, to a few mK, e.g. with a reflector as in ASTM E1862) or
+thermal contact between the regions (``FitOptions.contact_sigma_k``: tape on a heated plate is
+within about a kelvin of the plate, a prior on the difference of the regions' mean temperatures).
+
+Stage 1 estimates the shared parameters from a sample of interior pixels of each region (pixels
+near a material border mix two materials through the optics): each pixel's ``T_obj`` is eliminated
+in closed form (variable projection; with Kaufman's Jacobian the normal equations are the Schur
+complement of the per-pixel blocks), the per-pixel sums over views come from sparse products with
+angle tables (:class:`~thermomap.emissivity.model.AngleLookup`), and a Levenberg–Marquardt on the
+few shared parameters converges in a handful of iterations. The residual noise is then measured,
+the sample trimmed of pixels that fit badly and the fit repeated. Stage 2 solves every pixel's
+``T_obj`` in closed form (the model is linear in ``S(T_obj)`` once the shared parameters are fixed)
+with its uncertainty: the pixel's own residual noise plus the shared parameters' covariance
+propagated through the closed form.
 
 Residuals are expressed in kelvin (signal residual divided by ``dS/dT`` at the measurement) so that
 the camera's NETD is the noise of every view.
