@@ -120,7 +120,7 @@ class AcquireOptions:
     max_changed_fraction: float = 0.01
     change: ChangeOptions = field(default_factory=ChangeOptions)
     motion_margin_ns: int | None = None
-    plate_points: PlatePoints = "inliers"
+    plate_points: PlatePoints = "inner"
     max_candidates: int = 4
     max_range_m: float = 8.0
     ambiguity_ratio: float = 0.5
@@ -373,11 +373,14 @@ def acquire(
     raw: list[tuple[int, int, CloudSearch, tuple[int, int] | None]] = []
     image_stamps: dict[int, int] = {}
     seg_time = 0.0
+    frame_ids: dict[str, str] = {}
     for item in source.stream():
         if item.kind == "image":
             image_stamps[item.index] = item.stamp_ns
             continue
         assert item.cloud is not None
+        if item.cloud.frame_id:
+            frame_ids.setdefault("cloud_frame_id", item.cloud.frame_id)
         t0 = time.perf_counter()
         rng = np.random.default_rng([opts.seed, item.index])
         search = search_cloud(
@@ -442,6 +445,9 @@ def acquire(
     timings["detection"] = time.perf_counter() - t_detect
 
     members = {c: p.pair_id for p in pose_pairs for c in p.cloud_indices}
+    image_frame = next((p.image.frame_id for p in pose_pairs if p.image.frame_id), "")
+    if image_frame:
+        frame_ids["image_frame_id"] = image_frame
     records = []
     for s in scans:
         valid = s.index in members
@@ -463,7 +469,7 @@ def acquire(
     acquisition = Acquisition(
         target=target,
         intrinsics=intrinsics,
-        source=source.describe(),
+        source={**source.describe(), **frame_ids},
         options=opts,
         pairs=tuple(records),
         poses=tuple(pose_pairs),

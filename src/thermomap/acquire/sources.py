@@ -13,14 +13,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.bags import CLOUD_MSGTYPE, IMAGE_MSGTYPE, BagReader
+from thermomap.io.calibration_file import read_intrinsics
+from thermomap.io.camera_info import read_camera_info
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import FolderPair, pair_folder
 from thermomap.io.images import read_image
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame
 
-__all__ = ["BagSource", "FolderSource", "RecordingSource", "StreamItem", "open_source"]
+__all__ = ["BagSource", "FolderSource", "RecordingSource", "StreamItem", "load_intrinsics", "open_source"]
 
 DEFAULT_IMAGE_TOPIC = "/camnode/image_raw"
 DEFAULT_CLOUD_TOPIC = "/velodyne_points"
@@ -262,3 +265,27 @@ def open_source(
     if p.is_dir() and not (p / "metadata.yaml").is_file():
         return FolderSource(p, cloud_suffix, max_dt_ns, kelvin_per_count)
     return BagSource(p, image_topic, cloud_topic, kelvin_per_count)
+
+
+def load_intrinsics(path: str | os.PathLike[str]) -> Intrinsics:
+    """Read camera intrinsics from our ``thermal_intrinsics.yml`` (OpenCV YAML) or a ROS camera_info YAML.
+
+    Raises
+    ------
+    InputError
+        The file is neither (the message gives both readers' complaints).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such intrinsics file" if not p.exists() else "not a file", p)
+    try:
+        return read_intrinsics(p)
+    except InputError as opencv_error:
+        try:
+            return read_camera_info(p)
+        except InputError as info_error:
+            raise InputError(
+                f"neither an OpenCV intrinsics file ({opencv_error.reason}) nor a camera_info YAML "
+                f"({info_error.reason})",
+                p,
+            ) from info_error

@@ -20,10 +20,18 @@ import numpy.typing as npt
 from thermomap.calib.extrinsic import ExtrinsicResult, PlaneObservation
 from thermomap.calib.uncertainty import LeaveOneOut, leave_one_out
 from thermomap.errors import CalibrationError
-from thermomap.geometry import Transform, rpy_from_rotation
+from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, rpy_from_rotation
 from thermomap.geometry.checks import check_array, check_points
 
-__all__ = ["DatasetCalibration", "PosePlanes", "calibrate_pairs", "errors_to", "min_pairs_needed"]
+__all__ = [
+    "DatasetCalibration",
+    "PosePlanes",
+    "StaticTransform",
+    "calibrate_pairs",
+    "covariance_rotvec_translation",
+    "errors_to",
+    "min_pairs_needed",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -236,3 +244,84 @@ def calibrate_pairs(
 def errors_to(T_cam_lidar: Transform, T_true: Transform) -> tuple[float, float]:
     """Rotation angle (degrees) and translation distance (metres) between an estimate and the truth."""
     return math.degrees(T_cam_lidar.rotation_angle_to(T_true)), T_cam_lidar.translation_distance_to(T_true)
+
+
+@dataclass(frozen=True)
+class StaticTransform:
+    """The calibration as a ROS static transform, with the frame direction spelled out.
+
+    Attributes
+    ----------
+    parent_frame, child_frame
+        ``velodyne`` and ``thermal_camera`` by default.
+    translation_m
+        (3,) position of the camera's optical centre in the LiDAR frame, metres (the translation of
+        ``T_lidar_cam``).
+    quat_xyzw
+        (4,) orientation of the camera frame in the LiDAR frame (the rotation of ``T_lidar_cam``).
+    """
+
+    parent_frame: str
+    child_frame: str
+    translation_m: FloatArray
+    quat_xyzw: FloatArray
+
+    @classmethod
+    def from_calibration(
+        cls, T_cam_lidar: Transform, parent_frame: str = "velodyne", child_frame: str = "thermal_camera"
+    ) -> StaticTransform:
+        """``static_transform_publisher`` takes the pose of the child in the parent frame: ``T_lidar_cam = T_cam_lidar⁻¹``."""
+        T_lidar_cam = T_cam_lidar.inverse()
+        return cls(parent_frame, child_frame, np.array(T_lidar_cam.t), quat_xyzw_from_rotation(T_lidar_cam.R))
+
+    def _numbers(self) -> list[str]:
+        return [f"{v:.6f}" for v in self.translation_m] + [f"{v:.9f}" for v in self.quat_xyzw]
+
+    def ros1_command(self) -> str:
+        """``rosrun tf2_ros static_transform_publisher x y z qx qy qz qw parent child``."""
+        return "rosrun tf2_ros static_transform_publisher " + " ".join(
+            [*self._numbers(), self.parent_frame, self.child_frame]
+        )
+
+    def ros2_command(self) -> str:
+        """The ROS 2 form with named arguments."""
+        x, y, z, qx, qy, qz, qw = self._numbers()
+        return (
+            f"ros2 run tf2_ros static_transform_publisher --x {x} --y {y} --z {z} --qx {qx} --qy {qy} --qz {qz} "
+            f"--qw {qw} --frame-id {self.parent_frame} --child-frame-id {self.child_frame}"
+        )
+
+    def explanation(self) -> str:
+        return (
+            f"static_transform_publisher takes the pose of the child frame ({self.child_frame}) in the parent "
+            f"frame ({self.parent_frame}): T_lidar_cam, the inverse of the calibration's T_cam_lidar "
+            "(extrinsicRotTrans maps LiDAR points into the camera frame)."
+        )
+
+    def launch_xml(self) -> str:
+        """A ROS 1 launch file publishing the transform."""
+        args = " ".join([*self._numbers(), self.parent_frame, self.child_frame])
+        return (
+            "<launch>\n"
+            f"  <!-- {self.explanation()} -->\n"
+            f"  <!-- ROS 2: {self.ros2_command()} -->\n"
+            f'  <node pkg="tf2_ros" type="static_transform_publisher" name="{self.child_frame}_to_'
+            f'{self.parent_frame}" args="{args}" />\n'
+            "</launch>\n"
+        )
+
+
+def covariance_rotvec_translation(result: ExtrinsicResult) -> FloatArray:
+    """(6, 6) covariance of ``(ωx, ωy, ωz, tx, ty, tz)`` (rad, m) for ``calibration_file.yml``.
+
+    ``ω`` is the rotation error as a left perturbation in the camera frame (``R_true = exp(ω) R``) and
+    ``t`` the translation vector: from the result's ``δ = (ρ, φ)``, ``ω = φ`` and ``δt = ρ − [t]× φ``.
+    """
+    t = result.T_cam_lidar.t
+    G = np.zeros((6, 6))
+    G[:3, 3:] = np.eye(3)
+    G[3:, :3] = np.eye(3)
+    G[3:, 3:] = -hat(t)
+    out: FloatArray = G @ result.covariance @ G.T
+    symmetric: FloatArray = 0.5 * (out + out.T)
+    return symmetric

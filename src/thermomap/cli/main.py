@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate", "simulate a recording of the sensor stack with exact ground truth"),
     "map": ("map", "map thermal images onto LiDAR clouds: coloured and temperature clouds, fused 3D map"),
     "inspect": ("inspect", "summarise a bag, cloud, image, calibration or target file"),
+    "acquire": ("acquire", "find valid calibration pairs in a bag or folder and write a dataset folder"),
+    "calibrate": ("calibrate", "compute the LiDAR-to-camera calibration of a dataset folder"),
     "reflections": ("reflections", "remove moving thermal reflections from frames of a marked plate"),
     "intrinsics": ("intrinsics", "calibrate the thermal camera's intrinsics from a bag or image folder"),
     "play": ("play", "publish a bag's images and clouds to a running ROS 1 master (for the nodes)"),

@@ -1,0 +1,136 @@
+"""``thermomap acquire INPUT --target T --intrinsics I --out DIR``: valid calibration pairs from a recording.
+
+INPUT is a ROS 1 bag, a ROS 2 bag folder, or a folder of image/cloud files paired by name or time stamp.
+The dataset folder ``DIR/<YYYY-MM-DD_HH-MM-SS>/`` is what ``thermomap calibrate`` reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+MAX_DT_MS_LIMIT = 1000.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "input", type=Path, help="a .bag file, a ROS 2 bag folder, or a folder of image/cloud pairs"
+    )
+    parser.add_argument("--target", type=Path, required=True, help="target.yml (plate or trihedron)")
+    parser.add_argument(
+        "--intrinsics",
+        type=Path,
+        required=True,
+        help="the camera: thermal_intrinsics.yml (OpenCV YAML) or a ROS camera_info YAML",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="folder to create the dataset folder in")
+    parser.add_argument(
+        "--max-dt-ms",
+        type=float,
+        default=20.0,
+        help="largest time difference between a cloud and its image, milliseconds (default 20)",
+    )
+    parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic (bags)")
+    parser.add_argument("--cloud-topic", default="/velodyne_points", help="point cloud topic (bags)")
+    parser.add_argument(
+        "--cloud-suffix",
+        default=None,
+        help="what cloud file names add to the image name (folders, e.g. _full)",
+    )
+    parser.add_argument(
+        "--per-scan",
+        action="store_true",
+        help="one pair per valid scan (default: one pair per static pose, all its scans and its mean image)",
+    )
+    parser.add_argument(
+        "--plate-points",
+        choices=("inner", "inliers"),
+        default="inner",
+        help="plate points kept: inner (away from mixed edge returns, default) or all inliers",
+    )
+    parser.add_argument(
+        "--max-baseline-m",
+        type=float,
+        default=0.5,
+        help="largest distance between the two sensors, metres (identifies the target; default 0.5)",
+    )
+    parser.add_argument(
+        "--prior",
+        type=Path,
+        default=None,
+        help="a rough calibration_file.yml: its rotation decides trihedron face correspondences",
+    )
+    parser.add_argument(
+        "--kelvin-per-count", type=float, default=0.01, help="scale of mono16 images (default 0.01 K/count)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the plane segmentation")
+
+
+def _max_dt_ns(value_ms: float) -> int:
+    from thermomap.errors import InputError
+
+    if not (math.isfinite(value_ms) and 0.0 < value_ms <= MAX_DT_MS_LIMIT):
+        raise InputError(f"--max-dt-ms must be in (0, {MAX_DT_MS_LIMIT:g}] milliseconds, got {value_ms:g}")
+    return round(value_ms * 1e6)
+
+
+def run(args: argparse.Namespace) -> int:
+    from thermomap.acquire import AcquireOptions, acquire, open_source
+    from thermomap.acquire.dataset import write_dataset
+    from thermomap.acquire.sources import BagSource, load_intrinsics
+    from thermomap.cli.progress import bar
+    from thermomap.errors import InputError
+    from thermomap.geometry import Transform
+    from thermomap.io.calibration_file import read_calibration
+    from thermomap.targets import PlateTarget, TrihedronTarget, load_target
+
+    max_dt_ns = _max_dt_ns(args.max_dt_ms)
+    if not (math.isfinite(args.max_baseline_m) and args.max_baseline_m > 0):
+        raise InputError(f"--max-baseline-m must be a positive number, got {args.max_baseline_m:g}")
+    if not (math.isfinite(args.kelvin_per_count) and args.kelvin_per_count > 0):
+        raise InputError(f"--kelvin-per-count must be a positive number, got {args.kelvin_per_count:g}")
+    target = load_target(args.target)
+    if not isinstance(target, (PlateTarget, TrihedronTarget)):
+        raise InputError(f"acquire needs a plate or trihedron target, got {target.type}", args.target)
+    intrinsics = load_intrinsics(args.intrinsics)
+    T_guess = None
+    if args.prior is not None:
+        prior = read_calibration(args.prior)
+        if prior.T_cam_lidar is None:
+            raise InputError("has no extrinsicRotTrans", args.prior)
+        T_guess = Transform.from_matrix(prior.T_cam_lidar)
+    source = open_source(
+        args.input,
+        image_topic=args.image_topic,
+        cloud_topic=args.cloud_topic,
+        cloud_suffix=args.cloud_suffix,
+        max_dt_ns=max_dt_ns,
+        kelvin_per_count=args.kelvin_per_count,
+    )
+    options = AcquireOptions(
+        max_dt_ns=max_dt_ns,
+        aggregate=not args.per_scan,
+        max_baseline_m=args.max_baseline_m,
+        plate_points=args.plate_points,
+        T_guess=T_guess,
+        seed=args.seed,
+    )
+    total = source.cloud_count if isinstance(source, BagSource) else len(source.pairs)
+    with bar("acquire", unit="step") as tick:
+        acquisition = acquire(source, target, intrinsics, options, progress=tick, total_clouds=total)
+    if not acquisition.poses:
+        raise InputError(f"no valid pair: {acquisition.summary()}", args.input)
+    folder = write_dataset(acquisition, args.out, source)
+    print(f"{folder}: {acquisition.summary()}")
+    timings = acquisition.timings_s
+    if acquisition.duration_ns > 0:
+        recording_s = acquisition.duration_ns / 1e9
+        print(
+            f"processed {recording_s:.1f} s of recording in {timings['total']:.1f} s "
+            f"({recording_s / max(timings['total'], 1e-9):.2f}x real time; "
+            f"{1000 * timings['segmentation_per_scan']:.0f} ms segmentation per scan)"
+        )
+    return 0
