@@ -1,0 +1,18 @@
+"""Checking a dataset's calibration pairs before calibration: automatic checks, a report, human review."""
+
+from __future__ import annotations
+
+from thermomap.verify.checks import PairCheck, VerifyResult, VerifyThresholds, check_pairs, verify_dataset
+from thermomap.verify.load import load_for_verify
+from thermomap.verify.review import check_decision, record_decision
+
+__all__ = [
+    "PairCheck",
+    "VerifyResult",
+    "VerifyThresholds",
+    "check_decision",
+    "check_pairs",
+    "load_for_verify",
+    "record_decision",
+    "verify_dataset",
+]

@@ -1,0 +1,37 @@
+"""Reading what the checks need from a dataset folder: the dataset and each pair's pattern points."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any
+
+import yaml
+
+from thermomap.acquire.dataset import Dataset, read_dataset
+
+__all__ = ["load_for_verify"]
+
+logger = logging.getLogger(__name__)
+
+
+def load_for_verify(path: str | os.PathLike[str]) -> tuple[Dataset, list[dict[str, Any] | None]]:
+    """Read a dataset and, per pair, its ``pattern_points`` mapping (None when unreadable).
+
+    Raises
+    ------
+    InputError
+        ``path`` is not a dataset folder, or a file the manifest lists is missing or malformed.
+    """
+    dataset = read_dataset(path)
+    patterns: list[dict[str, Any] | None] = []
+    for pair in dataset.pairs:
+        name = pair.entry.get("pattern_points")
+        content: Any = None
+        if isinstance(name, str):
+            try:
+                content = yaml.safe_load((dataset.root / name).read_text(encoding="utf-8"))
+            except (OSError, yaml.YAMLError) as err:
+                logger.warning("pair %s: cannot read its pattern points: %s", pair.pair_id, err)
+        patterns.append(content if isinstance(content, dict) else None)
+    return dataset, patterns
