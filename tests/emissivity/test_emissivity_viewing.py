@@ -6,6 +6,7 @@ import pytest
 
 from thermomap.camera import FisheyeCamera, Intrinsics
 from thermomap.emissivity import (
+    border_distance_in_views,
     plate_plane,
     plate_points,
     reference_pixels_in_frames,
@@ -140,3 +141,17 @@ def test_bad_poses_are_rejected(camera_factory: object) -> None:
         viewing_angles_from_poses(camera, [T])
     with pytest.raises(ValueError, match="reference"):
         viewing_angles_from_poses(camera, [np.eye(4)], reference=3)
+
+
+def test_border_distance_shrinks_with_foreshortening(camera_factory: object, poses_factory: object) -> None:
+    camera = camera_factory(48, 36)  # type: ignore[operator]
+    poses = poses_factory(2, 60.0)  # type: ignore[operator]
+    labels = np.zeros((36, 48), dtype=np.int8)
+    labels[:, 24:] = 1  # a vertical border: the plate turns about its vertical axis
+    dist = border_distance_in_views(labels, reference_pixels_in_frames(camera, poses))
+    assert dist.shape == (2, 36, 48)
+    np.testing.assert_allclose(dist[0, 18, 20], 4.0, atol=1e-6)  # reference view: the pixel distance
+    # at 60° the plate is squeezed across the border by about cos 60° (more towards the far side)
+    assert 0.35 * 4 < dist[1, 18, 20] < 0.65 * 4
+    with pytest.raises(ValueError, match=r"\(F, H, W, 2\)"):
+        border_distance_in_views(labels, np.zeros((2, 3, 3, 2)))

@@ -24,6 +24,7 @@ from thermomap.emissivity.lm import BatchedLMResult, batched_least_squares
 from thermomap.emissivity.outputs import material_image, output_arrays, render_before_after, summary
 from thermomap.emissivity.perpixel import PerPixelFit, fit_per_pixel
 from thermomap.emissivity.viewing import (
+    border_distance_in_views,
     plate_plane,
     plate_points,
     reference_pixels_in_frames,
@@ -45,6 +46,7 @@ __all__ = [
     "MaterialPrior",
     "PerPixelFit",
     "batched_least_squares",
+    "border_distance_in_views",
     "classify_materials",
     "classify_paper",
     "correct_emissivity",
