@@ -31,6 +31,7 @@ one face in another) is a grid too: it is reported like any other.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable
@@ -400,18 +401,33 @@ def _placements(
 
 
 def pattern_symmetries(pattern: CircleGridPattern) -> IntArray:
-    """(K, N) permutations ``π`` that map the pattern onto itself, the identity first.
+    """(K, N) permutations ``π`` that map the pattern onto itself, the identity first (read-only).
 
     If ``centres[a]`` images pattern point ``a``, so does ``centres[π[a]]`` under another homography (the
     pattern composed with its symmetry): these are the orderings a detection cannot tell apart.
     """
+    return _symmetries(pattern)[0]
+
+
+@functools.lru_cache(maxsize=32)
+def _symmetries(pattern: CircleGridPattern) -> tuple[IntArray, npt.NDArray[np.int8]]:
+    """The permutations of :func:`pattern_symmetries` and the sign of each one's determinant (−1: mirror)."""
     lattice = pattern_lattice(pattern)
     count, placements = _placements(lattice, lattice)
     perms = [np.argsort(p) for p in placements if count == lattice.shape[0]]
     identity = np.arange(lattice.shape[0])
     unique = {tuple(p.tolist()) for p in perms}
     rest = sorted(p for p in unique if p != tuple(identity.tolist()))
-    return np.asarray([identity.tolist(), *rest], dtype=np.intp)
+    out = np.asarray([identity.tolist(), *rest], dtype=np.intp)
+    xy = pattern.object_points()[:, :2]
+    A = np.column_stack([xy, np.ones(len(xy))])
+    signs = np.empty(out.shape[0], dtype=np.int8)
+    for k, perm in enumerate(out):  # the affine map taking each point to its image: exact
+        coef, *_ = np.linalg.lstsq(A, xy[perm], rcond=None)
+        signs[k] = 1 if np.linalg.det(coef[:2].T) > 0 else -1
+    out.setflags(write=False)
+    signs.setflags(write=False)
+    return out, signs
 
 
 def _fit_map(src: FloatArray, dst: FloatArray) -> FloatArray:
@@ -878,7 +894,7 @@ class CircleGridDetection:
         return cls(
             centres_uv=np.where(ok[:, None], centres, np.nan),
             orderings=symmetries,
-            windings=_windings(object_xy, centres, symmetries),
+            windings=_windings(pattern, centres),
             polarity=polarity,
             edge_rms_px=nan,
             contrast=nan.copy(),
@@ -893,15 +909,14 @@ class CircleGridDetection:
         return np.flatnonzero(self.windings == winding)
 
 
-def _windings(object_xy: FloatArray, centres: FloatArray, orderings: IntArray) -> npt.NDArray[np.int8]:
-    out = np.zeros(orderings.shape[0], dtype=np.int8)
-    for k, perm in enumerate(orderings):  # K <= 8 orderings
-        c = centres[perm]
-        ok = np.isfinite(c).all(axis=1)
-        H = _fit_map(object_xy[ok], c[ok])
-        J = _map_jacobians(H, object_xy[ok].mean(axis=0, keepdims=True))[0]
-        out[k] = 1 if np.linalg.det(J) > 0 else -1
-    return out
+def _windings(pattern: CircleGridPattern, centres: FloatArray) -> npt.NDArray[np.int8]:
+    """Winding of every ordering: the identity's (from the grid's homography) times each symmetry's sign."""
+    object_xy = pattern.object_points()[:, :2]
+    ok = np.isfinite(centres).all(axis=1)
+    H = _fit_map(object_xy[ok], centres[ok])
+    J = _map_jacobians(H, object_xy[ok].mean(axis=0, keepdims=True))[0]
+    base = 1 if np.linalg.det(J) > 0 else -1
+    return np.asarray(base * _symmetries(pattern)[1], dtype=np.int8)
 
 
 def _grid_from_lattice(
@@ -1005,7 +1020,7 @@ def _refine_grid(
     return CircleGridDetection(
         centres_uv=centres,
         orderings=symmetries,
-        windings=_windings(object_xy, centres, symmetries),
+        windings=_windings(pattern, centres),
         polarity=polarity,
         edge_rms_px=np.where(ok, rms, np.nan),
         contrast=contrast,

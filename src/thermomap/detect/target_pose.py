@@ -581,8 +581,14 @@ def _hypotheses(views: _Views, target: TrihedronTarget, camera: CameraModel) -> 
 def _alternatives(
     assignment: _Assignment, views: _Views, camera: CameraModel
 ) -> list[tuple[float, _Assignment]]:
-    """Trimmed RMS of every labelling of the same grids (faces × front-facing orderings, modulo C3)."""
+    """Trimmed RMS of every labelling of the same grids (faces × front-facing orderings, modulo C3).
+
+    Each labelling gets its own SQPnP pose; its residuals are taken in normalised image coordinates,
+    scaled to pixels by the mean focal length (enough to rank hypotheses and to compare them).
+    """
     grids = [s[0] for s in assignment if s is not None]
+    K = camera.intrinsics.K
+    focal = 0.5 * (float(K[0, 0]) + float(K[1, 1]))
     out: list[tuple[float, _Assignment]] = []
     seen: set[_Assignment] = set()
     for faces in itertools.permutations(range(3), len(grids)):
@@ -594,12 +600,15 @@ def _alternatives(
             if key in seen:
                 continue
             seen.add(key)
-            obj, uv, xy, _ = views.points(key)
+            obj, _, xy, _ = views.points(key)
             ok = np.isfinite(xy).all(axis=1)
             starts = _initial_poses(obj[ok], xy[ok], planar=False) if ok.sum() >= 6 else []
             rms = math.inf
             if starts and _octant_ok(starts[0]):
-                rms = _trimmed_rms(_residuals(camera, starts[0], obj[ok], uv[ok]))
+                p = obj[ok] @ starts[0].R.T + starts[0].t
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    res = (p[:, :2] / p[:, 2:3] - xy[ok]) * focal
+                rms = _trimmed_rms(np.where(p[:, 2:3] > 0, res, np.inf))
             out.append((rms, key))
     return out
 
