@@ -3,11 +3,18 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
+from conftest import ParallaxCase
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.errors import InputError
 from thermomap.geometry import Transform, so3_exp
-from thermomap.mapping import COUNT_KEYS, map_temperatures, sample_bilinear
+from thermomap.mapping import (
+    COUNT_KEYS,
+    lookup_temperatures,
+    map_temperatures,
+    sample_bilinear,
+    scan_depth_image,
+)
 from thermomap.sim.rig import lens_intrinsics
 from thermomap.types import ThermalFrame
 
@@ -142,3 +149,21 @@ def test_bad_inputs_are_refused(rng: np.random.Generator) -> None:
     scaled[:3, :3] *= 2.0
     with pytest.raises(ValueError, match=r"orthonormal|rotation"):
         map_temperatures(points, frame, camera, scaled)
+
+
+def test_scan_depth_image_and_lookup_reproduce_map_temperatures(parallax_case: ParallaxCase) -> None:
+    """The two public halves of the path: the scan's z-buffer, then a one-pass lookup of any points."""
+    case = parallax_case
+    args = (case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar)
+    whole = map_temperatures(*args, ring=case.ring)
+    zbuf = scan_depth_image(*args, ring=case.ring)
+    assert zbuf.shape == (480, 640) and (zbuf > 0).mean() > 0.5 and zbuf.max() < 1.0 / 0.3
+    for backend in ("numpy", "kernels"):
+        looked = lookup_temperatures(*args, zbuf, backend=backend)  # type: ignore[arg-type]
+        np.testing.assert_allclose(looked.temperature_k, whole.temperature_k, atol=1e-9, equal_nan=True)
+        np.testing.assert_array_equal(looked.occluded, whole.occluded)
+        np.testing.assert_array_equal(looked.in_image, whole.in_image)
+    without = lookup_temperatures(*args)  # no z-buffer: the naive projection
+    assert not without.occluded.any() and np.isfinite(without.temperature_k[case.hidden]).all()
+    with pytest.raises(ValueError, match=r"inv_depth must have shape \(480, 640\)"):
+        lookup_temperatures(*args, np.zeros((10, 10)))

@@ -1,4 +1,4 @@
-"""A multi-ring LiDAR scan in its own range image (ring × azimuth): triangles and silhouettes.
+"""A multi-ring LiDAR scan in its own range image (ring × azimuth): neighbours, triangles, normals.
 
 A spinning LiDAR samples the scene on rings (cones of constant elevation, 2° apart on a VLP-16) at
 fine azimuth steps (0.2° at 10 Hz). Seen from the sensor, neighbouring samples of one surface are
@@ -16,35 +16,30 @@ bridge an object's silhouette and the background behind it:
   produces, over two rays ``α`` apart, ranges in the ratio at most ``cos(θ_max − α) / cos θ_max``;
   farther apart than that (plus the range noise) the ends lie on different surfaces.
 
-A triangle is kept when its three edges are.
-
-Silhouettes. Where a point ``A`` and its neighbour ``B`` on the adjacent ring are not joined, ``B``
-is farther, and ``B`` does not lie on ``A``'s tangent plane (which would be one surface seen at a
-grazing angle, such as the floor far away), the near surface ends somewhere between the two rays: 2°
-of unknown extent, ~28 px in an 800 px-focal image. :meth:`RangeImage.silhouettes` returns those
-pairs and the strips joining consecutive ones along a ring, so that the depth test can extend the
-near surface towards ``B`` (:mod:`thermomap.mapping.occlusion`).
+A triangle is kept when its three edges are. Normals come from principal components over a patch of
+the range image (:meth:`RangeImage.normals`); where surfaces end is :mod:`thermomap.mapping.silhouettes`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from thermomap.geometry.checks import check_array, check_points
 
-__all__ = ["MeshOptions", "RangeImage", "Silhouettes", "check_ring", "triangulate_rings", "vertex_normals"]
+if TYPE_CHECKING:
+    from thermomap.mapping.silhouettes import Silhouettes
+
+__all__ = ["MeshOptions", "RangeImage", "check_ring", "triangulate_rings", "vertex_normals"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
-# A far neighbour lies off the near point's tangent plane when farther from it than the noise slack plus
-# this fraction of their distance (surfaces bend by up to ~3° between two rings).
-_TANGENT_SLOPE = 0.05
 # Normals: azimuth steps either side of a point in its patch; a patch whose middle principal axis is
 # shorter than this fraction of the longest one is a line, without a defined normal.
 _NORMAL_HALF_WIDTH = 8
@@ -109,44 +104,6 @@ def check_ring(ring: npt.ArrayLike, n_points: int) -> IntArray:
             raise ValueError("ring must hold whole numbers (laser indices)")
         r = as_float
     return r.astype(np.intp)
-
-
-@dataclass(frozen=True)
-class Silhouettes:
-    """Where a near surface ends between two rings or azimuth steps, or at the outermost rings.
-
-    Attributes
-    ----------
-    near
-        (S,) index (into the input points) of the last sample on the ending surface.
-    far
-        (S,) index of the neighbour beyond the edge (behind the near sample, on the adjacent ring or
-        azimuth step), or -1 for a virtual neighbour one ring spacing beyond the outermost ring.
-    far_unit
-        (S, 3) unit direction of the far neighbour's ray, LiDAR frame.
-    strips
-        (Q, 2) pairs of indices into the silhouette arrays: neighbouring pairs of the same kind whose near
-        samples are joined, between which the near surface's edge runs.
-    """
-
-    near: IntArray
-    far: IntArray
-    far_unit: FloatArray
-    strips: IntArray
-
-    def __len__(self) -> int:
-        return int(self.near.shape[0])
-
-    def reindexed(self, index: IntArray) -> Silhouettes:
-        """The same silhouettes with point indices mapped through ``index`` (virtual neighbours stay -1)."""
-        far = np.where(self.far >= 0, index[np.maximum(self.far, 0)], -1)
-        return Silhouettes(index[self.near], far, self.far_unit, self.strips)
-
-
-def _empty_silhouettes() -> Silhouettes:
-    return Silhouettes(
-        np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 3)), np.zeros((0, 2), np.intp)
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,107 +303,11 @@ class RangeImage:
         close = np.abs(self.azimuth[a] - self.azimuth[b]) <= self.max_gap_rad
         return a[close], b[close]
 
-    def _continues(
-        self, points: FloatArray, normal: FloatArray, a: IntArray, b: IntArray, kind: int
-    ) -> BoolArray:
-        """Whether the far samples ``b`` lie on the surface of ``a`` continued (one surface seen grazing).
-
-        ``b`` must lie on ``a``'s tangent plane (normal from the mesh), or, where ``a`` has no normal,
-        on the line through ``a`` and its neighbour on the other side (the surface's profile).
-        """
-        offset = points[b] - points[a]
-        slack = self.options.noise_slack_m + _TANGENT_SLOPE * np.linalg.norm(offset, axis=1)
-        with np.errstate(invalid="ignore"):
-            on_plane: BoolArray = np.abs(np.einsum("ij,ij->i", normal[a], offset)) <= slack
-        unknown = np.flatnonzero(~np.isfinite(normal[a]).all(axis=1))
-        if unknown.size:
-            back_from, back_to = self.neighbours(kind ^ 1)
-            behind = np.full(len(self), -1, dtype=np.intp)
-            behind[back_from] = back_to
-            c = behind[a[unknown]]
-            has = c >= 0
-            idx = unknown[has]
-            on_line = _off_line_m(points[a[idx]], points[b[idx]], points[c[has]]) <= slack[idx]
-            on_plane[idx] = on_line
-        return on_plane
-
     def silhouettes(self, normals_lidar: npt.ArrayLike) -> Silhouettes:
-        """Silhouette pairs in all four directions, at the outermost rings, and the strips joining them.
+        """Where surfaces end (:func:`thermomap.mapping.silhouettes.find_silhouettes`)."""
+        from thermomap.mapping.silhouettes import find_silhouettes
 
-        A pair across rings (the near surface ends between two rings) is joined into a strip with the
-        pair of the next point along the same ring; a pair along a ring (the surface ends between two
-        azimuth steps) with the pair of the nearest point on the ring above. Every point of the lowest
-        and of the highest ring also gets a virtual pair towards the ray one ring spacing beyond it
-        (the LiDAR does not see how far a surface goes on there), joined along the ring.
-
-        Parameters
-        ----------
-        normals_lidar
-            (M, 3) unit normals of the points this range image was built from, LiDAR frame
-            (:func:`vertex_normals`), NaN where unknown; a point without a normal is taken to end its
-            surface.
-        """
-        normals = check_array(normals_lidar, (None, 3), "normals_lidar", finite=False)
-        n_in = int(self.index.max()) + 1 if len(self) else 0
-        if normals.shape[0] < n_in:
-            raise ValueError(f"normals_lidar must have at least {n_in} rows, got {normals.shape[0]}")
-        if len(self) < 2 or self.step_rad <= 0.0:
-            return _empty_silhouettes()
-        m = len(self)
-        points = self.unit * self.range_m[:, None]
-        normal = normals[self.index]
-        along, above = self.neighbours(3), self.neighbours(1)
-        near_parts, far_parts, unit_parts, strip_parts = [], [], [], []
-        count = 0
-        for kind in range(6):
-            if kind < 4:
-                a, b = self.neighbours(kind)
-                keep = (self.range_m[b] > self.range_m[a]) & ~self.joined(a, b)
-                keep[keep] = ~self._continues(points, normal, a[keep], b[keep], kind)
-                a, b = a[keep], b[keep]
-                far, far_unit = self.index[b], self.unit[b]
-            else:
-                outermost = 0 if kind == 4 else int(self.rank[-1])
-                a = (
-                    np.flatnonzero(self.rank == outermost)
-                    if self.ring_spacing_rad > 0.0
-                    else np.zeros(0, np.intp)
-                )
-                far = np.full(a.size, -1, dtype=np.intp)
-                far_unit = _tilted(self.unit[a], (2 * kind - 9) * self.ring_spacing_rad)
-            pair_of = np.full(m, -1, dtype=np.intp)  # pair index (within this kind) of each near point
-            pair_of[a] = np.arange(a.size)
-            p_from, p_to = above if kind in (2, 3) else along  # where the edge of this kind runs on
-            linked = self.joined(p_from, p_to)
-            s0, s1 = pair_of[p_from[linked]], pair_of[p_to[linked]]
-            both = (s0 >= 0) & (s1 >= 0)
-            near_parts.append(self.index[a])
-            far_parts.append(far)
-            unit_parts.append(far_unit)
-            strip_parts.append(np.column_stack([s0[both], s1[both]]) + count)
-            count += a.size
-        return Silhouettes(
-            np.concatenate(near_parts),
-            np.concatenate(far_parts),
-            np.concatenate(unit_parts),
-            np.concatenate(strip_parts).astype(np.intp),
-        )
-
-
-def _off_line_m(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
-    """Distance (metres) of points ``b`` from the lines through ``c`` and ``a`` (all (K, 3))."""
-    d = a - c
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    out: FloatArray = np.linalg.norm(np.cross(b - a, d), axis=1)
-    return out
-
-
-def _tilted(unit: FloatArray, delta_elevation_rad: float) -> FloatArray:
-    """Unit rays (N, 3) with their elevation changed by ``delta_elevation_rad`` at the same azimuth."""
-    elevation = np.arcsin(np.clip(unit[:, 2], -1.0, 1.0)) + delta_elevation_rad
-    azimuth = np.arctan2(unit[:, 1], unit[:, 0])
-    c = np.cos(elevation)
-    return np.column_stack([c * np.cos(azimuth), c * np.sin(azimuth), np.sin(elevation)])
+        return find_silhouettes(self, normals_lidar)
 
 
 def triangulate_rings(

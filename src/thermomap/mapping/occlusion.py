@@ -51,9 +51,10 @@ from scipy.spatial import cKDTree
 
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
-from thermomap.mapping.mesh import MeshOptions, Silhouettes
+from thermomap.mapping.mesh import MeshOptions
 from thermomap.mapping.raster import rasterize_splats
 from thermomap.mapping.sampling import sample_bilinear
+from thermomap.mapping.silhouettes import Silhouettes
 
 __all__ = [
     "SILHOUETTE_MODES",

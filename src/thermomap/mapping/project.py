@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
-from thermomap.geometry.checks import check_points
+from thermomap.geometry.checks import check_array, check_points
 from thermomap.mapping._kernels import (
     STATUS_BEHIND,
     STATUS_IN_IMAGE,
@@ -27,8 +27,8 @@ from thermomap.mapping._kernels import (
     STATUS_OUTSIDE_FOV,
     STATUS_OUTSIDE_IMAGE,
 )
-from thermomap.mapping.backends import Backend, lookup, project, rasterize, resolve_backend
-from thermomap.mapping.mesh import RangeImage, Silhouettes, check_ring
+from thermomap.mapping.backends import Backend, lookup, map_points, project, rasterize, resolve_backend
+from thermomap.mapping.mesh import RangeImage, check_ring
 from thermomap.mapping.occlusion import (
     OcclusionConfig,
     extend_silhouettes,
@@ -36,9 +36,17 @@ from thermomap.mapping.occlusion import (
     splat_depth_image,
 )
 from thermomap.mapping.sampling import check_frame_kelvin
+from thermomap.mapping.silhouettes import Silhouettes
 from thermomap.types import ThermalFrame
 
-__all__ = ["COUNT_KEYS", "MappingResult", "map_temperatures"]
+__all__ = [
+    "COUNT_KEYS",
+    "MappingResult",
+    "PointTemperatures",
+    "lookup_temperatures",
+    "map_temperatures",
+    "scan_depth_image",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -163,9 +171,7 @@ def map_temperatures(
     """
     P = check_points(points_lidar, "points_lidar", finite=False)
     n = P.shape[0]
-    width, height = int(camera.width), int(camera.height)
-    if width <= 0 or height <= 0:
-        raise ValueError(f"the camera's image size is unknown ({width}×{height})")
+    width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
     rings = None if ring is None else check_ring(ring, n)
     config = _occlusion_config(occlusion)
@@ -176,7 +182,7 @@ def map_temperatures(
     finite = status != STATUS_INVALID
     P = np.where(finite[:, None], P, np.nan)
     projected = status >= STATUS_OUTSIDE_IMAGE
-    near = projected & camera.in_image(uv, margin_px=-_SURFACE_MARGIN * math.hypot(width, height))
+    near = _near_image(uv, status, camera)
     ray = P - T.inverse().t  # from the camera centre, LiDAR frame
     range_m = np.sqrt(np.einsum("ij,ij->i", ray, ray))
 
@@ -211,6 +217,111 @@ def map_temperatures(
     logger.debug("mapped %d of %d points: %s", counts["mapped"], n, counts)
     uv[~projected] = np.nan
     return MappingResult(temperature, uv, range_m, in_image, visible, occluded, cos_incidence, counts)
+
+
+@dataclass(frozen=True)
+class PointTemperatures:
+    """Per-point outcome of :func:`lookup_temperatures` (N points, in input order).
+
+    Attributes
+    ----------
+    temperature_k
+        (N,) kelvin; NaN unless inside the image, not occluded and the frame holds data there.
+    uv
+        (N, 2) pixels; NaN where not projectable.
+    in_image
+        (N,) projected validly inside the image.
+    occluded
+        (N,) inside the image but behind the z-buffer by more than the tolerance.
+    """
+
+    temperature_k: FloatArray
+    uv: FloatArray
+    in_image: BoolArray
+    occluded: BoolArray
+
+
+def scan_depth_image(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    T_cam_lidar: Transform | npt.ArrayLike,
+    *,
+    ring: npt.ArrayLike | None = None,
+    occlusion: OcclusionConfig | None = None,
+    backend: Backend = "auto",
+) -> FloatArray:
+    """The z-buffer :func:`map_temperatures` tests a scan's points against.
+
+    Parameters are those of :func:`map_temperatures` (the frame places the silhouettes between rings).
+
+    Returns
+    -------
+    (H, W) inverse camera depth ``1 / z`` of the scan's surfaces per pixel, 1/metres; 0 where empty.
+    """
+    P = check_points(points_lidar, "points_lidar", finite=False)
+    width, height = _image_size(camera)
+    image = check_frame_kelvin(frame_kelvin, width, height)
+    rings = None if ring is None else check_ring(ring, P.shape[0])
+    config = occlusion or OcclusionConfig()
+    T = _as_transform(T_cam_lidar)
+    uv, z_cam, status = project(P, camera, T, backend)
+    P = np.where((status != STATUS_INVALID)[:, None], P, np.nan)
+    near = _near_image(uv, status, camera)
+    if rings is None:
+        return splat_depth_image(P, z_cam, uv, near, width, height, config)
+    mesh = _ring_mesh(P, rings, near, T, config)
+    return _mesh_depth_image(P, z_cam, uv, near, mesh, camera, T, image, config, backend)
+
+
+def lookup_temperatures(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    T_cam_lidar: Transform | npt.ArrayLike,
+    inv_depth: npt.ArrayLike | None = None,
+    *,
+    occlusion: OcclusionConfig | None = None,
+    backend: Backend = "auto",
+) -> PointTemperatures:
+    """Temperatures of any number of points against a frame and a z-buffer known in advance, in one pass.
+
+    For clouds that are not the frame's own scan (an accumulated map, a dense cloud), with the z-buffer of
+    the frame's scan (:func:`scan_depth_image`) or none. The per-point path: projection with the full
+    camera model, depth test, bilinear lookup in kelvin (fused in one compiled loop with numba).
+
+    Parameters
+    ----------
+    points_lidar, frame_kelvin, camera, T_cam_lidar
+        As :func:`map_temperatures`.
+    inv_depth
+        (H, W) inverse-depth z-buffer, or ``None`` for no depth test.
+    occlusion
+        The tolerance and footprint of the depth test.
+    backend
+        ``"auto"``, ``"numpy"`` or ``"kernels"``.
+    """
+    P = check_points(points_lidar, "points_lidar", finite=False)
+    width, height = _image_size(camera)
+    image = check_frame_kelvin(frame_kelvin, width, height)
+    zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
+    T = _as_transform(T_cam_lidar)
+    uv, status, temperature, occluded = map_points(P, camera, T, image, zbuf, occlusion, backend)
+    return PointTemperatures(temperature, uv, status == STATUS_IN_IMAGE, occluded)
+
+
+def _image_size(camera: CameraModel) -> tuple[int, int]:
+    width, height = int(camera.width), int(camera.height)
+    if width <= 0 or height <= 0:
+        raise ValueError(f"the camera's image size is unknown ({width}×{height})")
+    return width, height
+
+
+def _near_image(uv: FloatArray, status: npt.NDArray[np.int8], camera: CameraModel) -> BoolArray:
+    """Points that take part in the occlusion surfaces: projected, at most a margin outside the image."""
+    margin = -_SURFACE_MARGIN * math.hypot(camera.width, camera.height)
+    out: BoolArray = (status >= STATUS_OUTSIDE_IMAGE) & camera.in_image(uv, margin_px=margin)
+    return out
 
 
 def _mesh_depth_image(

@@ -1,0 +1,220 @@
+"""Temperature mapping: per-point throughput on one core, per-frame latency, and the acceptance numbers.
+
+``python -m bench.bench_mapping`` from the repository root. Three parts:
+
+1. The per-point path (LiDAR → camera transform, projection with the seed lens' 5-coefficient distortion,
+   depth test against a z-buffer, bilinear lookup in kelvin: :func:`thermomap.mapping.lookup_temperatures`)
+   on 1 M and 10 M points, in points per second on one core, for the compiled kernels and the NumPy path.
+   Baseline in the same run: ``cv2.projectPoints`` (same lens; its Python binding always computes the
+   2×15 Jacobian too) followed by a nearest-pixel lookup, without a depth test. The points are the
+   frame's scan points that fall in the image, resampled with 1 cm noise and kept in scan order (as a
+   driver or an accumulated map delivers them; shuffled, the random image reads cost about 2×). The
+   z-buffer is built once per frame from the frame's VLP-16 scan and is timed in part 2. Rates are
+   points per second of *process CPU time* (one thread), which on a shared machine is the per-core
+   figure; wall-clock rates are printed too.
+2. One whole frame (a 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup), milliseconds.
+3. The issue's numbers on the simulated room (``tests/mapping/conftest.py``), with and without the
+   occlusion handling, over three rig draws.
+
+Thread pools are limited to one thread before NumPy loads (numba's loops here are serial anyway).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from functools import partial  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+from thermomap.camera import PinholeCamera  # noqa: E402
+from thermomap.mapping import OcclusionConfig, lookup_temperatures, map_temperatures, scan_depth_image  # noqa: E402
+from thermomap.mapping import _kernels as kernels  # noqa: E402
+from thermomap.mapping.backends import Backend  # noqa: E402
+from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mapping"))
+from conftest import ParallaxCase, make_case, parallax_scene  # type: ignore[import-not-found]  # noqa: E402
+
+Array = npt.NDArray[np.float64]
+GOAL_POINTS_PER_S = 100e6
+
+
+def best_of(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
+    best, out = np.inf, None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, out
+
+
+def _frame(seed: int = 1) -> ParallaxCase:
+    rng = np.random.default_rng(seed)
+    return make_case(rng, parallax_scene(), PinholeCamera(lens_intrinsics("seed")), random_T_cam_lidar(rng))
+
+
+def _zbuffer(case: ParallaxCase, backend: Backend) -> Array:
+    """The frame's z-buffer, as map_temperatures builds it (ring mesh + image-guided silhouettes)."""
+    return scan_depth_image(
+        case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, ring=case.ring, backend=backend
+    )
+
+
+def _query_points(case: ParallaxCase, n: int, rng: np.random.Generator) -> Array:
+    """n points on the scene's surfaces in the camera's view, in scan order (see the module notes)."""
+    source = case.points_lidar[case.in_image]
+    pick = np.sort(rng.integers(0, source.shape[0], n))
+    out: Array = source[pick] + rng.normal(0.0, 0.01, (n, 3))
+    return out
+
+
+def cpu_rate(fn: Callable[[], Any], n: int, repeat: int = 3) -> tuple[float, float, Any]:
+    """Best points per second over ``repeat`` runs, by process CPU time and by wall-clock time."""
+    best_cpu, best_wall, out = 0.0, 0.0, None
+    for _ in range(repeat):
+        cpu, wall = time.process_time(), time.perf_counter()
+        out = fn()
+        best_cpu = max(best_cpu, n / (time.process_time() - cpu))
+        best_wall = max(best_wall, n / (time.perf_counter() - wall))
+    return best_cpu, best_wall, out
+
+
+def _per_point_path(points: Array, case: ParallaxCase, zbuf: Array, backend: Backend) -> Array:
+    result = lookup_temperatures(points, case.frame_k, case.camera, case.T_cam_lidar, zbuf, backend=backend)
+    return result.temperature_k
+
+
+def _opencv_baseline(points: Array, case: ParallaxCase) -> Array:
+    """cv2.projectPoints with the same lens and extrinsic, then the nearest pixel; no depth test."""
+    intr = case.camera.intrinsics
+    rvec, _ = cv2.Rodrigues(case.T_cam_lidar.R)
+    uv, _ = cv2.projectPoints(points, rvec, case.T_cam_lidar.t, intr.K, intr.dist)
+    uv = uv.reshape(-1, 2)
+    col = np.rint(uv[:, 0]).astype(np.intp)
+    row = np.rint(uv[:, 1]).astype(np.intp)
+    inside = (col >= 0) & (col < intr.width) & (row >= 0) & (row < intr.height)
+    out = np.full(points.shape[0], np.nan)
+    out[inside] = case.frame_k[row[inside], col[inside]]
+    return out
+
+
+def part_throughput(case: ParallaxCase) -> None:
+    print("1. per-point path: transform + distortion + depth test + bilinear lookup (one core)")
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(0)
+    zbuf = _zbuffer(case, "numpy")
+    _per_point_path(case.points_lidar[:1000], case, zbuf, "kernels")  # compile (or load the cache)
+    for n in (1_000_000, 10_000_000):
+        points = _query_points(case, n, rng)
+        slow_repeat = 3 if n <= 1_000_000 else 1
+        k_cpu, k_wall, temp_kernels = cpu_rate(partial(_per_point_path, points, case, zbuf, "kernels"), n)
+        np_cpu, np_wall, temp_numpy = cpu_rate(partial(_per_point_path, points, case, zbuf, "numpy"), n, 1)
+        cv_cpu, cv_wall, temp_cv = cpu_rate(partial(_opencv_baseline, points, case), n, slow_repeat)
+        agree = np.allclose(temp_kernels, temp_numpy, atol=1e-9, equal_nan=True)
+        print(
+            f"   {n / 1e6:>4.0f} M points, M points/s (CPU | wall): kernels {k_cpu / 1e6:5.1f} | {k_wall / 1e6:5.1f}, "
+            f"NumPy {np_cpu / 1e6:4.1f} | {np_wall / 1e6:4.1f}, cv2.projectPoints + nearest {cv_cpu / 1e6:4.1f} | "
+            f"{cv_wall / 1e6:4.1f};  kernels ÷ cv2 {k_cpu / cv_cpu:.1f}×, kernels ÷ NumPy {k_cpu / np_cpu:.1f}×"
+        )
+        print(
+            f"        mapped {100 * np.isfinite(temp_kernels).mean():.1f} % (cv2, no depth test: "
+            f"{100 * np.isfinite(temp_cv).mean():.1f} %); kernels and NumPy agree to 1e-9 K: {agree}"
+        )
+        del points
+    print(
+        f"   goal {GOAL_POINTS_PER_S / 1e6:.0f} M points/s per core; numba {'on' if kernels.HAVE_NUMBA else 'off'}"
+    )
+
+
+def part_frame(case: ParallaxCase) -> None:
+    print("2. one frame: 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup")
+    backends: tuple[Backend, ...] = ("kernels", "numpy")
+    for backend in backends:
+        frame = partial(
+            map_temperatures, case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, ring=case.ring
+        )
+        t, result = best_of(partial(frame, backend=backend), repeat=5)
+        zb, _ = best_of(partial(_zbuffer, case, backend), repeat=5)
+        print(
+            f"   {backend:>7}: {1e3 * t:6.1f} ms per frame (of which z-buffer {1e3 * zb:5.1f} ms), {result.counts}"
+        )
+
+
+def _scores(case: ParallaxCase, occlusion: bool | OcclusionConfig) -> tuple[int, int, int, int, int, int]:
+    r = map_temperatures(
+        case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, occlusion=occlusion, ring=case.ring
+    )
+    good = np.abs(r.temperature_k - case.truth_k) <= 0.5
+    smooth = case.seen & case.smooth
+    coloured = np.isfinite(r.temperature_k[case.hidden])
+    return (
+        int(good[smooth].sum()),
+        int(smooth.sum()),
+        int(good[case.seen].sum()),
+        int(case.seen.sum()),
+        int(coloured.sum()),
+        int(case.hidden.sum()),
+    )
+
+
+def part_accuracy(first: ParallaxCase) -> None:
+    print("3. simulated room (hot panel behind a pillar and a pipe), truth by ray casting; 3 rig draws")
+    cases = [first, _frame(2), _frame(20261213)]
+    variants: list[tuple[str, bool | OcclusionConfig]] = [
+        ("naive projection", False),
+        ("ring mesh only", OcclusionConfig(silhouette="none")),
+        ("mesh + midpoint silhouettes", OcclusionConfig(silhouette="midpoint")),
+        ("mesh + image silhouettes", True),
+    ]
+    print(
+        f"   {'':30s} {'smooth ≤0.5 K':>14s} {'all seen ≤0.5 K':>16s} {'hidden coloured':>16s}   per draw (hidden)"
+    )
+    for name, occlusion in variants:
+        rows = np.array([_scores(c, occlusion) for c in cases])
+        total = rows.sum(axis=0)
+        per_draw = ", ".join(f"{100 * r[4] / r[5]:.1f} %" for r in rows)
+        print(
+            f"   {name:30s} {100 * total[0] / total[1]:13.2f}% {100 * total[2] / total[3]:15.2f}% "
+            f"{100 * total[4] / total[5]:15.2f}%   {per_draw}"
+        )
+    splat_rows = []
+    for c in cases:
+        r = map_temperatures(c.points_lidar, c.frame_k, c.camera, c.T_cam_lidar)
+        good = np.abs(r.temperature_k - c.truth_k) <= 0.5
+        splat_rows.append(
+            (
+                good[c.seen & c.smooth].sum(),
+                (c.seen & c.smooth).sum(),
+                np.isfinite(r.temperature_k[c.hidden]).sum(),
+                c.hidden.sum(),
+            )
+        )
+    s = np.array(splat_rows).sum(axis=0)
+    print(
+        f"   {'splats (no ring field)':30s} {100 * s[0] / s[1]:13.2f}% {'':>16s} {100 * s[2] / s[3]:15.2f}%"
+    )
+    print(
+        f"   points: {sum(int(c.seen.sum()) for c in cases)} seen, {sum(int(c.hidden.sum()) for c in cases)} hidden"
+    )
+
+
+def main() -> None:
+    case = _frame(1)
+    part_throughput(case)
+    part_frame(case)
+    part_accuracy(case)
+
+
+if __name__ == "__main__":
+    main()
