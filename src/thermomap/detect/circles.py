@@ -1,32 +1,40 @@
-"""Circle grids in thermal images: blobs, sub-pixel ellipse centres, lattices, and their ambiguity.
+"""Circle grids in thermal images: blobs, lattices, sub-pixel outlines, and the grids' ambiguity.
 
 Pipeline of :func:`detect_circle_grids`:
 
 1. **Response.** Circles darker than their surround (``cold``) or brighter (``hot``) are isolated by a
-   morphological black-hat / top-hat whose disk is wider than the largest circle; the response is in the
-   image's own units (counts or kelvin, never squeezed to 8 bits). The noise ``σ`` is the robust spread
-   of neighbouring-pixel differences.
-2. **Blobs.** The response is thresholded at levels ``k σ · 2^(i/2)`` from ``min_contrast_sigmas``
-   upwards; a connected component is a candidate when its area matches the ellipse of its second moments.
-   Levels are visited from low to high and a component is skipped when a lower level already produced a
-   blob there, so circles touching a neighbour (the trihedron's faces reflect each other's circles) are
-   found at the level where they separate.
-3. **Sub-pixel centres.** Each candidate gets 36 radial profiles; on each the outermost falling edge is
-   located at its gradient maximum (parabolic interpolation), and a conic is fitted to those edge points
-   (one trimmed refit). The ellipse centre, not the blob's centroid, is the circle's image: it does not
-   move when the circle's interior is unevenly bright (a mirror-like circle reflecting two different
-   things), since only its outline is used. Candidates whose outline is not an ellipse are dropped.
-4. **Lattices.** In the frame where a blob's ellipse is a circle of radius 2 (its covariance whitened),
-   a neighbour of the pattern lies at ``4 · neighbour distance / diameter`` (8 for the default 0.08 m /
-   0.04 m pattern), whatever the perspective (to first order). Grids are grown from seeds of a blob and two
-   near-perpendicular whitened neighbours, predicting each next lattice site with a homography fitted to
-   the sites found so far, and matched to the pattern's layout in lattice coordinates.
+   morphological black-hat / top-hat (a square 1.5 × ``max_diameter_px`` wide) minus its median; it is in
+   the image's own units (counts or kelvin: the frame is never squeezed to 8 bits). The noise ``σ`` is the
+   robust spread of neighbouring-pixel differences.
+2. **Blobs.** The response is thresholded at ``min_contrast_sigmas · σ · 2^(i/2)``, ``i = 0, 1, ...``; a
+   connected component is a candidate when its area matches the ellipse of its second moments. Of
+   candidates of different levels lying in each other's ellipse the most elliptic wins, so circles merged
+   with a neighbour at a low level (the trihedron's faces mirror each other's circles) are taken from the
+   level where they separate.
+3. **Lattices.** In the frame where a blob's ellipse is a circle of radius 2 (its covariance whitened), a
+   neighbour of the pattern lies at ``4 · neighbour distance / diameter`` (8 for 0.08 m / 0.04 m) whatever
+   the perspective (to first order). A grid grows from a blob and two perpendicular whitened neighbours
+   (the nearest pair: a diagonal pair spans every other circle, and is caught by the circles at its cell
+   centres), predicting each next site with a homography of the sites found so far; where no blob is
+   there, the image is probed for a circle of the predicted shape. The lattice is matched to the
+   pattern's layout in lattice coordinates under the 8 lattice symmetries.
+4. **Sub-pixel centres.** Each circle's outline is found on 32 radial rays (the outermost falling edge,
+   at its gradient maximum) and a circle of the shape the grid's homography predicts is fitted to it
+   (centre and scale free, Tukey-reweighted): only the outline counts, so a circle whose interior is
+   unevenly bright (a mirror-like circle reflecting two different things) keeps its centre, and a
+   touching neighbour does not pull it. Circles off the grid's homography by more than 4 robust sigmas
+   (a plane's circles obey one to a few hundredths of a pixel) are dropped (NaN).
+
+Why not ``cv2.findCirclesGrid`` per cluster: on the trihedron each face shows, interleaved with its own
+grid, the mirror images of the other two faces' grids, as contrasted; spatial clusters then hold several
+grids and OpenCV's grid finder fails or mixes them (``bench/bench_patterns.py`` measures it). OpenCV's
+centres can still be used: :meth:`CircleGridDetection.from_centres`.
 
 Ambiguity (contract): the pattern's own symmetries make several orderings of the same centres equally
 valid (a symmetric ``n × n`` grid: 4 rotations and 4 mirrored orders). :class:`CircleGridDetection` keeps
 them all in ``orderings`` with the ``winding`` each gives; the right one is decided by geometry
-(:func:`thermomap.detect.target_pose.trihedron_pose`), not here. A mirror image of a grid (a reflection of
-one face in another) is a grid too: it is reported like any other.
+(:func:`thermomap.detect.target_pose.trihedron_pose`), not here. A mirror image of a grid is a grid too:
+it is reported like any other.
 """
 
 from __future__ import annotations
@@ -64,7 +72,7 @@ PolarityOption = Literal["auto", "cold", "hot"]
 
 _RAYS = 32
 _RAY_SAMPLES = 40
-_RAY_START = 0.25  # in units of the candidate's moment-ellipse semi-axes
+_RAY_START = 0.25  # along each ray, in units of the predicted ellipse's radius
 _RAY_END = 2.0
 _MAD_TO_SIGMA = 1.4826
 # Grid circles farther than this many robust sigmas (and this many pixels) from the grid's homography

@@ -14,7 +14,17 @@ Trihedron (the seed's Appendix B, section 3.1, done as one joint PnP)
     - the camera lies inside the concave octant of the corner (in front of all three face planes). A
       face mirrors the other two: the mirror images of their grids form, with the mirroring face, a
       perfectly rigid *virtual* trihedron; the camera sees that one from behind one of its faces, and
-      this rule rejects it.
+      this rule rejects it;
+    - no detected grid floats inside the octant: mirror images lie behind the faces that show them.
+      Two faces' mirror images in the third fit, on their own, a trihedron pushed back along that face's
+      normal (the pattern is symmetric on its face), with the real third grid floating in front of it.
+
+    Hypotheses are seeded by every grid in every front-facing ordering taken as face 0 (its planar
+    pose, both IPPE solutions), completed by the grids that lie where the other faces' circles are
+    predicted, ranked by the number of faces then the reprojection error, and the best few refined by
+    Levenberg–Marquardt. The margin compares the winner with every other labelling of the same grids
+    (all face assignments × front-facing orderings, one SQPnP each) and with the other refined
+    hypotheses of as many faces.
 
     Symmetry (contract): the trihedron carries the same pattern on its three faces, so it looks the same
     after a 120° turn about its diagonal: the image fixes the faces only up to a cyclic relabelling
