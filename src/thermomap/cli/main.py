@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "reflections": ("reflections", "remove moving thermal reflections from frames of a marked plate"),
     "intrinsics": ("intrinsics", "calibrate the thermal camera's intrinsics from a bag or image folder"),
     "play": ("play", "publish a bag's images and clouds to a running ROS 1 master (for the nodes)"),
+    "verify": ("verify", "check a dataset's calibration pairs: report page, accept/reject review"),
 }
 
 
