@@ -138,16 +138,17 @@ def part_throughput(case: ParallaxCase) -> None:
 
 
 def part_frame(case: ParallaxCase) -> None:
-    print("2. one frame: 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup")
+    print("2. one frame: 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup (ms, CPU | wall)")
     backends: tuple[Backend, ...] = ("kernels", "numpy")
     for backend in backends:
         frame = partial(
             map_temperatures, case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, ring=case.ring
         )
-        t, result = best_of(partial(frame, backend=backend), repeat=5)
-        zb, _ = best_of(partial(_zbuffer, case, backend), repeat=5)
+        f_cpu, f_wall, result = cpu_rate(partial(frame, backend=backend), 1, repeat=5)
+        z_cpu, z_wall, _ = cpu_rate(partial(_zbuffer, case, backend), 1, repeat=5)
         print(
-            f"   {backend:>7}: {1e3 * t:6.1f} ms per frame (of which z-buffer {1e3 * zb:5.1f} ms), {result.counts}"
+            f"   {backend:>7}: {1e3 / f_cpu:5.1f} | {1e3 / f_wall:5.1f} per frame, of which the z-buffer "
+            f"{1e3 / z_cpu:5.1f} | {1e3 / z_wall:5.1f}; {result.counts}"
         )
 
 

@@ -5,7 +5,7 @@ import numpy.typing as npt
 import pytest
 
 from thermomap.mapping import MeshOptions, RangeImage, triangulate_rings, vertex_normals
-from thermomap.mapping.mesh import check_ring
+from thermomap.mapping.mesh import check_ring, smallest_eigenvector
 
 Array = npt.NDArray[np.float64]
 ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)  # ring r at ELEVATIONS_DEG[r]
@@ -170,3 +170,20 @@ def test_check_ring() -> None:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(77)
+
+
+def test_closed_form_eigenvectors_match_lapack(rng: np.random.Generator) -> None:
+    q, _ = np.linalg.qr(rng.normal(size=(500, 3, 3)))
+    values = np.sort(rng.uniform(1e-6, 1.0, (500, 3)), axis=1) * rng.uniform(1e-4, 1e4, (500, 1))
+    values[:100, 0] *= 1e-4  # planar patches: one eigenvalue far below the others
+    matrices = np.einsum("nij,nj,nkj->nik", q, values, q)
+    got_values, got_vector = smallest_eigenvector(matrices)
+    ref_values, ref_vectors = np.linalg.eigh(matrices)
+    error = np.abs(got_values - ref_values) / values[:, 2:]  # relative to each matrix's scale
+    assert error.max() < 1e-9
+    separated = values[:, 1] > 1.01 * values[:, 0]
+    alignment = np.abs(np.einsum("ij,ij->i", got_vector, ref_vectors[:, :, 0]))
+    np.testing.assert_allclose(alignment[separated], 1.0, atol=1e-6)
+    diagonal_values, diagonal_vector = smallest_eigenvector(np.diag([3.0, 1.0, 2.0])[None])
+    np.testing.assert_allclose(diagonal_values, [[1.0, 2.0, 3.0]])
+    np.testing.assert_allclose(np.abs(diagonal_vector), [[0.0, 1.0, 0.0]])
