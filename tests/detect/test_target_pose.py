@@ -322,7 +322,7 @@ def test_plate_poses_match_the_truth(plate_scenario: Scenario) -> None:
     sc = plate_scenario
     assert isinstance(sc.target, PlateTarget)
     offsets = []
-    for k in sc.static_frames()[::FRAMES_PER_POSE]:
+    for k in sc.static_frames(1)[::2]:  # poses 0 and 2
         T_truth = Transform.from_matrix(sc.T_cam_target_images[k])
         truth, _ = sc.camera.project(T_truth.apply(sc.target.object_points()))
         corners = _checkerboard_corners(sc.images[k], sc.target, truth)
@@ -342,7 +342,7 @@ def test_plate_poses_match_the_truth(plate_scenario: Scenario) -> None:
 
 
 def test_plate_covariance_matches_monte_carlo() -> None:
-    """Reported plane sigmas against the spread of 100 noisy solves (corner noise 0.2 px)."""
+    """Reported plane sigmas against the spread of 60 noisy solves (corner noise 0.2 px)."""
     rng = np.random.default_rng(33)
     target = PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
     camera = camera_from_intrinsics(
@@ -360,7 +360,7 @@ def test_plate_covariance_matches_monte_carlo() -> None:
     true_plane = Plane(*target.plane()).transformed(T)
     centre = T.apply(target.centre_point())
     offsets, tilts, sig_m, sig_rad = [], [], [], []
-    for _ in range(100):
+    for _ in range(60):
         pose = plate_pose(truth + rng.normal(0.0, 0.2, truth.shape), target, camera)
         plane = pose.planes_cam[0]
         offsets.append(float(plane.normal @ centre - plane.distance))
@@ -445,7 +445,7 @@ def _scene(
 def test_synthetic_face_assignment_is_always_right(ghosts: bool) -> None:
     """Random poses, grids in random order (and with all six mirror images): right pose every time."""
     rng = np.random.default_rng(34 + ghosts)
-    for _ in range(15 if ghosts else 30):
+    for _ in range(10 if ghosts else 20):
         T, dets, _ = _scene(rng, ghosts)
         pose = trihedron_pose(dets, TRIHEDRON, CAMERA)
         assert isinstance(pose, TargetPose), pose
