@@ -12,12 +12,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 import pytest
 
 from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
+from thermomap.detect.checkerboard import detect_checkerboard
 from thermomap.detect.circles import CircleGridDetection, detect_circle_grids
 from thermomap.detect.cloud_trihedron import segment_trihedron
 from thermomap.detect.faces import match_faces
@@ -296,28 +296,6 @@ def test_camera_and_lidar_faces_are_matched(trihedron_scenarios: list[Scenario])
 # -- plate ------------------------------------------------------------------------------------------------
 
 
-def _checkerboard_corners(
-    image: npt.NDArray[np.generic], target: PlateTarget, truth: FloatArray
-) -> FloatArray | None:
-    """Test scaffolding until detect/checkerboard.py lands: OpenCV on a 2× upsampled 8-bit stretch.
-
-    The 7 × 9 board is symmetric under a half turn; the order closest to the truth is taken.
-    """
-    img = np.asarray(image, dtype=np.float64)
-    lo, hi = np.percentile(img, [50.0, 99.9])
-    gray = np.clip((img - lo) / max(hi - lo, 1e-9) * 255.0, 0, 255).astype(np.uint8)
-    big = cv2.resize(gray, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_CUBIC)
-    ok, corners = cv2.findChessboardCornersSB(big, target.pattern.inner_corners, flags=cv2.CALIB_CB_ACCURACY)
-    if not ok:
-        return None
-    uv: FloatArray = (np.asarray(corners, dtype=np.float64).reshape(-1, 2) + 0.5) / 2.0 - 0.5
-    return (
-        uv
-        if np.mean(np.linalg.norm(uv - truth, axis=1)) < np.mean(np.linalg.norm(uv[::-1] - truth, axis=1))
-        else uv[::-1]
-    )
-
-
 def test_plate_poses_match_the_truth(plate_scenario: Scenario) -> None:
     sc = plate_scenario
     assert isinstance(sc.target, PlateTarget)
@@ -325,9 +303,10 @@ def test_plate_poses_match_the_truth(plate_scenario: Scenario) -> None:
     for k in sc.static_frames(1)[::2]:  # poses 0 and 2
         T_truth = Transform.from_matrix(sc.T_cam_target_images[k])
         truth, _ = sc.camera.project(T_truth.apply(sc.target.object_points()))
-        corners = _checkerboard_corners(sc.images[k], sc.target, truth)
-        assert corners is not None
-        pose = plate_pose(corners, sc.target, sc.camera)
+        board = detect_checkerboard(sc.images[k], sc.target.pattern.inner_corners)
+        assert board is not None
+        assert float(np.max(np.linalg.norm(board.corners_uv - truth, axis=1))) < 0.5  # the seam's order
+        pose = plate_pose(board.corners_uv, sc.target, sc.camera)
         assert math.degrees(pose.T_cam_target.rotation_angle_to(T_truth)) < 0.2
         assert pose.T_cam_target.translation_distance_to(T_truth) < 0.005
         plane = pose.planes_cam[0]
