@@ -174,7 +174,7 @@ def _pair_section(c: PairCheck, picture: str | None) -> str:
     flags = e(", ".join(c.flags)) if c.flags else "none"
     return f"""<section class="{" ".join(classes)}" id="pair-{pid}" data-pair="{pid}">
 <h2>{e(c.pair_id)} <small>status: <span class="status">{e(c.status)}</span></small>
- — flags: <span class="flags">{flags}</span></h2>
+ — flags: <span class="{"flags" if c.flags else "noflags"}">{flags}</span></h2>
 <div class="views">
 {img}
 <canvas class="cloud" id="cloud-{pid}" title="drag to rotate, wheel to zoom"></canvas>

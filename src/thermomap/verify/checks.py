@@ -73,6 +73,9 @@ class VerifyThresholds:
     min_outlier_rms_m, min_outlier_angle_deg
         Absolute floors: a pair is an outlier only if its held-out RMS or normal angle also exceeds these
         (keeps a set of uniformly good pairs, whose MAD is tiny, from flagging noise).
+    max_consistent_excess_m
+        The other pairs agree without a pair when each one's excess RMS (its point-to-plane RMS beyond its
+        own plane-fit scatter) under their solution is at most this.
     duplicate_angle_deg, duplicate_distance_m
         Two pairs whose camera planes differ by less than both are duplicates.
     """
@@ -84,6 +87,7 @@ class VerifyThresholds:
     outlier_z: float = 3.5
     min_outlier_rms_m: float = 0.02
     min_outlier_angle_deg: float = 2.0
+    max_consistent_excess_m: float = 0.005
     duplicate_angle_deg: float = 0.5
     duplicate_distance_m: float = 0.01
 
@@ -385,17 +389,24 @@ def check_pairs(
         if T_all is None:
             note = "no provisional calibration: the solve failed (see the log)"
     if T_all is not None:
+        own = [float(np.sqrt(np.mean(np.square(base[i]["plane_rms_m"])))) for i in valid]
         for i, pp in zip(valid, planes, strict=True):
             base[i]["calib_rms_m"], base[i]["calib_angle_deg"] = _residuals(pp, T_all)
+        rest_excess: dict[int, float] = {}
         if with_leave_one_out and len(planes) - 1 >= need:
             for k, i in enumerate(valid):
-                T_k = _solve(planes[:k] + planes[k + 1 :])
+                rest = planes[:k] + planes[k + 1 :]
+                T_k = _solve(rest)
                 if T_k is None:
                     continue
                 base[i]["heldout_rms_m"], base[i]["heldout_angle_deg"] = _residuals(planes[k], T_k)
                 base[i]["loo_rotation_deg"] = math.degrees(T_k.rotation_angle_to(T_all))
                 base[i]["loo_translation_m"] = T_k.translation_distance_to(T_all)
-        _flag_outliers([base[i] for i in valid], th)
+                rest_own = own[:k] + own[k + 1 :]
+                rest_excess[k] = max(
+                    _excess(_residuals(p, T_k)[0], o) for p, o in zip(rest, rest_own, strict=True)
+                )
+        _flag_outliers([base[i] for i in valid], own, rest_excess, th)
 
     dups = _duplicates(pairs, th)
     for b in base:
@@ -405,20 +416,42 @@ def check_pairs(
     return VerifyResult(tuple(PairCheck(**b) for b in base), T_all, note, th)
 
 
-def _flag_outliers(rows: list[dict[str, Any]], th: VerifyThresholds) -> None:
-    held = all(math.isfinite(r.get("heldout_rms_m", math.nan)) for r in rows)
-    rms_key, angle_key = (
-        ("heldout_rms_m", "heldout_angle_deg") if held else ("calib_rms_m", "calib_angle_deg")
-    )
-    rms = np.array([r.get(rms_key, math.nan) for r in rows])
-    angle = np.array([r.get(angle_key, math.nan) for r in rows])
-    z_rms, z_angle = robust_z(rms), robust_z(angle)
-    for r, zr, za, e, a in zip(rows, z_rms, z_angle, rms, angle, strict=True):
-        r["z_score"] = float(np.nanmax([zr, za])) if np.isfinite([zr, za]).any() else math.nan
-        far_rms = zr > th.outlier_z and e > th.min_outlier_rms_m
-        far_angle = za > th.outlier_z and a > th.min_outlier_angle_deg
-        if far_rms or far_angle:
+def _excess(rms_m: float, own_rms_m: float) -> float:
+    """The part of a point-to-plane RMS not explained by the points' own scatter about their plane."""
+    return math.sqrt(max(rms_m * rms_m - own_rms_m * own_rms_m, 0.0)) if math.isfinite(rms_m) else math.nan
+
+
+def _flag_outliers(
+    rows: list[dict[str, Any]], own: list[float], rest_excess: dict[int, float], th: VerifyThresholds
+) -> None:
+    """Flag the pairs that disagree with the others (see ``docs/verify.md``).
+
+    A pair is an outlier when it is the one whose removal leaves the others in the best agreement, they
+    then agree (each one's excess RMS at most ``max_consistent_excess_m``) and it does not (its held-out excess RMS or normal
+    angle above the floors). When that cannot be tested (the pair is indispensable, or no single removal
+    makes the rest agree) the joint solution's excess RMS and angle are judged by a robust z-score.
+    """
+    joint = np.array([_excess(r["calib_rms_m"], o) for r, o in zip(rows, own, strict=True)])
+    held = np.array([_excess(r.get("heldout_rms_m", math.nan), o) for r, o in zip(rows, own, strict=True)])
+    z_joint = np.fmax(robust_z(joint), robust_z(np.array([r["calib_angle_deg"] for r in rows])))
+    z_held = np.fmax(robust_z(held), robust_z(np.array([r.get("heldout_angle_deg", math.nan) for r in rows])))
+    single: set[int] = set()
+    if rest_excess:
+        best = min(rest_excess, key=lambda k: rest_excess[k])
+        logger.debug("excess of the rest without each pair: %s", rest_excess)
+        if rest_excess[best] <= th.max_consistent_excess_m and (
+            held[best] > th.min_outlier_rms_m or rows[best]["heldout_angle_deg"] > th.min_outlier_angle_deg
+        ):
+            single.add(best)
+    explained = bool(single)
+    for k, r in enumerate(rows):
+        r["z_score"] = float(z_held[k]) if math.isfinite(z_held[k]) else float(z_joint[k])
+        if k in single:
             r["flags"].append("outlier")
+        elif not explained and k not in rest_excess:
+            far = joint[k] > th.min_outlier_rms_m or r["calib_angle_deg"] > th.min_outlier_angle_deg
+            if far and z_joint[k] > th.outlier_z:
+                r["flags"].append("outlier")
 
 
 def verify_dataset(
