@@ -89,6 +89,7 @@ BoolArray = npt.NDArray[np.bool_]
 
 _CHUNK_PIXELS = 2048  # pixels per chunk: the (F, chunk) temporaries stay in cache
 _LOG_BOUND = 12.0  # |ln n|, |ln k| beyond this is no material: such trial steps are rejected
+_FIRST_PASS_ITER = 30
 _DECREMENT_TOL = 1e-6  # in units of χ²/2: far below any statistical meaning
 
 
@@ -683,7 +684,8 @@ def _fit(
         prior_sigma[1 + 2 * i : 3 + 2 * i] = (p.sigma_log_n, p.sigma_log_k)
 
     problem = _Shared(views, prior_mean, prior_sigma, constants, opts.contact_sigma_k)
-    g, iters, converged = problem.solve(prior_mean.copy(), opts.netd_k, opts.max_iter)
+    # a first pass (noise assumed, mixed or misfit pixels still in) only needs to get close
+    g, iters, _ = problem.solve(prior_mean.copy(), opts.netd_k, min(opts.max_iter, _FIRST_PASS_ITER))
     # measure the noise, drop sample pixels that fit badly (mixed, reflections), refit
     noise_k = _noise(problem, g)
     _, _, _, profiles = problem.evaluate(g, noise_k, False)

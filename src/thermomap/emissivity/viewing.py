@@ -398,13 +398,16 @@ def border_distance_in_views(labels: npt.ArrayLike, pixels: npt.ArrayLike) -> Fl
     for value in np.unique(lab):
         region = lab == value
         distance[region] = distance_transform_edt(region)[region]
-    du = np.gradient(maps, axis=2)  # d(u_f, v_f)/du_ref: (F, H, W, 2)
-    dv = np.gradient(maps, axis=1)
-    a, c = du[..., 0], du[..., 1]
-    b, d = dv[..., 0], dv[..., 1]
-    # smallest singular value of [[a, b], [c, d]]
-    s1 = a * a + b * b + c * c + d * d
-    det = a * d - b * c
-    with np.errstate(invalid="ignore"):
-        s_min = np.sqrt(np.maximum(0.5 * (s1 - np.sqrt(np.maximum(s1 * s1 - 4.0 * det * det, 0.0))), 0.0))
-    return np.asarray(distance[None] * s_min, dtype=np.float64)
+    out = np.empty(maps.shape[:3])
+    for f in range(maps.shape[0]):  # one view at a time: bounded temporaries
+        du = np.gradient(maps[f], axis=1)  # d(u_f, v_f)/du_ref
+        dv = np.gradient(maps[f], axis=0)
+        a, c = du[..., 0], du[..., 1]
+        b, d = dv[..., 0], dv[..., 1]
+        # smallest singular value of [[a, b], [c, d]]
+        s1 = a * a + b * b + c * c + d * d
+        det = a * d - b * c
+        with np.errstate(invalid="ignore"):
+            s_min = np.sqrt(np.maximum(0.5 * (s1 - np.sqrt(np.maximum(s1 * s1 - 4.0 * det * det, 0.0))), 0.0))
+        out[f] = distance * s_min
+    return out
