@@ -1,0 +1,80 @@
+"""Helpers of the acquisition tests: simulated recordings acquired through the CLI.
+
+Small scenarios keep the whole part fast: a plate at 4 static poses and a trihedron at 3, each held for
+0.6 s (6 scans, 15 images) and moved in 0.4 s. The truth (``ground_truth.yml``/``.npz``) says which
+stamps are static and where the target was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from thermomap.cli.main import main
+from thermomap.geometry import Transform
+from thermomap.io.calibration_file import read_calibration
+from thermomap.sim.recording import write_recording
+from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
+
+
+@dataclass(frozen=True)
+class SimRun:
+    """A simulated recording, its acquired dataset and the acquire command's output."""
+
+    folder: Path
+    bag: Path
+    dataset: Path
+    stdout: str
+    truth: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+
+    @property
+    def T_true(self) -> Transform:
+        calib = read_calibration(self.folder / "true_calibration.yml")
+        assert calib.T_cam_lidar is not None
+        return Transform.from_matrix(calib.T_cam_lidar)
+
+    def manifest(self) -> dict[str, Any]:
+        loaded: dict[str, Any] = yaml.safe_load((self.dataset / "dataset.yml").read_text())
+        return loaded
+
+
+def _simulate(kind: str, poses: int, seed: int, out: Path) -> Path:
+    options = CalibrationOptions(poses=poses, hold_s=0.6, move_s=0.4)
+    return write_recording(simulate_calibration(kind, options, seed), out / kind)
+
+
+def acquire_cli(folder: Path, kind: str, out: Path, *extra: str) -> tuple[Path, str]:
+    """Run ``thermomap acquire`` on a simulated recording; return the dataset folder and stdout."""
+    args = [
+        "-q",
+        "acquire",
+        str(folder / f"{kind}.bag"),
+        "--target",
+        str(folder / "target.yml"),
+        "--intrinsics",
+        str(folder / "true_intrinsics.yml"),
+        "--out",
+        str(out),
+        *extra,
+    ]
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        assert main(args) == 0
+    (dataset,) = [p for p in out.iterdir() if (p / "dataset.yml").is_file()]
+    return dataset, buffer.getvalue()
+
+
+def run_scenario(kind: str, poses: int, seed: int, tmp: Path, *extra: str) -> SimRun:
+    folder = _simulate(kind, poses, seed, tmp)
+    dataset, stdout = acquire_cli(folder, kind, tmp / f"{kind}_dataset", *extra)
+    truth = yaml.safe_load((folder / "ground_truth.yml").read_text())
+    with np.load(folder / "ground_truth.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    return SimRun(folder, folder / f"{kind}.bag", dataset, stdout, truth, arrays)

@@ -1,0 +1,110 @@
+"""The outside check: ``thermomap acquire`` and ``calibrate`` on the real acfr VLP-16 + fisheye camera set.
+
+20 board poses (``poseN.png`` with ``poseN_full.pcd``: whole lab scans, no crop box), the camera's
+``camera_info.yaml`` (fisheye), 8-bit colour images of a printed board (not thermal). The authors' own
+result, the mean of 50 calibrations on sub-sampled pose sets, is the reference; their spread across those
+sets is σ = (0.67°, 0.62°, 0.40°) and (4.3, 18.3, 29.8) mm, so agreement within about that is what 20
+poses can honestly give. Data: ``<repo>/../shared/data`` or ``$THERMOMAP_DATA``; skipped when absent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from thermomap.acquire.dataset import read_dataset
+from thermomap.calib.dataset_solve import errors_to
+from thermomap.cli.main import main
+from thermomap.geometry import Transform, rotation_from_rpy
+from thermomap.io.calibration_file import read_calibration
+from thermomap.io.clouds import read_cloud
+
+REPO = Path(__file__).resolve().parents[2]
+BOARD = REPO / "tests" / "targets" / "acfr_board.yml"
+
+
+def _data_dir() -> Path | None:
+    root = os.environ.get("THERMOMAP_DATA")
+    base = Path(root) if root else REPO.parent / "shared" / "data"
+    folder = base / "acfr-vlp16"
+    return folder if (folder / "pcd").is_dir() and (folder / "camera_info.yaml").is_file() else None
+
+
+DATA = _data_dir()
+pytestmark = pytest.mark.skipif(
+    DATA is None, reason="acfr-vlp16 data not found at <repo>/../shared/data or $THERMOMAP_DATA"
+)
+
+
+def _cli(args: list[str]) -> str:
+    stream = io.StringIO()
+    with contextlib.redirect_stdout(stream):
+        assert main(["-q", *args]) == 0
+    return stream.getvalue()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    assert DATA is not None
+    out = tmp_path_factory.mktemp("acfr")
+    # The folder holds poseN_full.pcd and poseN_target.pcd: the whole scans are asked for.
+    _cli(
+        [
+            "acquire",
+            str(DATA),
+            "--target",
+            str(BOARD),
+            "--intrinsics",
+            str(DATA / "camera_info.yaml"),
+            "--out",
+            str(out),
+            "--cloud-suffix",
+            "_full",
+        ]
+    )
+    (folder,) = [p for p in out.iterdir() if (p / "dataset.yml").is_file()]
+    return folder
+
+
+def test_the_board_is_found_in_the_whole_scans(dataset: Path) -> None:
+    assert DATA is not None
+    manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
+    assert manifest["intrinsics"]["model"] == "fisheye"
+    assert manifest["source"]["kind"] == "folder"
+    valid = [s for s in manifest["synchronised"] if s["status"] == "valid"]
+    assert len(manifest["synchronised"]) == 20 and len(valid) >= 18
+    for entry in manifest["pairs"]:
+        # The board the authors isolated by hand (with a crop box), and ours, without one.
+        theirs = read_cloud(DATA / "pcd" / f"{entry['id']}_target.pcd").points
+        ours = read_cloud(dataset / entry["planes"][0]["file"]).points
+        assert np.linalg.norm(ours.mean(axis=0) - theirs.mean(axis=0)) < 0.1, entry["id"]
+        assert entry["images"] == 1 and entry["mean_image"] is None  # snapshots: nothing to average
+
+
+def test_calibration_agrees_with_the_authors(dataset: Path, tmp_path: Path) -> None:
+    assert DATA is not None
+    out = tmp_path / "calibration_file.yml"
+    stdout = _cli(["calibrate", str(dataset), "--out", str(out), "--overlays", "1"])
+    calib = read_calibration(out)
+    assert calib.T_cam_lidar is not None and calib.intrinsics.model == "fisheye"
+    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
+    authors = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    roll, pitch, yaw = authors[:, :3].mean(axis=0)  # camera -> LiDAR, R = Rz(yaw) Ry(pitch) Rx(roll)
+    T_lidar_cam = Transform(rotation_from_rpy(roll, pitch, yaw), authors[:, 3:].mean(axis=0))
+    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
+    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    print(
+        f"acfr: {rotation_deg:.3f} deg, camera position {1000 * camera_position_error} mm, rms {calib.extra['pointToPlaneRmsM']}"
+    )
+    # Measured: 0.67 deg and (3, 7, 15) mm; the authors' own camera planes and board points give 0.53 deg.
+    assert rotation_deg < 0.8
+    assert np.linalg.norm(camera_position_error) < 0.02
+    assert float(str(calib.extra["pointToPlaneRmsM"])) <= 0.013
+    assert "fisheye" in out.read_text() and "rosrun tf2_ros" in stdout
+    assert len(read_dataset(dataset).pairs) >= 18
