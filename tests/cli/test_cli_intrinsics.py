@@ -1,0 +1,228 @@
+"""``thermomap intrinsics``: the default simulated scenario end to end, folders, and bad input.
+
+The done-when check of the issue: on ``thermomap simulate intrinsics`` (defaults: seed lens, 7 x 9
+board, 25 poses, blur and noise) the focal lengths are within 0.2 % of the truth, the principal
+point within 1 px and the RMS at most 0.15 px. Bad input gives one line on stderr and exit 2, and
+leaves no output behind.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from thermomap.cli.main import main
+from thermomap.io.bags import BagReader, BagWriter
+from thermomap.io.calibration_file import read_calibration, read_intrinsics
+from thermomap.io.camera_info import read_camera_info
+from thermomap.io.images import write_image
+from thermomap.targets import CheckerboardPattern, PlateTarget, TrihedronTarget, save_target
+from thermomap.targets.patterns import CircleGridPattern
+from thermomap.types import PointCloud, ThermalFrame
+
+INITIAL_INTRINSICS = """%YAML:1.0
+calibrationDate: "Mon Jun 13 15:12:33 2016\\n"
+cameraMatrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 8.0e+02, 0., 3.2e+02, 0., 8.0e+02, 2.4e+02, 0., 0., 1. ]
+"""
+
+
+def run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(["-q", *args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code: int, err: str, fragment: str) -> None:
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("thermomap intrinsics: error:") and fragment in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``thermomap simulate intrinsics`` with its defaults, once for this module."""
+    folder = tmp_path_factory.mktemp("cli_intrinsics") / "sim"
+    assert main(["-q", "simulate", "intrinsics", "--out", str(folder)]) == 0
+    return folder
+
+
+def test_default_scenario_meets_the_targets(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "calib" / "thermal_intrinsics.yml"
+    info = tmp_path / "calib" / "camera_info.yml"
+    args = ["intrinsics", str(scenario / "intrinsics.bag"), "--target", str(scenario / "target.yml")]
+    code, stdout, err = run_cli([*args, "--out", str(out), "--camera-info", str(info)], capsys)
+    assert code == 0, err
+    truth = read_intrinsics(scenario / "true_intrinsics.yml")
+    calib = read_calibration(out)
+    intr = calib.intrinsics
+    assert abs(intr.fx / truth.fx - 1) < 0.002 and abs(intr.fy / truth.fy - 1) < 0.002, (intr.fx, intr.fy)
+    assert abs(intr.cx - truth.cx) < 1.0 and abs(intr.cy - truth.cy) < 1.0, (intr.cx, intr.cy)
+    assert calib.rms is not None and calib.rms <= 0.15
+    assert intr.model == "pinhole" and intr.size == (truth.width, truth.height)
+    # the extra keys: parameter sigmas, per-view errors, counts
+    std = np.asarray(calib.extra["stdDeviationsIntrinsics"]).reshape(-1)
+    assert std.shape == (9,) and np.all(std > 0) and abs(intr.cx - truth.cx) < 5 * std[2]
+    per_view = np.asarray(calib.extra["perViewErrors"]).reshape(-1)
+    assert per_view.size == calib.extra["viewsUsed"] and per_view.size >= 18
+    assert np.sqrt(np.mean(per_view**2)) == pytest.approx(calib.rms, rel=0.2)
+    text = out.read_text()
+    assert (
+        text.startswith("%YAML:1.0\ncalibrationDate:") and "distortionModel" in text and "imageSize" in text
+    )
+    np.testing.assert_allclose(read_camera_info(info).K, intr.K)
+    report = out.with_name("thermal_intrinsics_report.png")
+    assert report.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the summary: RMS, parameters, views used and why frames were dropped (moving, no board)
+    assert "RMS" in stdout and "fx" in stdout and "cy" in stdout
+    assert "views used" in stdout and "board moving" in stdout and "no complete board found" in stdout
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_folder_of_images_with_an_initial_guess(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "frames"
+    with BagReader(scenario / "intrinsics.bag") as bag:
+        for i, frame in enumerate(bag.images()):
+            if i % 2 == 0 and i < 150:  # every other frame of the first 10 poses
+                write_image(folder / f"frame{i}.png", frame)
+    (folder / "notes.txt").write_text("not an image")
+    initial = tmp_path / "initial_intrinsics.yml"
+    initial.write_text(INITIAL_INTRINSICS)
+    out = tmp_path / "thermal_intrinsics.yml"
+    code, stdout, err = run_cli(
+        [
+            "intrinsics",
+            str(folder),
+            "--target",
+            str(scenario / "target.yml"),
+            "--out",
+            str(out),
+            "--initial",
+            str(initial),
+            "--min-views",
+            "6",
+            "--no-report",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    truth = read_intrinsics(scenario / "true_intrinsics.yml")
+    intr = read_intrinsics(out)
+    assert abs(intr.fx / truth.fx - 1) < 0.005 and abs(intr.cx - truth.cx) < 3.0
+    assert "views used" in stdout and not out.with_name("thermal_intrinsics_report.png").exists()
+
+
+# ----------------------------------------------------------------------------------------- bad input
+def blank_frames(n: int) -> list[ThermalFrame]:
+    rng = np.random.default_rng(3)
+    return [
+        ThermalFrame(
+            np.rint(29500 + rng.normal(0, 3, (48, 64))).astype(np.uint16), "mono16", 10**9 + 40_000_000 * i
+        )
+        for i in range(n)
+    ]
+
+
+def plate_target(path: Path) -> Path:
+    save_target(path, PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08))))
+    return path
+
+
+def test_no_usable_frame(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "empty_scene.bag"
+    with BagWriter(bag) as writer:
+        for frame in blank_frames(12):
+            writer.write_image("/camnode/image_raw", frame)
+    out = tmp_path / "out" / "thermal_intrinsics.yml"
+    target = plate_target(tmp_path / "target.yml")
+    code, _, err = run_cli(["intrinsics", str(bag), "--target", str(target), "--out", str(out)], capsys)
+    assert_one_line_error(code, err, "only 0 usable view(s) of the board, need at least 8")
+    assert str(bag) in err and "12 frames no complete board found" in err
+    assert not out.exists() and not out.with_name("thermal_intrinsics_report.png").exists()
+
+
+def test_missing_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "lidar_only.bag"
+    with BagWriter(bag) as writer:
+        writer.write_cloud("/velodyne_points", PointCloud(np.array([[1.0, 0.0, 0.0]]), stamp_ns=10))
+    target = plate_target(tmp_path / "target.yml")
+    code, _, err = run_cli(
+        ["intrinsics", str(bag), "--target", str(target), "--out", str(tmp_path / "o.yml")], capsys
+    )
+    assert_one_line_error(code, err, "topic /camnode/image_raw is not in the bag")
+    assert "/velodyne_points" in err
+
+
+@pytest.mark.parametrize("case", ["empty folder", "corrupt image", "not a bag", "missing"])
+def test_unreadable_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str) -> None:
+    target = plate_target(tmp_path / "target.yml")
+    source = tmp_path / "input"
+    fragment = {
+        "empty folder": "no images",
+        "corrupt image": "unreadable or corrupt image",
+        "not a bag": "expected a .bag file, a ROS 2 bag folder or a folder of images",
+        "missing": "no such file or folder",
+    }[case]
+    if case == "empty folder":
+        source.mkdir()
+        (source / "readme.txt").write_text("nothing here")
+    elif case == "corrupt image":
+        source.mkdir()
+        for i, frame in enumerate(blank_frames(2)):
+            write_image(source / f"f{i}.png", frame)
+        (source / "f2.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+    elif case == "not a bag":
+        source = tmp_path / "recording.mp4"
+        source.write_bytes(b"\x00" * 16)
+    code, _, err = run_cli(
+        ["intrinsics", str(source), "--target", str(target), "--out", str(tmp_path / "o.yml")], capsys
+    )
+    assert_one_line_error(code, err, fragment)
+    assert not (tmp_path / "o.yml").exists()
+
+
+def test_target_must_be_a_plate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "trihedron.yml"
+    save_target(
+        target, TrihedronTarget(0.6, CircleGridPattern("circles_symmetric", (4, 4), 0.08, 0.04, (0.14, 0.14)))
+    )
+    folder = tmp_path / "frames"
+    write_image(folder / "f0.png", blank_frames(1)[0])
+    code, _, err = run_cli(
+        ["intrinsics", str(folder), "--target", str(target), "--out", str(tmp_path / "o.yml")], capsys
+    )
+    assert_one_line_error(code, err, "needs a checkerboard plate target")
+
+
+def test_initial_guess_of_another_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    initial = tmp_path / "initial_intrinsics.yml"
+    initial.write_text(INITIAL_INTRINSICS + 'distortionModel: "fisheye"\n')
+    folder = tmp_path / "frames"
+    write_image(folder / "f0.png", blank_frames(1)[0])
+    target = plate_target(tmp_path / "target.yml")
+    code, _, err = run_cli(
+        [
+            "intrinsics",
+            str(folder),
+            "--target",
+            str(target),
+            "--out",
+            str(tmp_path / "o.yml"),
+            "--initial",
+            str(initial),
+            "--model",
+            "pinhole",
+        ],
+        capsys,
+    )
+    assert_one_line_error(code, err, "the initial guess is a fisheye model")
