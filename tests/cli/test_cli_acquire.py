@@ -32,6 +32,7 @@ def files(tmp_path: Path) -> dict[str, Path]:
 
 
 def _bag(path: Path, rng: np.random.Generator, clouds: bool = True, n: int = 4) -> Path:
+    """A ROS 1 bag (``*.bag``) or a ROS 2 mcap bag folder of blank frames and random clouds."""
     start = 1_700_000_000_000_000_000
     with BagWriter(path) as bag:
         for k in range(n):
@@ -103,6 +104,9 @@ def test_no_valid_pair_gives_the_rejection_summary(
     code, _, err = _run(_args(bag, files, out), capsys)
     _one_line(code, err, "no valid pair", "0 calibration pairs from 0 of 4", "4 target not found in the scan")
     assert not out.exists() or not any(out.iterdir())  # no dataset folder for nothing
+    ros2 = _bag(tmp_path / "clutter_ros2", rng, n=3)  # a ROS 2 bag folder reads the same way
+    code, _, err = _run(_args(ros2, files, out), capsys)
+    _one_line(code, err, "no valid pair", "0 calibration pairs from 0 of 3")
 
 
 @pytest.mark.parametrize("value", ["0", "-5", "1500", "nan", "inf"])

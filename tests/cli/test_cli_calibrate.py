@@ -121,6 +121,33 @@ def test_a_good_dataset_gives_the_truth_back(
     assert len(list(tmp_path.glob("calibration_file_overlay_*.png"))) == 1
 
 
+def test_pairs_rejected_in_review_are_skipped(
+    tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 7), truth, rng)
+    manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
+    # A reviewer rejected pose_003, whose camera plane is 10 cm off (thermomap verify writes `status`).
+    bad = dataset / "pattern_points" / "pose_003.yml"
+    pattern = yaml.safe_load(bad.read_text())
+    pattern["planes_cam"][0]["distance_m"] += 0.10
+    bad.write_text(yaml.safe_dump(pattern))
+    manifest["pairs"][3]["status"] = "rejected"
+    (dataset / "dataset.yml").write_text(yaml.safe_dump(manifest))
+    out = tmp_path / "calibration_file.yml"
+    code, stdout, err = _run([str(dataset), "--out", str(out), "--overlays", "0"], capsys)
+    assert code == 0, err
+    assert "skipped 1 pair(s) rejected in review: pose_003" in stdout
+    calib = read_calibration(out)
+    assert calib.T_cam_lidar is not None and calib.extra["pairs"] == 6
+    rotation_deg, translation_m = errors_to(Transform.from_matrix(calib.T_cam_lidar), truth)
+    assert rotation_deg < 0.3 and translation_m < 0.006
+    for entry in manifest["pairs"]:
+        entry["status"] = "rejected"
+    (dataset / "dataset.yml").write_text(yaml.safe_dump(manifest))
+    code, _, err = _run([str(dataset), "--out", str(out)], capsys)
+    _one_line(code, err, 2, "every calibration pair was rejected in review")
+
+
 def test_all_poses_facing_the_same_way_are_refused(
     tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:

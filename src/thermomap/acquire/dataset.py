@@ -298,6 +298,11 @@ class DatasetPair:
     def pair_id(self) -> str:
         return self.planes.pair_id
 
+    @property
+    def status(self) -> str:
+        """``valid``, or ``rejected`` when a review (``thermomap verify``) rejected the pair."""
+        return str(self.entry.get("status", "valid"))
+
     def read_image(self, kelvin_per_count: float = 0.01) -> ThermalFrame:
         return read_image(self.raw_image, kelvin_per_count)
 
@@ -326,6 +331,11 @@ class Dataset:
     intrinsics: Intrinsics
     pairs: tuple[DatasetPair, ...]
     manifest: dict[str, Any]
+
+    @property
+    def usable_pairs(self) -> tuple[DatasetPair, ...]:
+        """The pairs not rejected in review: what calibration uses."""
+        return tuple(p for p in self.pairs if p.status != "rejected")
 
     @property
     def summary(self) -> dict[str, Any]:

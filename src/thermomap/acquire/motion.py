@@ -93,14 +93,17 @@ def image_change(
         On frames of different shapes or an empty region.
     """
     opts = options or ChangeOptions()
-    a, b = to_gray(image), to_gray(reference)
+    a, b = np.asarray(image), np.asarray(reference)
     if a.shape != b.shape:
         raise ValueError(f"image and reference must have the same shape, got {a.shape} and {b.shape}")
+    if a.ndim not in (2, 3):
+        raise ValueError(f"image must have shape (H, W) or (H, W, 3), got {a.shape}")
     u0, v0, u1, v1 = check_roi(roi_px, a.shape[1], a.shape[0])
-    diff = a - b
-    step = max(1, int(np.sqrt(diff.size / 65536)))  # a subsample is enough for the noise statistics
-    sample = diff[::step, ::step]
+    # The noise from a regular subsample of the whole frame (~65 000 pixels are plenty), the change in the
+    # region only: no full-frame float copies.
+    step = max(1, int(np.sqrt(a.shape[0] * a.shape[1] / 65536)))
+    sample = to_gray(a[::step, ::step]) - to_gray(b[::step, ::step])
     offset = float(np.median(sample))
     sigma = max(_MAD_TO_SIGMA * float(np.median(np.abs(sample - offset))), opts.min_noise)
-    region = diff[v0:v1, u0:u1] - offset
+    region = to_gray(a[v0:v1, u0:u1]) - to_gray(b[v0:v1, u0:u1]) - offset
     return float(np.mean(np.abs(region) > opts.sigmas * sigma))

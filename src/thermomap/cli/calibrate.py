@@ -72,8 +72,14 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"the dataset holds no calibration pairs (rejected: {dataset.rejection_summary()})", dataset.root
         )
+    pairs = dataset.usable_pairs
+    skipped = [p.pair_id for p in dataset.pairs if p.status == "rejected"]
+    if not pairs:
+        raise InputError(
+            f"every calibration pair was rejected in review ({', '.join(skipped)})", dataset.root
+        )
     calibration = calibrate_pairs(
-        [p.planes for p in dataset.pairs],
+        [p.planes for p in pairs],
         with_leave_one_out=args.leave_one_out,
         use_camera_sigmas=args.camera_sigmas,
     )
@@ -86,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         "stdRotationDeg": [float(v) for v in result.std_rotation_deg],
         "stdTranslationM": [float(v) for v in result.std_translation_m],
         "covarianceConvention": "(wx, wy, wz, tx, ty, tz): R_true = exp(w) R (camera frame), t in translationUnit",
-        "pairs": len(dataset.pairs),
+        "pairs": len(pairs),
         "dataset": str(dataset.root),
         "parentFrame": parent,
         "childFrame": child,
@@ -107,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
     launch = args.out.with_suffix(".launch")
     atomic_write_text(launch, tf.launch_xml())
     overlays = []
-    for k in _spread(len(dataset.pairs), args.overlays):
-        pair = dataset.pairs[k]
+    for k in _spread(len(pairs), args.overlays):
+        pair = pairs[k]
         scan = pair.read_scan()
         points = scan.points if scan is not None else np.vstack(pair.planes.points_lidar)
         image = pair.read_image()
@@ -119,7 +125,9 @@ def run(args: argparse.Namespace) -> int:
         write_overlay(path, picture)
         overlays.append(path)
 
-    print(f"{args.out}: {len(dataset.pairs)} pairs from {dataset.root}")
+    print(f"{args.out}: {len(pairs)} pairs from {dataset.root}")
+    if skipped:
+        print(f"  skipped {len(skipped)} pair(s) rejected in review: {', '.join(skipped)}")
     for line in calibration.summary_lines():
         print(f"  {line}")
     print(f"  {tf.explanation()}")
