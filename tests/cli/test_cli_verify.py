@@ -1,0 +1,73 @@
+"""``thermomap verify`` end to end on a simulated dataset, and its bad-input errors."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from thermomap.acquire.dataset import MANIFEST
+from thermomap.cli.main import main
+
+
+def build_dataset(base: Path) -> Path:
+    """The 6-pose plate dataset of tests/verify (same seed; cached in the session's temp folder)."""
+    folder = base / "verify_dataset" / "d"
+    if (folder / MANIFEST).is_file():
+        return folder
+    from thermomap.acquire import acquire, open_source
+    from thermomap.acquire.dataset import write_dataset
+    from thermomap.sim.recording import write_recording
+    from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
+
+    rec = simulate_calibration("plate", CalibrationOptions(poses=6), 11)
+    out = write_recording(rec, base / "verify_recording", overwrite=True)
+    source = open_source(out / "plate.bag")
+    assert rec.target is not None
+    acq = acquire(source, rec.target, rec.rig.intrinsics)
+    return write_dataset(acq, base / "verify_dataset", source, folder_name="d")
+
+
+@pytest.fixture
+def dataset(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(build_dataset(tmp_path_factory.getbasetemp()), tmp_path / "ds"))
+
+
+def test_verify_prints_every_pair_and_writes_the_report(
+    dataset: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["-q", "verify", str(dataset), "--no-leave-one-out"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    ids = [p.name.removesuffix(".yml") for p in (dataset / "pattern_points").iterdir()]
+    assert ids and all(pid in captured.out for pid in ids)
+    assert f"report: {dataset / 'verify.html'}" in captured.out
+    assert (dataset / "verify.html").is_file()
+
+
+def test_verify_serve_stops_after_max_seconds(dataset: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["-q", "verify", str(dataset), "--no-leave-one-out", "--serve", "--max-seconds", "0.5"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "serving http://127.0.0.1:" in captured.out
+    assert "0 decision(s) recorded" in captured.out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "not a dataset folder"),
+        (["--serve", "--max-seconds", "0"], "--max-seconds must be > 0"),
+        (["--port", "70000"], "--port must be in 0..65535"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code = main(["-q", "verify", str(empty), *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and message in err
