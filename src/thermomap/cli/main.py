@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "intrinsics": ("intrinsics", "calibrate the thermal camera's intrinsics from a bag or image folder"),
     "play": ("play", "publish a bag's images and clouds to a running ROS 1 master (for the nodes)"),
     "verify": ("verify", "check a dataset's calibration pairs: report page, accept/reject review"),
+    "emissivity": ("emissivity", "classify materials of a marked plate and correct its temperatures"),
 }
 
 

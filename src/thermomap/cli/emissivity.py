@@ -1,0 +1,77 @@
+"""``thermomap emissivity INPUT --target target.yml --calibration calibration_file.yml --out OUT``.
+
+INPUT is a bag with frames of a ``marked_plate`` target seen from several viewing angles. Writes
+``OUT/materials.png`` and ``.npy``, ``OUT/corrected_k.tiff`` and ``OUT/sigma_k.tiff`` (float32
+kelvin), ``OUT/before_after.png``, ``OUT/summary.yml`` and ``OUT/poses.npy``; see docs/emissivity.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", type=Path, help="a .bag file or ROS 2 bag folder with thermal frames")
+    parser.add_argument("--target", type=Path, required=True, help="target.yml of a marked_plate")
+    parser.add_argument("--calibration", type=Path, required=True, help="intrinsics or calibration .yml")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    parser.add_argument(
+        "--contact-sigma-k",
+        type=float,
+        default=None,
+        help="regions are in thermal contact: prior sigma of their mean temperature difference, kelvin",
+    )
+    parser.add_argument("--ambient-k", type=float, default=None, help="known reflected temperature, kelvin")
+    parser.add_argument(
+        "--ambient-sigma-k", type=float, default=None, help="sigma of the --ambient-k prior, kelvin (inf)"
+    )
+    parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
+    parser.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
+
+
+def run(args: argparse.Namespace) -> int:
+    from thermomap.errors import InputError
+    from thermomap.pipeline.emissivity import EmissivityRunOptions, run_emissivity
+
+    try:
+        options = EmissivityRunOptions(
+            image_topic=args.image_topic,
+            max_frames=args.max_frames,
+            contact_sigma_k=args.contact_sigma_k,
+            ambient_k=args.ambient_k,
+            ambient_sigma_k=float("inf") if args.ambient_sigma_k is None else args.ambient_sigma_k,
+        )
+        from thermomap.emissivity import FitOptions
+
+        FitOptions(  # check the priors before reading the bag
+            contact_sigma_k=options.contact_sigma_k,
+            ambient_k=options.ambient_k,
+            ambient_sigma_k=options.ambient_sigma_k,
+        )
+    except ValueError as err:
+        raise InputError(str(err)) from err
+    result = run_emissivity(args.input, args.target, args.calibration, args.out, options)
+    for line in _summary_lines(args.out, result.summary):
+        print(line)
+    return 0
+
+
+def _summary_lines(out: Path, info: dict[str, Any]) -> list[str]:
+    frames = info["frames"]
+    lines = [
+        f"{out}: {frames['used']} frames used, {frames['skipped']} skipped (markers not found); "
+        f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.2f} K, noise {info['noise_k']:.3f} K"
+    ]
+    for m in info["materials"]:
+        corrected = info["classes"][m["label"]].get("corrected_k", {})
+        median = f"{corrected['median']:.2f} K" if "median" in corrected else "n/a"
+        lines.append(
+            f"  {m['label']:<10} {m['pixels']:>7} px  n {m['n']:.3g}  k {m['k']:.3g}  "
+            f"eps {m['normal_emissivity']:.3f} ± {m['sigma_normal_emissivity']:.3f}  "
+            f"median corrected {median}"
+        )
+    return lines

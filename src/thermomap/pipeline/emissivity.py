@@ -1,0 +1,311 @@
+"""``thermomap emissivity``: classify a marked plate's materials and correct its temperatures from many views.
+
+The frames of a bag are registered to the first usable one with the plate poses found from the
+markers (PnP on the undistorted marker centres), then handed to :mod:`thermomap.emissivity`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import yaml
+
+from thermomap.camera import camera_from_intrinsics
+from thermomap.camera.base import CameraModel
+from thermomap.emissivity import (
+    EmissivityResult,
+    FitOptions,
+    correct_emissivity,
+    output_arrays,
+    plate_points,
+    reference_pixels_in_frames,
+    resample_to_reference,
+    summary,
+    viewing_angles_from_poses,
+)
+from thermomap.errors import CalibrationError, InputError
+from thermomap.io.atomic import atomic_dir
+from thermomap.io.bags import BagReader
+from thermomap.io.calibration_file import read_calibration
+from thermomap.io.images import write_image, write_png8
+from thermomap.reflection import MarkerNotFoundError, MarkerTracker
+from thermomap.targets import MarkedPlateTarget, load_target
+from thermomap.types import ThermalFrame
+
+__all__ = [
+    "EmissivityRunOptions",
+    "EmissivityRunResult",
+    "emissivity_from_frames",
+    "plate_mask",
+    "plate_pose_from_markers",
+    "run_emissivity",
+]
+
+log = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+_MIN_FRAMES = 3  # the fit needs several viewing angles
+
+
+@dataclass(frozen=True)
+class EmissivityRunOptions:
+    """Settings of :func:`run_emissivity`.
+
+    Attributes
+    ----------
+    image_topic
+        Thermal image topic of the bag.
+    max_frames
+        Use at most this many frames (``None``: all).
+    contact_sigma_k
+        Prior on the difference of the regions' mean temperatures in kelvin (tape in thermal contact
+        with the plate); ``None`` for no such prior.
+    ambient_k
+        Known reflected temperature in kelvin; ``None`` to estimate it.
+    ambient_sigma_k
+        Standard deviation of the ``ambient_k`` prior, kelvin (``inf``: only a starting point).
+    edge_margin_m
+        Reference pixels closer than this to the plate's edge (in the plate frame) are left out.
+    """
+
+    image_topic: str = "/camnode/image_raw"
+    max_frames: int | None = None
+    contact_sigma_k: float | None = None
+    ambient_k: float | None = None
+    ambient_sigma_k: float = float("inf")
+    edge_margin_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"max_frames must be >= 1 or None, got {self.max_frames}")
+        if not self.edge_margin_m >= 0:
+            raise ValueError(f"edge_margin_m must be >= 0, got {self.edge_margin_m}")
+
+
+@dataclass(frozen=True)
+class EmissivityRunResult:
+    """What one run found.
+
+    Attributes
+    ----------
+    result
+        The emissivity stage's result on the reference view's (H, W) pixel grid.
+    T_cam_plate
+        (F, 4, 4) plate poses of the frames used (the first is the reference view).
+    stamps_ns
+        (F,) stamps of the frames used, nanoseconds.
+    frames_skipped
+        Frames whose markers were not found.
+    summary
+        YAML-ready summary (:func:`thermomap.emissivity.summary` plus the frame counts).
+    """
+
+    result: EmissivityResult
+    T_cam_plate: FloatArray
+    stamps_ns: npt.NDArray[np.int64]
+    frames_skipped: int
+    summary: dict[str, Any]
+
+    @property
+    def frames_used(self) -> int:
+        return int(self.T_cam_plate.shape[0])
+
+
+def check_centres(centres_px: npt.ArrayLike, m: int) -> FloatArray:
+    """Return marker centres as a finite float64 (M, 2) array.
+
+    Raises
+    ------
+    ValueError
+        If the shape is not ``(m, 2)`` or a value is not finite.
+    """
+    c = np.asarray(centres_px, dtype=np.float64)
+    if c.shape != (m, 2):
+        raise ValueError(f"centres_px must have shape ({m}, 2), got {c.shape}")
+    if not np.isfinite(c).all():
+        raise ValueError("centres_px must be finite")
+    return c
+
+
+def plate_pose_from_markers(
+    camera: CameraModel, target: MarkedPlateTarget, centres_px: npt.ArrayLike
+) -> FloatArray:
+    """Plate pose from the marker centres of one frame (planar PnP on undistorted centres).
+
+    Parameters
+    ----------
+    camera
+        Camera model; its ``unproject`` removes the lens distortion.
+    target
+        The marked plate (marker centres in the plate frame, metres).
+    centres_px
+        (M, 2) marker centres ``(u, v)`` in pixels, in the order of ``target.markers_m``.
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 4) ``T_cam_plate`` (plate frame to camera optical frame, metres).
+
+    Raises
+    ------
+    CalibrationError
+        If a centre cannot be undistorted or PnP fails or puts the plate behind the camera.
+    """
+    object_m = target.marker_points()
+    centres = check_centres(centres_px, object_m.shape[0])
+    rays = camera.unproject(centres)
+    if not np.isfinite(rays).all():
+        raise CalibrationError("a marker centre lies outside the camera model's invertible region")
+    normalised = rays[:, :2] / rays[:, 2:3]
+    ok, rvec, tvec = cv2.solvePnP(object_m, normalised, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+    if ok:
+        ok, rvec, tvec = cv2.solvePnP(
+            object_m, normalised, np.eye(3), None, rvec, tvec, True, cv2.SOLVEPNP_ITERATIVE
+        )
+    if not ok:
+        raise CalibrationError("PnP on the marker centres failed")
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = np.asarray(tvec, dtype=np.float64).ravel()
+    if T[2, 3] <= 0:
+        raise CalibrationError("PnP put the plate behind the camera")
+    return T
+
+
+def plate_mask(
+    camera: CameraModel, T_cam_plate: npt.ArrayLike, target: MarkedPlateTarget, margin_m: float = 0.0
+) -> npt.NDArray[np.bool_]:
+    """(H, W) True where a pixel's ray meets the plate at least ``margin_m`` inside its edge."""
+    X = plate_points(camera, np.asarray(T_cam_plate, dtype=np.float64))
+    w, h = target.plate_size_m
+    with np.errstate(invalid="ignore"):
+        x, y = X[..., 0], X[..., 1]
+        inside = (x >= margin_m) & (x <= w - margin_m) & (y >= margin_m) & (y <= h - margin_m)
+    return np.asarray(inside, dtype=np.bool_)
+
+
+def emissivity_from_frames(
+    frames_k: Iterable[tuple[int, npt.ArrayLike]],
+    camera: CameraModel,
+    target: MarkedPlateTarget,
+    options: EmissivityRunOptions = EmissivityRunOptions(),
+) -> EmissivityRunResult:
+    """Register frames of a marked plate by their markers, classify the materials and correct.
+
+    Parameters
+    ----------
+    frames_k
+        ``(stamp_ns, image_k)`` pairs, each image (H, W) apparent temperature in kelvin.
+    camera
+        The thermal camera model.
+    target
+        The marked plate seen in the frames.
+    options
+        Frame limit, fit priors and the plate-edge margin.
+
+    Returns
+    -------
+    EmissivityRunResult
+
+    Raises
+    ------
+    CalibrationError
+        If fewer than three frames show all markers.
+    """
+    images: list[FloatArray] = []
+    poses: list[FloatArray] = []
+    stamps: list[int] = []
+    skipped = 0
+    tracker = MarkerTracker(target)
+    for stamp_ns, image in frames_k:
+        if options.max_frames is not None and len(images) >= options.max_frames:
+            break
+        image_k = np.asarray(image, dtype=np.float64)
+        try:
+            found = tracker.find(image_k)
+            T = plate_pose_from_markers(camera, target, found.centres_px)
+        except (MarkerNotFoundError, CalibrationError) as err:
+            log.info("frame %d skipped: %s", stamp_ns, err)
+            tracker.reset()
+            skipped += 1
+            continue
+        images.append(image_k)
+        poses.append(T)
+        stamps.append(int(stamp_ns))
+    if len(images) < _MIN_FRAMES:
+        raise CalibrationError(
+            f"markers found in {len(images)} frames ({skipped} skipped); need at least {_MIN_FRAMES}"
+        )
+    T_cam_plate = np.stack(poses)
+    pixels = reference_pixels_in_frames(camera, T_cam_plate, reference=0)
+    stack = resample_to_reference(np.stack(images), pixels)
+    theta = viewing_angles_from_poses(camera, T_cam_plate, reference=0)
+    mask = plate_mask(camera, T_cam_plate[0], target, options.edge_margin_m)
+    mask &= np.all(np.isfinite(stack), axis=0)
+    if not mask.any():
+        raise CalibrationError("no reference pixel of the plate is seen in every frame")
+    fit = FitOptions(
+        contact_sigma_k=options.contact_sigma_k,
+        ambient_k=options.ambient_k,
+        ambient_sigma_k=options.ambient_sigma_k,
+    )
+    result = correct_emissivity(stack, theta, mask=mask, options=fit, view_pixels=pixels)
+    info = summary(result)
+    info["frames"] = {"used": len(images), "skipped": skipped, "reference_stamp_ns": stamps[0]}
+    return EmissivityRunResult(result, T_cam_plate, np.asarray(stamps, dtype=np.int64), skipped, info)
+
+
+def run_emissivity(
+    source: str | Path,
+    target_path: str | Path,
+    calibration_path: str | Path,
+    out_dir: str | Path,
+    options: EmissivityRunOptions = EmissivityRunOptions(),
+) -> EmissivityRunResult:
+    """Read a bag, target and calibration, run :func:`emissivity_from_frames` and write ``out_dir``.
+
+    Writes ``materials.png`` and ``materials.npy`` (uint8 labels), ``corrected_k.tiff`` and
+    ``sigma_k.tiff`` (float32 kelvin), ``before_after.png``, ``summary.yml`` and ``poses.npy``
+    ((F, 4, 4) ``T_cam_plate``), all at once (the folder appears only when complete).
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` exists, the target is not a ``marked_plate``, or frames are not radiometric.
+    CalibrationError
+        Too few frames with all markers visible.
+    """
+    out = Path(out_dir)
+    if out.exists():
+        raise InputError("exists already (choose another --out)", out)
+    target = load_target(target_path)
+    if not isinstance(target, MarkedPlateTarget):
+        raise InputError(f"expected a marked_plate target, got {type(target).__name__}", target_path)
+    camera = camera_from_intrinsics(read_calibration(calibration_path).intrinsics)
+    with BagReader(Path(source)) as bag:
+        run = emissivity_from_frames(_radiometric(bag.images(options.image_topic)), camera, target, options)
+    arrays = output_arrays(run.result)
+    with atomic_dir(out) as tmp:
+        write_png8(tmp / "materials.png", arrays["materials_png"])
+        np.save(tmp / "materials.npy", arrays["materials"])
+        np.save(tmp / "poses.npy", run.T_cam_plate)
+        stamp = int(run.stamps_ns[0])
+        for name in ("corrected_k", "sigma_k"):
+            write_image(tmp / f"{name}.tiff", ThermalFrame(arrays[name], "32FC1", stamp, "thermal_camera"))
+        write_png8(tmp / "before_after.png", arrays["before_after"])
+        (tmp / "summary.yml").write_text(yaml.safe_dump(run.summary, sort_keys=False), encoding="utf-8")
+    return run
+
+
+def _radiometric(frames: Iterable[ThermalFrame]) -> Iterable[tuple[int, FloatArray]]:
+    for frame in frames:
+        if not frame.is_radiometric:
+            raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
+        yield frame.stamp_ns, frame.temperature_k()

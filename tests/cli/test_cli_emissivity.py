@@ -1,0 +1,98 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.ndimage import binary_erosion
+
+from thermomap.cli.main import main
+
+BORDER_PX = 3
+ID_ALUMINIUM, ID_TAPE = 4, 1  # the simulator's material ids in material_id_images
+T_PLATE_K = 317.0
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from thermomap.sim.recording import write_recording
+    from thermomap.sim.scenarios import SurfaceOptions, simulate_surfaces
+
+    out = tmp_path_factory.mktemp("emis") / "rec"
+    write_recording(simulate_surfaces("emissivity", SurfaceOptions(frames=12), seed=1), out)
+    return out
+
+
+def test_wrong_target_type_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "t.yml"
+    target.write_text(
+        "type: plate\nplate_size_m: [0.56, 0.70]\n"
+        "pattern: {kind: checkerboard, inner_corners: [7, 9], square_m: 0.06, origin_m: [0.10, 0.08]}\n"
+    )
+    bag = tmp_path / "x.bag"
+    bag.write_bytes(b"")
+    cal = tmp_path / "c.yml"
+    cal.write_text("")
+    out = tmp_path / "o"
+    code = main(
+        ["emissivity", str(bag), "--target", str(target), "--calibration", str(cal), "--out", str(out)]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "marked_plate" in err[0]
+    assert not out.exists()
+
+
+def test_bad_prior_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["emissivity", str(tmp_path / "x.bag"), "--target", str(tmp_path / "t.yml")]
+    args += [
+        "--calibration",
+        str(tmp_path / "c.yml"),
+        "--out",
+        str(tmp_path / "o"),
+        "--contact-sigma-k",
+        "-1",
+    ]
+    assert main(args) == 2
+    assert "contact_sigma_k" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from thermomap.emissivity import DIELECTRIC, METAL
+    from thermomap.io import read_image
+
+    out = tmp_path / "out"
+    args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
+    assert main([*args, "--contact-sigma-k", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "12 frames used, 0 skipped" in printed and "metal" in printed and "dielectric" in printed
+    for name in ("materials.png", "materials.npy", "corrected_k.tiff", "sigma_k.tiff", "before_after.png"):
+        assert (out / name).stat().st_size > 0, name
+
+    truth = np.load(recording / "ground_truth.npz")
+    info = yaml.safe_load((out / "summary.yml").read_text())
+    ref = int(np.flatnonzero(truth["image_stamps_ns"] == info["frames"]["reference_stamp_ns"])[0])
+    material_id = truth["material_id_images"][ref]
+    labels = np.load(out / "materials.npy")
+    assert labels.shape == material_id.shape
+    metal = binary_erosion(material_id == ID_ALUMINIUM, iterations=BORDER_PX)
+    tape = binary_erosion(material_id == ID_TAPE, iterations=BORDER_PX)
+    scored = metal | tape
+    assert scored.sum() > 20000
+    expected = np.where(metal, METAL, DIELECTRIC)
+    assert np.mean(labels[scored] == expected[scored]) >= 0.95
+
+    corrected_k = read_image(out / "corrected_k.tiff").image
+    assert corrected_k.dtype == np.float32 and corrected_k.shape == labels.shape
+    metal_median_k = float(np.nanmedian(corrected_k[metal & (labels == METAL)]))
+    assert abs(metal_median_k - T_PLATE_K) < 3.0
+    raw_median_k = info["classes"]["metal"]["apparent_k"]["median"]
+    assert raw_median_k < T_PLATE_K - 15.0  # the raw image is ~21 K too cold: the correction matters
+    fitted = {m["label"]: m for m in info["materials"]}
+    assert fitted["metal"]["normal_emissivity"] < 0.2 < 0.8 < fitted["dielectric"]["normal_emissivity"]
+    assert (np.load(out / "poses.npy")[:, 2, 3] > 0).all()
+
+    assert main([*args, "--contact-sigma-k", "1"]) == 2  # the folder exists now
