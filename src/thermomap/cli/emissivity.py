@@ -64,7 +64,7 @@ def _summary_lines(out: Path, info: dict[str, Any]) -> list[str]:
     frames = info["frames"]
     lines = [
         f"{out}: {frames['used']} frames used, {frames['skipped']} skipped (markers not found); "
-        f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.2f} K, noise {info['noise_k']:.3f} K"
+        f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.3f} K, noise {info['noise_k']:.3f} K"
     ]
     for m in info["materials"]:
         corrected = info["classes"][m["label"]].get("corrected_k", {})
