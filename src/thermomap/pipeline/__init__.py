@@ -4,6 +4,24 @@ Unlike the algorithm packages, pipelines may use :mod:`thermomap.io`; the CLI ca
 function per subcommand.
 """
 
+from thermomap.pipeline.emissivity import (
+    EmissivityRunOptions,
+    EmissivityRunResult,
+    emissivity_from_frames,
+    plate_mask,
+    plate_pose_from_markers,
+    run_emissivity,
+)
 from thermomap.pipeline.mapping import MapRunOptions, MapRunResult, map_recording
 
-__all__ = ["MapRunOptions", "MapRunResult", "map_recording"]
+__all__ = [
+    "EmissivityRunOptions",
+    "EmissivityRunResult",
+    "MapRunOptions",
+    "MapRunResult",
+    "emissivity_from_frames",
+    "map_recording",
+    "plate_mask",
+    "plate_pose_from_markers",
+    "run_emissivity",
+]

@@ -13,10 +13,22 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from thermomap.errors import ThermomapError
+from thermomap.geometry import Transform
+from thermomap.io.calibration_file import read_calibration, read_intrinsics
 from thermomap.pipeline.evaluate import score_mapping
 from thermomap.pipeline.mapping import MapRunOptions, map_recording
 from thermomap.sim.recording import write_recording
-from thermomap.sim.scenarios import SceneOptions, simulate_scene
+from thermomap.sim.scenarios import (
+    CalibrationOptions,
+    IntrinsicsOptions,
+    SceneOptions,
+    simulate_calibration,
+    simulate_intrinsics,
+    simulate_scene,
+)
 
 __all__ = ["DemoRow", "run_demo"]
 
@@ -56,6 +68,83 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         report.rows.append(DemoRow(name, result, time.perf_counter() - start))
         say(f"[demo] {name}: {result}")
 
+    def cli(*argv: str) -> None:
+        from thermomap.cli.main import main
+
+        code = main(["-q", *argv])
+        if code != 0:
+            raise ThermomapError(f"thermomap {argv[0]} failed with exit code {code}")
+
+    # 1. Intrinsics of the thermal camera from a heated checkerboard.
+    intr_dir = out_dir / "sim_intrinsics"
+    intrinsics_yml = out_dir / "thermal_intrinsics.yml"
+
+    def intrinsics() -> str:
+        write_recording(simulate_intrinsics(IntrinsicsOptions(), seed), intr_dir)
+        cli(
+            "intrinsics",
+            str(intr_dir / "intrinsics.bag"),
+            "--target",
+            str(intr_dir / "target.yml"),
+            "--out",
+            str(intrinsics_yml),
+        )
+        est, true = read_intrinsics(intrinsics_yml), read_intrinsics(intr_dir / "true_intrinsics.yml")
+        return (
+            f"fx {100 * (est.fx / true.fx - 1):+.3f} %, fy {100 * (est.fy / true.fy - 1):+.3f} %, "
+            f"principal point off by {np.hypot(est.cx - true.cx, est.cy - true.cy):.2f} px"
+        )
+
+    stage("intrinsics (simulate + calibrate)", intrinsics)
+
+    # 2. Acquisition of plate pairs, verification, extrinsic calibration.
+    plate_dir = out_dir / "sim_plate"
+    dataset_root = out_dir / "dataset"
+    calibration_yml = out_dir / "calibration_file.yml"
+
+    def acquire() -> str:
+        write_recording(simulate_calibration("plate", CalibrationOptions(poses=12), seed), plate_dir)
+        cli(
+            "acquire",
+            str(plate_dir / "plate.bag"),
+            "--target",
+            str(plate_dir / "target.yml"),
+            "--intrinsics",
+            str(intrinsics_yml),
+            "--out",
+            str(dataset_root),
+        )
+        dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
+        import yaml
+
+        manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
+        pairs = manifest.get("pairs", [])
+        valid = sum(1 for p in pairs if p.get("status") == "valid")
+        return f"{valid} valid pairs from 12 static poses -> {dataset}"
+
+    stage("acquire (simulated plate)", acquire)
+
+    def verify() -> str:
+        dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
+        cli("verify", str(dataset))
+        return f"report {dataset / 'verify.html'}"
+
+    stage("verify", verify)
+
+    def calibrate() -> str:
+        dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
+        cli("calibrate", str(dataset), "--out", str(calibration_yml))
+        est, true = read_calibration(calibration_yml), read_calibration(plate_dir / "true_calibration.yml")
+        assert est.T_cam_lidar is not None and true.T_cam_lidar is not None
+        T_est, T_true = Transform.from_matrix(est.T_cam_lidar), Transform.from_matrix(true.T_cam_lidar)
+        return (
+            f"rotation error {np.degrees(T_est.rotation_angle_to(T_true)):.3f} deg, "
+            f"translation error {1000 * T_est.translation_distance_to(T_true):.1f} mm"
+        )
+
+    stage("calibrate (LiDAR -> camera)", calibrate)
+
+    # 3. Mapping a room of known temperatures with the estimated calibration (same rig: same seed).
     scene_dir = out_dir / "sim_scene"
 
     def simulate() -> str:
@@ -64,9 +153,8 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         return f"{len(rec.images)} images, {len(rec.clouds)} clouds -> {scene_dir}"
 
     stage("simulate scene", simulate)
-    calibration = scene_dir / "true_calibration.yml"
 
-    def mapping(occlusion: bool, name: str) -> Callable[[], str]:
+    def mapping(calibration: Path, occlusion: bool, name: str) -> Callable[[], str]:
         def run() -> str:
             out = out_dir / name
             result = map_recording(
@@ -82,6 +170,10 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
 
         return run
 
-    stage("map (true calibration, depth test)", mapping(True, "map"))
-    stage("map (naive projection, for comparison)", mapping(False, "map_naive"))
+    stage("map (estimated calibration, depth test)", mapping(calibration_yml, True, "map"))
+    stage("map (true calibration, depth test)", mapping(scene_dir / "true_calibration.yml", True, "map_true"))
+    stage(
+        "map (true calibration, naive projection)",
+        mapping(scene_dir / "true_calibration.yml", False, "map_naive"),
+    )
     return report
