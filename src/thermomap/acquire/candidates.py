@@ -137,6 +137,7 @@ def search_cloud(
     max_candidates: int = 4,
     plate_points: PlatePoints = "inliers",
     max_range_m: float = 8.0,
+    corner_tol_m: float = 0.4,
 ) -> CloudSearch:
     """Every target-like surface of a whole scan (no crop box).
 
@@ -156,6 +157,10 @@ def search_cloud(
         inliers when fewer than 30 are inside).
     max_range_m
         Points farther away are ignored, metres.
+    corner_tol_m
+        Trihedron: largest distance of the corner from each face's sampled outline, metres. Wider than the
+        segmentation's default (0.2 m): a face crossed by a few rings far from the corner (seen from below or
+        above) has its sampled outline that far from the corner; the camera's view rejects wrong corners.
 
     Returns
     -------
@@ -178,7 +183,9 @@ def search_cloud(
         return CloudSearch(found, "" if found else f"no plate-sized surface ({search.summary()})")
     if isinstance(target, TrihedronTarget):
         try:
-            seg = segment_trihedron(cloud, target.face_size_m, rng=rng, max_range_m=max_range_m)
+            seg = segment_trihedron(
+                cloud, target.face_size_m, rng=rng, max_range_m=max_range_m, corner_tol_m=corner_tol_m
+            )
         except AmbiguousTargetError as err:
             rivals = [c for c in err.candidates if isinstance(c, TrihedronSegment)]
             return CloudSearch(tuple(_trihedron_candidate(c) for c in rivals[:max_candidates]))
