@@ -118,9 +118,15 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         import yaml
 
         manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
-        pairs = manifest.get("pairs", [])
-        valid = sum(1 for p in pairs if p.get("status") == "valid")
-        return f"{valid} valid pairs from 12 static poses -> {dataset}"
+        pairs = [p for p in manifest.get("pairs", []) if p.get("status", "valid") != "rejected"]
+        synced = manifest.get("synchronised", [])
+        moving = sum(
+            1 for p in synced if p.get("status") == "rejected" and "moved" in str(p.get("reason", ""))
+        )
+        return (
+            f"{len(pairs)} calibration pairs from 12 static poses ({len(synced)} synchronised cloud/image pairs, "
+            f"{moving} rejected as moving) -> {dataset}"
+        )
 
     stage("acquire (simulated plate)", acquire)
 
