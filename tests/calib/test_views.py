@@ -214,5 +214,5 @@ def test_options_and_frame_sizes_are_checked() -> None:
     with pytest.raises(ValueError, match="min_views"):
         SelectOptions(min_views=5, max_views=4)
     frames = [np.zeros((20, 30), np.uint16), np.zeros((20, 31), np.uint16)]
-    with pytest.raises(ValueError, match="frame 1 has shape"):
+    with pytest.raises(InputError, match="frame 1 has shape"):
         collect_views(frames, INNER)

@@ -206,7 +206,10 @@ def test_target_must_be_a_plate(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 def test_initial_guess_of_another_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     initial = tmp_path / "initial_intrinsics.yml"
-    initial.write_text(INITIAL_INTRINSICS + 'distortionModel: "fisheye"\n')
+    fisheye = (
+        "distCoeffs: !!opencv-matrix\n   rows: 4\n   cols: 1\n   dt: d\n   data: [ -0.02, 0.004, 0., 0. ]\n"
+    )
+    initial.write_text(INITIAL_INTRINSICS + fisheye + 'distortionModel: "fisheye"\n')
     folder = tmp_path / "frames"
     write_image(folder / "f0.png", blank_frames(1)[0])
     target = plate_target(tmp_path / "target.yml")

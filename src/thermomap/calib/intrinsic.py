@@ -479,7 +479,7 @@ def calibrate_sequence(
         (width, height),
         model=model,
         initial=initial,
-        min_views=min(select.min_views, len(image_points)),
+        min_views=max(3, min(select.min_views, len(image_points))),
     )
     return SequenceCalibration(
         result, selection.with_rejected(result.rejected.tolist(), "outlier"), counted[0]

@@ -202,7 +202,7 @@ def collect_views(
 
     Raises
     ------
-    ValueError
+    InputError
         Frames of different sizes.
     """
     opts = options or CollectOptions()
@@ -228,7 +228,9 @@ def collect_views(
         if size is None:
             size = gray.shape
         elif gray.shape != size:
-            raise ValueError(f"frame {index} has shape {gray.shape}, the first frame {size}")
+            raise InputError(
+                f"frame {index} has shape {gray.shape}, the first frame {size}: mixed image sizes"
+            )
         stamp = frame.stamp_ns if isinstance(frame, ThermalFrame) else 0
         thumb = _thumbnail(gray, opts.thumbnail_width_px)
         if run is not None and (

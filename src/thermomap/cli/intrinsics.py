@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--model",
         choices=("pinhole", "fisheye"),
         default=None,
-        help="camera model (default: the initial guess's, else pinhole)",
+        help="camera model (default: the initial guess's distortionModel, else pinhole)",
     )
     parser.add_argument(
         "--image-topic", default="/camnode/image_raw", help="image topic (bags; default %(default)s)"
@@ -87,8 +87,11 @@ def _read_folder(images: list[Path], kelvin_per_count: float) -> Iterator[Therma
 def run(args: argparse.Namespace) -> int:
     import contextlib
 
+    import numpy as np
+
     from thermomap.calib.intrinsic import calibrate_sequence
     from thermomap.calib.views import REASONS, SelectOptions
+    from thermomap.camera import Intrinsics
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
     from thermomap.io.bags import BagReader
@@ -112,7 +115,14 @@ def run(args: argparse.Namespace) -> int:
     initial = read_intrinsics(args.initial, allow_missing_dist=True) if args.initial is not None else None
     model = args.model or (initial.model if initial is not None else "pinhole")
     if initial is not None and initial.model != model:
-        raise InputError(f"the initial guess is a {initial.model} model, --model is {model}", args.initial)
+        if initial.dist.any():
+            raise InputError(
+                f"the initial guess is a {initial.model} model, --model is {model}", args.initial
+            )
+        # a bare camera matrix (the seed's initial_intrinsics.yml) seeds either model
+        initial = Intrinsics(
+            model, initial.K, np.zeros(4 if model == "fisheye" else 5), initial.width, initial.height
+        )
     if args.out.exists() and args.out.is_dir():
         raise InputError("is a folder, expected a file name", args.out)
     polarity = None if args.polarity == "target" else args.polarity
