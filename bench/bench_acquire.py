@@ -53,6 +53,8 @@ def _pairs(acq: Acquisition) -> list[PosePlanes]:
                 np.stack([p.normal for p in planes]),
                 np.array([p.distance for p in planes]),
                 pose.points_lidar,
+                normals_lidar=np.stack([p.normal for p in pose.planes_lidar]),
+                distances_lidar_m=np.array([p.distance for p in pose.planes_lidar]),
             )
         )
     return out

@@ -56,7 +56,7 @@ from thermomap.acquire.sync import check_max_dt_ns, nearest_stamps
 from thermomap.camera import Intrinsics
 from thermomap.detect.cloud_planes import AmbiguousTargetError
 from thermomap.detect.faces import match_faces
-from thermomap.geometry import Transform
+from thermomap.geometry import Plane, Transform
 from thermomap.targets import PlateTarget, Target, TrihedronTarget
 from thermomap.types import PointCloud, ThermalFrame
 
@@ -71,6 +71,7 @@ PairStatus = Literal["valid", "rejected"]
 # Stages a scan passes; a rejected scan reports the reason of the furthest stage it reached. A candidate the
 # camera rules out ranks below the others' reasons: the scan's other candidates tell more about it.
 _SEGMENT, _SYNC, _NOT_TARGET, _STILL_LIDAR, _VIEW, _OVERLAP, _STILL_CAMERA, _PAIR = range(8)
+_MIN_PLANE_POINTS = 10
 
 
 @dataclass(frozen=True)
@@ -192,6 +193,10 @@ class PosePair:
         The pattern and the target's planes in the camera frame (from the mean image when aggregated).
     points_lidar
         Per camera plane (plate; trihedron faces 0, 1, 2), the (K, 3) LiDAR points on it, metres.
+    planes_lidar
+        Per camera plane, the segmentation's plane in the LiDAR frame (fitted on the whole surface, edges
+        included, of the pose's middle scan): better conditioned than a fit of ``points_lidar`` when the
+        inner points come from few rings.
     point_scan
         Per plane, the (K,) cloud index each point came from.
     image
@@ -215,6 +220,7 @@ class PosePair:
     image_indices: tuple[int, ...]
     view: PatternView
     points_lidar: tuple[FloatArray, ...]
+    planes_lidar: tuple[Plane, ...]
     point_scan: tuple[npt.NDArray[np.int64], ...]
     image: ThermalFrame
     mean_image: FloatArray | None
@@ -557,6 +563,10 @@ def _snapshot_pairs(
             s.reject(_PAIR, faces)
             continue
         perm, margin = faces
+        few = [(j, cand.points[j].shape[0]) for j in perm if cand.points[j].shape[0] < _MIN_PLANE_POINTS]
+        if few:
+            s.reject(_PAIR, f"too few LiDAR points: {few[0][1]} on a plane (fewer than {_MIN_PLANE_POINTS})")
+            continue
         pair_id = s.key or f"pose_{len(out):03d}"
         s.pair_id = pair_id
         out.append(
@@ -566,6 +576,7 @@ def _snapshot_pairs(
                 image_indices=(image_index,),
                 view=view,
                 points_lidar=tuple(cand.points[j] for j in perm),
+                planes_lidar=tuple(cand.planes[j] for j in perm),
                 point_scan=tuple(np.full(cand.points[j].shape[0], s.index, dtype=np.int64) for j in perm),
                 image=frame,
                 mean_image=None,
@@ -881,6 +892,12 @@ def _make_pair(
         return None
     perm, margin = faces
     points = tuple(np.vstack([track.candidates[k].points[j] for k in members]) for j in perm)
+    few = [(j, p.shape[0]) for j, p in enumerate(points) if p.shape[0] < _MIN_PLANE_POINTS]
+    if few:
+        j, n = few[0]
+        for s in member_scans:
+            s.reject(_PAIR, f"too few LiDAR points: {n} on plane {j} (fewer than {_MIN_PLANE_POINTS})")
+        return None
     point_scan = tuple(
         np.concatenate(
             [
@@ -898,6 +915,7 @@ def _make_pair(
         image_indices=tuple(sorted(image_indices)),
         view=view,
         points_lidar=points,
+        planes_lidar=tuple(reference.planes[j] for j in perm),
         point_scan=point_scan,
         image=image,
         mean_image=mean,

@@ -54,6 +54,9 @@ class PosePlanes:
         G arrays of (K, 3) LiDAR points, LiDAR frame, metres, K >= 3.
     sigma_cam_m, sigma_cam_rad
         (G,) the camera planes' offset and tilt standard deviations (metres, radians), or None.
+    normals_lidar, distances_lidar_m
+        (G, 3) and (G,) the planes in the LiDAR frame as the segmentation fitted them, or None (then they
+        are fitted from ``points_lidar``). Used by the initial guess only.
     """
 
     pair_id: str
@@ -62,6 +65,8 @@ class PosePlanes:
     points_lidar: tuple[FloatArray, ...]
     sigma_cam_m: FloatArray | None = None
     sigma_cam_rad: FloatArray | None = None
+    normals_lidar: FloatArray | None = None
+    distances_lidar_m: FloatArray | None = None
 
     def __post_init__(self) -> None:
         normals = np.asarray(self.normals_cam, dtype=np.float64)
@@ -87,12 +92,21 @@ class PosePlanes:
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, check_array(value, (g,), name, finite=False))
+        if (self.normals_lidar is None) != (self.distances_lidar_m is None):
+            raise ValueError("give both normals_lidar and distances_lidar_m, or neither")
+        if self.normals_lidar is not None and self.distances_lidar_m is not None:
+            object.__setattr__(
+                self, "normals_lidar", check_array(self.normals_lidar, (g, 3), "normals_lidar")
+            )
+            object.__setattr__(
+                self, "distances_lidar_m", check_array(self.distances_lidar_m, (g,), "distances_lidar_m")
+            )
 
     @property
     def num_planes(self) -> int:
         return int(self.normals_cam.shape[0])
 
-    def observations(self, use_camera_sigmas: bool = True) -> list[PlaneObservation]:
+    def observations(self, use_camera_sigmas: bool = False) -> list[PlaneObservation]:
         """One :class:`PlaneObservation` per plane (``plane_id`` = the plane's index)."""
         out = []
         for j in range(self.num_planes):
@@ -104,11 +118,15 @@ class PosePlanes:
                 if self.sigma_cam_rad is None or not use_camera_sigmas
                 else _positive(self.sigma_cam_rad[j])
             )
+            normal_l = None if self.normals_lidar is None else self.normals_lidar[j]
+            distance_l = None if self.distances_lidar_m is None else float(self.distances_lidar_m[j])
             out.append(
                 PlaneObservation(
                     self.normals_cam[j],
                     float(self.distances_cam_m[j]),
                     self.points_lidar[j],
+                    normal_l,
+                    distance_l,
                     pair_id=self.pair_id,
                     plane_id=j,
                     sigma_cam_m=sig_m,
@@ -187,7 +205,7 @@ def calibrate_pairs(
     pairs: Sequence[PosePlanes],
     *,
     with_leave_one_out: bool = False,
-    use_camera_sigmas: bool = True,
+    use_camera_sigmas: bool = False,
     initial: Transform | None = None,
     **refine_kwargs: Any,
 ) -> DatasetCalibration:
@@ -200,8 +218,10 @@ def calibrate_pairs(
     with_leave_one_out
         Also re-solve with each pair left out (:func:`~thermomap.calib.uncertainty.leave_one_out`).
     use_camera_sigmas
-        Pass the camera planes' own standard deviations to the noise model (else they are estimated from
-        the residuals).
+        Pass the camera planes' own (PnP) standard deviations to the noise model. By default the camera
+        planes' error is estimated from the residuals, which also covers what PnP cannot see (errors of the
+        intrinsics): on the real acfr set the PnP σ makes the rotation σ ten times smaller than the spread
+        of leave-one-out solutions, the residual-based σ matches it.
     initial
         Starting transform (default: the closed-form initial guess).
     **refine_kwargs
