@@ -216,3 +216,15 @@ def test_options_and_frame_sizes_are_checked() -> None:
     frames = [np.zeros((20, 30), np.uint16), np.zeros((20, 31), np.uint16)]
     with pytest.raises(InputError, match="frame 1 has shape"):
         collect_views(frames, INNER)
+
+
+def test_snapshots_are_views_of_their_own() -> None:
+    """With ``min_run_frames=1`` (images saved one by one) every differing image is a view."""
+    rng = np.random.default_rng(2)
+    images = [board_frame(rng, origin, 16.0) for origin in ((30.0, 40.0), (150.0, 90.0), (100.0, 20.0))]
+    images.insert(1, images[0].copy())  # the same snapshot saved twice joins its twin
+    views = collect_views(images, INNER, polarity="cold", options=CollectOptions(min_run_frames=1))
+    assert [(v.first_frame, v.last_frame) for v in views] == [(0, 1), (2, 2), (3, 3)]
+    assert all(v.detection is not None and v.reason is None for v in views)
+    as_sequence = collect_views(images, INNER, polarity="cold")
+    assert [v.reason for v in as_sequence] == ["moving"]  # 3-frame runs needed: one move of 4 frames

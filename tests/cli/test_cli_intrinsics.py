@@ -8,6 +8,7 @@ leaves no output behind.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,9 @@ from thermomap.io.images import write_image
 from thermomap.targets import CheckerboardPattern, PlateTarget, TrihedronTarget, save_target
 from thermomap.targets.patterns import CircleGridPattern
 from thermomap.types import PointCloud, ThermalFrame
+
+ROOT = Path(__file__).resolve().parents[2]
+ACFR = Path(os.environ.get("THERMOMAP_DATA", ROOT.parent / "shared" / "data")) / "acfr-vlp16"
 
 INITIAL_INTRINSICS = """%YAML:1.0
 calibrationDate: "Mon Jun 13 15:12:33 2016\\n"
@@ -94,7 +98,7 @@ def test_folder_of_images_with_an_initial_guess(
     with BagReader(scenario / "intrinsics.bag") as bag:
         for i, frame in enumerate(bag.images()):
             if i % 2 == 0 and i < 150:  # every other frame of the first 10 poses
-                write_image(folder / f"frame{i}.png", frame)
+                write_image(folder / f"{frame.stamp_ns}.png", frame)  # time-stamped names: a sequence
     (folder / "notes.txt").write_text("not an image")
     initial = tmp_path / "initial_intrinsics.yml"
     initial.write_text(INITIAL_INTRINSICS)
@@ -119,7 +123,46 @@ def test_folder_of_images_with_an_initial_guess(
     truth = read_intrinsics(scenario / "true_intrinsics.yml")
     intr = read_intrinsics(out)
     assert abs(intr.fx / truth.fx - 1) < 0.005 and abs(intr.cx - truth.cx) < 3.0
-    assert "views used" in stdout and not out.with_name("thermal_intrinsics_report.png").exists()
+    assert "read as a sequence" in stdout and not out.with_name("thermal_intrinsics_report.png").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not (ACFR / "camera_info.yaml").is_file(), reason=f"real data not found at {ACFR} (set THERMOMAP_DATA)"
+)
+def test_real_fisheye_snapshots_agree_with_the_authors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The outside check: 20 RGB snapshots of the acfr board (5 x 7, 95 mm), fisheye model.
+
+    The 20 views keep the board near the image centre, so the distortion and the principal point
+    are loosely held; the authors' intrinsics (from their own calibration) are met within 1 % in
+    focal length and 15 px in principal point.
+    """
+    target = tmp_path / "acfr_target.yml"
+    save_target(target, PlateTarget((0.61, 0.85), CheckerboardPattern((5, 7), 0.095, (0.115, 0.14))))
+    out = tmp_path / "acfr_intrinsics.yml"
+    args = [
+        "intrinsics",
+        str(ACFR / "images"),
+        "--target",
+        str(target),
+        "--out",
+        str(out),
+        "--model",
+        "fisheye",
+    ]
+    code, stdout, err = run_cli([*args, "--min-views", "10", "--no-report"], capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout
+    reference = read_camera_info(ACFR / "camera_info.yaml")
+    calib = read_calibration(out)
+    intr = calib.intrinsics
+    assert intr.model == "fisheye" and intr.size == (1920, 1208)
+    assert abs(intr.fx / reference.fx - 1) < 0.01 and abs(intr.fy / reference.fy - 1) < 0.01
+    assert abs(intr.cx - reference.cx) < 15 and abs(intr.cy - reference.cy) < 15
+    assert calib.rms is not None and calib.rms < 0.3
+    assert int(calib.extra["viewsUsed"]) >= 15  # type: ignore[call-overload]
 
 
 # ----------------------------------------------------------------------------------------- bad input

@@ -2,7 +2,10 @@
 
 INPUT is a bag (its image topic) or a folder of 16-bit/8-bit images (sorted by name). The frames
 are split into still runs, the board is detected once per run, views are selected and the camera
-calibrated (:func:`thermomap.calib.intrinsic.calibrate_sequence`). Writes the calibration file
+calibrated (:func:`thermomap.calib.intrinsic.calibrate_sequence`). A folder whose file names are
+not all time stamps holds snapshots (images saved one by one, e.g. the seed's ``raw_images``): each
+image is a view of its own (``--frames snapshots``); time-stamped names are a recorded sequence, in
+which a view must stay still for 3 frames (``--frames sequence``). Writes the calibration file
 (the seed's layout plus ``imageSize``, ``distortionModel``, ``rms``, the parameters' standard
 deviations and per-view errors), ``<out stem>_report.png`` beside it, and optionally a ROS
 camera_info YAML; prints a short summary.
@@ -51,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--min-views", type=int, default=8, help="fewest usable views (default %(default)s)")
     parser.add_argument("--max-views", type=int, default=40, help="most views kept (default %(default)s)")
+    parser.add_argument(
+        "--frames",
+        choices=("auto", "sequence", "snapshots"),
+        default="auto",
+        help="a recorded sequence (views must stay still for 3 frames) or snapshots (every image a view); "
+        "auto: bags and time-stamped file names are sequences",
+    )
     parser.add_argument("--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here")
     parser.add_argument("--no-report", action="store_true", help="do not write the report picture")
 
@@ -90,13 +100,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from thermomap.calib.intrinsic import calibrate_sequence
-    from thermomap.calib.views import REASONS, SelectOptions
+    from thermomap.calib.views import REASONS, CollectOptions, SelectOptions
     from thermomap.camera import Intrinsics
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
     from thermomap.io.bags import BagReader
     from thermomap.io.calibration_file import read_intrinsics, write_intrinsics
     from thermomap.io.camera_info import write_camera_info
+    from thermomap.io.folders import parse_stamp_ns
     from thermomap.report.intrinsics_report import report_path_for, write_intrinsics_report
     from thermomap.targets import PlateTarget, load_target
 
@@ -127,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("is a folder, expected a file name", args.out)
     polarity = None if args.polarity == "target" else args.polarity
     select = SelectOptions(min_views=args.min_views, max_views=args.max_views)
+    snapshots = args.frames == "snapshots"
 
     with contextlib.ExitStack() as stack:
         if _is_bag(source):
@@ -136,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
         elif source.is_dir():
             images = _folder_images(source)
             total = len(images)
+            if args.frames == "auto":
+                snapshots = any(parse_stamp_ns(p.stem) is None for p in images)
             frames = _read_folder(images, args.kelvin_per_count)
         else:
             raise InputError("expected a .bag file, a ROS 2 bag folder or a folder of images", source)
@@ -148,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
                 initial=initial,
                 polarity=polarity,
                 clahe=args.clahe,
+                collect_options=CollectOptions(min_run_frames=1) if snapshots else None,
                 select_options=select,
                 progress=tick,
                 total=total,
@@ -187,7 +202,8 @@ def run(args: argparse.Namespace) -> int:
     counts = calibration.selection.frame_counts()
     views = calibration.selection.view_counts()
     used_frames = counts.pop("used", 0)
-    print(f"  {len(result.used)} views used ({used_frames} of {calibration.n_frames} frames)")
+    kind = "snapshots" if snapshots else "a sequence"
+    print(f"  {len(result.used)} views used ({used_frames} of {calibration.n_frames} frames, read as {kind})")
     for reason, n in sorted(counts.items(), key=lambda kv: -kv[1]):
         print(f"  rejected: {views.get(reason, 0)} runs, {n} frames: {REASONS.get(reason, reason)}")
     print(f"  wrote {', '.join(written)}")
