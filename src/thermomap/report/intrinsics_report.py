@@ -64,6 +64,7 @@ def write_intrinsics_report(calibration: SequenceCalibration, path: str | os.Pat
     """
     from matplotlib import colormaps
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     result = calibration.result
     selection = calibration.selection
@@ -107,6 +108,7 @@ def write_intrinsics_report(calibration: SequenceCalibration, path: str | os.Pat
     )
     highest = max(float(np.max(result.per_view_rms_px)), float(np.max(result.rejected_rms_px, initial=0.0)))
     errors.set_ylim(0.0, 2.4 * highest)  # room for the parameter box above the bars
+    errors.xaxis.set_major_locator(MaxNLocator(integer=True))
     errors.set_xlabel("view (time order)")
     errors.set_ylabel("RMS reprojection error (px)")
     errors.set_title("per-view reprojection error")
