@@ -1,4 +1,5 @@
-"""Calibration: LiDAR→camera extrinsics (initial guess, robust refinement, uncertainty, degeneracy)."""
+"""Calibration: camera intrinsics (OpenCV, view selection) and LiDAR→camera extrinsics (initial guess,
+robust refinement, uncertainty, degeneracy)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,13 @@ from thermomap.calib.extrinsic import (
     refine_extrinsic,
 )
 from thermomap.calib.initial import initial_from_planes, initial_from_trihedron, solve_translation
+from thermomap.calib.intrinsic import (
+    IntrinsicResult,
+    SequenceCalibration,
+    calibrate_intrinsics,
+    calibrate_sequence,
+    reprojection_residuals,
+)
 from thermomap.calib.uncertainty import (
     LeaveOneOut,
     NoiseModel,
@@ -21,15 +29,32 @@ from thermomap.calib.uncertainty import (
     translation_covariance,
     two_level_covariance,
 )
+from thermomap.calib.views import (
+    CollectOptions,
+    SelectOptions,
+    ViewCandidate,
+    ViewSelection,
+    collect_views,
+    select_views,
+)
 
 __all__ = [
+    "CollectOptions",
     "ExtrinsicProblem",
     "ExtrinsicResult",
+    "IntrinsicResult",
     "LeaveOneOut",
     "NoiseModel",
     "Observability",
     "PlaneObservation",
+    "SelectOptions",
+    "SequenceCalibration",
+    "ViewCandidate",
+    "ViewSelection",
+    "calibrate_intrinsics",
+    "calibrate_sequence",
     "check_observability",
+    "collect_views",
     "iid_covariance",
     "initial_from_planes",
     "initial_from_trihedron",
@@ -37,6 +62,8 @@ __all__ = [
     "point_to_plane_jacobian",
     "point_to_plane_residuals",
     "refine_extrinsic",
+    "reprojection_residuals",
+    "select_views",
     "solve_translation",
     "translation_covariance",
     "two_level_covariance",
