@@ -1,1 +1,0 @@
-"""Shared test set-up: this folder is on sys.path, so tests can `import seed_files`."""
