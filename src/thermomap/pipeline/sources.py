@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.acquire.sync import nearest_stamps
 from thermomap.errors import InputError
 from thermomap.geometry import Transform, rotation_from_quat_xyzw
 from thermomap.io.bags import BagReader
@@ -30,15 +32,6 @@ class SyncedPair:
     dt_ns: int
 
 
-def _nearest(stamps: npt.NDArray[np.int64], t: int) -> int:
-    i = int(np.searchsorted(stamps, t))
-    if i == 0:
-        return 0
-    if i == len(stamps):
-        return len(stamps) - 1
-    return i if stamps[i] - t < t - stamps[i - 1] else i - 1
-
-
 def synced_pairs(
     source: Path,
     *,
@@ -50,8 +43,9 @@ def synced_pairs(
 ) -> Iterator[SyncedPair]:
     """Pair each cloud with the nearest image within ``max_dt_ns`` (clouds without one are skipped).
 
-    A bag is read twice: once for the image stamps, then streaming clouds and the images they need,
-    so memory stays bounded by one image and one cloud at a time. A folder is paired by file stem.
+    A bag is read twice: once for the stamps, then once in receive order, holding an image only
+    until the last cloud paired with it is out (memory is bounded by the receive-order lag, not by
+    the recording's length). A folder is paired by file stem.
     """
     if not source.exists():
         raise InputError("no such file or folder", source)
@@ -60,22 +54,35 @@ def synced_pairs(
             yield SyncedPair(k, read_cloud(pair.cloud_path), read_image(pair.image_path, kelvin_per_count), 0)
         return
     with BagReader(source) as bag:
-        stamps = np.sort(np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64))
-        wanted: set[int] = set()
-        for cloud in bag.clouds(cloud_topic):
-            j = _nearest(stamps, cloud.stamp_ns)
-            if abs(int(stamps[j]) - cloud.stamp_ns) <= max_dt_ns:
-                wanted.add(int(stamps[j]))
+        image_stamps = np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64)
+        cloud_stamps = np.array([c.stamp_ns for c in bag.clouds(cloud_topic)], dtype=np.int64)
+        match, _ = nearest_stamps(cloud_stamps, image_stamps, max_dt_ns)
+        image_of_cloud = {
+            int(c): int(image_stamps[j]) for c, j in zip(cloud_stamps, match, strict=True) if j >= 0
+        }
+        uses = Counter(image_of_cloud.values())
+        # One pass in receive order: keep only the images some cloud needs, until their last cloud is out.
         frames: dict[int, ThermalFrame] = {}
-        for frame in bag.images(image_topic, kelvin_per_count=kelvin_per_count):
-            if frame.stamp_ns in wanted:
-                frames[frame.stamp_ns] = frame
+        waiting: deque[PointCloud] = deque()
         k = 0
-        for cloud in bag.clouds(cloud_topic):
-            j = _nearest(stamps, cloud.stamp_ns)
-            t = int(stamps[j])
-            if abs(t - cloud.stamp_ns) <= max_dt_ns and t in frames:
-                yield SyncedPair(k, cloud, frames[t], t - cloud.stamp_ns)
+        for message in bag.messages([image_topic, cloud_topic], kelvin_per_count=kelvin_per_count):
+            item = message.message
+            if message.topic == image_topic and isinstance(item, ThermalFrame) and item.stamp_ns in uses:
+                frames[item.stamp_ns] = item
+            elif (
+                message.topic == cloud_topic
+                and isinstance(item, PointCloud)
+                and item.stamp_ns in image_of_cloud
+            ):
+                waiting.append(item)
+            while waiting and image_of_cloud[waiting[0].stamp_ns] in frames:
+                cloud = waiting.popleft()
+                t = image_of_cloud[cloud.stamp_ns]
+                frame = frames[t]
+                uses[t] -= 1
+                if uses[t] == 0:
+                    del frames[t]
+                yield SyncedPair(k, cloud, frame, t - cloud.stamp_ns)
                 k += 1
 
 
