@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
+from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import stamp_ns_of
 from thermomap.ros.sync import ApproximatePairer, Pair
 
-__all__ = ["Ros", "SyncedInputs", "param"]
+__all__ = ["Ros", "SyncedInputs", "Worker", "param"]
 
 logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 # Bigger than one VLP-16 cloud (~30k points x 22 bytes): rospy's default buffer adds latency.
 _BUFF_SIZE = 1 << 24
@@ -33,12 +37,120 @@ def param(ros: Ros, name: str, default: Any) -> Any:
     return ros.rospy.get_param(f"~{name}", default)
 
 
+class Worker(Generic[T]):
+    """One worker thread that runs ``handle`` on the items offered to it, never in the caller's thread.
+
+    ``offer`` only stores the item and returns (microseconds), so a subscriber callback is never
+    blocked by the processing. ``newest_only``: one slot; an item offered while another waits
+    replaces it (the mapping node: always the newest cloud, stale ones dropped). Otherwise a FIFO of
+    ``capacity`` items whose oldest is dropped when full (the reflection node: frames in order).
+    Dropped items are counted in :attr:`dropped` and logged (at most every ``log_every_s`` seconds).
+    No ROS import: :meth:`stop` (or ``should_stop``) ends the thread.
+
+    Parameters
+    ----------
+    handle
+        Called with each item in the worker thread; exceptions are logged and the worker goes on.
+    name
+        Thread name (and the prefix of log lines).
+    newest_only
+        Keep only the newest waiting item.
+    capacity
+        Items that may wait (``newest_only``: 1).
+    should_stop
+        Polled every 0.2 s, e.g. ``rospy.is_shutdown``.
+    """
+
+    def __init__(
+        self,
+        handle: Callable[[T], None],
+        name: str,
+        *,
+        newest_only: bool = True,
+        capacity: int = 1,
+        should_stop: Callable[[], bool] | None = None,
+        log_every_s: float = 10.0,
+    ) -> None:
+        if int(capacity) < 1:
+            raise ValueError(f"capacity must be at least 1, got {capacity!r}")
+        self.handle, self.name = handle, name
+        self.dropped = 0
+        self.handled = 0
+        self._queue: deque[T] = deque()
+        self._capacity = 1 if newest_only else int(capacity)
+        self._should_stop = should_stop
+        self._stopped = False
+        self._busy = False
+        self._log_every_s, self._logged_at, self._logged_dropped = float(log_every_s), -1e9, 0
+        self._wake = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item: T, superseded: int = 0) -> None:
+        """Queue ``item`` (dropping the oldest waiting one when full) and return at once.
+
+        ``superseded``: items the caller dropped itself in favour of this one (counted as dropped).
+        """
+        with self._wake:
+            self.dropped += int(superseded)
+            if len(self._queue) >= self._capacity:
+                self._queue.popleft()
+                self.dropped += 1
+            self._queue.append(item)
+            self._wake.notify()
+
+    def idle(self) -> bool:
+        """True when nothing waits and nothing is being handled."""
+        with self._wake:
+            return not self._queue and not self._busy
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """End the thread after the item in hand (waiting items are discarded)."""
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+        self._thread.join(timeout_s)
+
+    def _stopping(self) -> bool:
+        return self._stopped or (self._should_stop is not None and self._should_stop())
+
+    def _run(self) -> None:
+        while not self._stopping():
+            with self._wake:
+                if not self._queue:
+                    self._wake.wait(timeout=0.2)
+                if not self._queue or self._stopped:
+                    continue
+                item = self._queue.popleft()
+                self._busy = True
+            try:
+                self.handle(item)
+            except Exception:  # keep the node alive; the error is logged once per item
+                logger.exception("%s: handling an item failed", self.name)
+            finally:
+                with self._wake:
+                    self._busy = False
+                    self.handled += 1
+            self._log_drops()
+
+    def _log_drops(self) -> None:
+        now = time.monotonic()
+        if self.dropped > self._logged_dropped and now - self._logged_at >= self._log_every_s:
+            logger.warning(
+                "%s: %d items dropped so far (%d since the last report): processing is slower than the input",
+                self.name,
+                self.dropped,
+                self.dropped - self._logged_dropped,
+            )
+            self._logged_at, self._logged_dropped = now, self.dropped
+
+
 class SyncedInputs:
     """Subscribe image and cloud topics and call ``on_pair`` with approximately synchronised raw messages.
 
-    ``on_pair`` runs in one worker thread, one pair at a time, always on the newest pair: when
-    processing is slower than the clouds arrive, older waiting pairs are skipped (counted in
-    :attr:`skipped`) instead of piling up latency.
+    ``on_pair`` runs in one :class:`Worker` thread, one pair at a time, always on the newest pair:
+    when processing is slower than the clouds arrive, older waiting pairs are skipped (counted in
+    :attr:`skipped`) instead of piling up latency. The subscriber callbacks only store the message.
     """
 
     def __init__(
@@ -51,13 +163,10 @@ class SyncedInputs:
         on_pair: Callable[[Pair[Any, Any]], None],
     ) -> None:
         self.pairer: ApproximatePairer[Any, Any] = ApproximatePairer(round(slop_s * 1e9), int(queue_size))
-        self.skipped = 0
-        self._on_pair = on_pair
-        self._rospy = ros.rospy
-        self._pending: Pair[Any, Any] | None = None
-        self._wake = threading.Condition()
-        self._worker = threading.Thread(target=self._work, name="thermomap-pairs", daemon=True)
-        self._worker.start()
+        self.worker: Worker[Pair[Any, Any]] = Worker(
+            on_pair, "thermomap-pairs", newest_only=True, should_stop=ros.rospy.is_shutdown
+        )
+        self.receive_s: dict[int, float] = {}
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.subscribers: Sequence[Any] = (
             rospy.Subscriber(
@@ -66,28 +175,21 @@ class SyncedInputs:
             rospy.Subscriber(cloud_topic, msgs.PointCloud2, self._cloud, queue_size=2, buff_size=_BUFF_SIZE),
         )
 
+    @property
+    def skipped(self) -> int:
+        """Pairs dropped because a newer one arrived while the worker was busy."""
+        return self.worker.dropped
+
     def _image(self, msg: Any) -> None:
         self._offer(self.pairer.add_image(msg, stamp_ns_of(msg)))
 
     def _cloud(self, msg: Any) -> None:
-        self._offer(self.pairer.add_cloud(msg, stamp_ns_of(msg)))
+        stamp_ns = stamp_ns_of(msg)
+        self.receive_s[stamp_ns] = time.perf_counter()
+        while len(self.receive_s) > 64:  # clouds never paired leave their entry behind
+            self.receive_s.pop(next(iter(self.receive_s)))
+        self._offer(self.pairer.add_cloud(msg, stamp_ns))
 
     def _offer(self, pairs: list[Pair[Any, Any]]) -> None:
-        if not pairs:
-            return
-        with self._wake:
-            self.skipped += len(pairs) - 1 + (self._pending is not None)
-            self._pending = pairs[-1]
-            self._wake.notify()
-
-    def _work(self) -> None:
-        while not self._rospy.is_shutdown():
-            with self._wake:
-                if self._pending is None:
-                    self._wake.wait(timeout=0.2)
-                pair, self._pending = self._pending, None
-            if pair is not None:
-                try:
-                    self._on_pair(pair)
-                except Exception:  # keep the node alive; the error is logged once per pair
-                    logger.exception("processing the pair of cloud %d failed", pair.cloud_stamp_ns)
+        if pairs:  # several may become final at once: only the newest is worth mapping
+            self.worker.offer(pairs[-1], superseded=len(pairs) - 1)
