@@ -11,7 +11,7 @@ from thermomap.cli.main import main
 
 BORDER_PX = 3
 ID_ALUMINIUM, ID_TAPE = 4, 1  # the simulator's material ids in material_id_images
-T_PLATE_K = 317.0
+T_PLATE_K, T_TAPE_K = 317.0, 316.0  # SurfaceOptions' defaults
 
 
 @pytest.fixture(scope="module")
@@ -60,15 +60,18 @@ def test_bad_prior_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 @pytest.mark.slow
 def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's numbers on `simulate emissivity` (12 views, 0-70°), scored on the reference view's pixels
+    more than BORDER_PX from another material or the plate edge; pixels left unclassified count as wrong."""
     from thermomap.emissivity import DIELECTRIC, METAL
     from thermomap.io import read_image
 
     out = tmp_path / "out"
     args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
     args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
-    assert main([*args, "--contact-sigma-k", "1"]) == 0
+    assert main([*args, "--contact-sigma-k", "1", "--baseline-stride", "6"]) == 0
     printed = capsys.readouterr().out
     assert "12 frames used, 0 skipped" in printed and "metal" in printed and "dielectric" in printed
+    assert "seed per-pixel baseline" in printed
     for name in ("materials.png", "materials.npy", "corrected_k.tiff", "sigma_k.tiff", "before_after.png"):
         assert (out / name).stat().st_size > 0, name
 
@@ -83,16 +86,23 @@ def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.C
     scored = metal | tape
     assert scored.sum() > 20000
     expected = np.where(metal, METAL, DIELECTRIC)
-    assert np.mean(labels[scored] == expected[scored]) >= 0.95
+    assert np.mean(labels[scored] == expected[scored]) >= 0.98
 
     corrected_k = read_image(out / "corrected_k.tiff").image
     assert corrected_k.dtype == np.float32 and corrected_k.shape == labels.shape
-    metal_median_k = float(np.nanmedian(corrected_k[metal & (labels == METAL)]))
-    assert abs(metal_median_k - T_PLATE_K) < 3.0
+    assert np.mean(np.abs(corrected_k[metal] - T_PLATE_K) <= 2.0) >= 0.90  # NaN counts as a miss
+    assert np.mean(np.abs(corrected_k[tape] - T_TAPE_K) <= 0.5) >= 0.95
     raw_median_k = info["classes"]["metal"]["apparent_k"]["median"]
     assert raw_median_k < T_PLATE_K - 15.0  # the raw image is ~21 K too cold: the correction matters
     fitted = {m["label"]: m for m in info["materials"]}
     assert fitted["metal"]["normal_emissivity"] < 0.2 < 0.8 < fitted["dielectric"]["normal_emissivity"]
     assert (np.load(out / "poses.npy")[:, 2, 3] > 0).all()
+
+    # the seed's per-pixel fit on the same registered stack: bare metal is not recovered
+    baseline_k = read_image(out / "baseline_k.tiff").image
+    fitted_metal = metal & np.isfinite(baseline_k)
+    assert fitted_metal.sum() > 1000
+    assert np.mean(np.abs(baseline_k[fitted_metal] - T_PLATE_K) <= 2.0) < 0.2
+    assert info["baseline"]["metal"]["pixels"] >= fitted_metal.sum()
 
     assert main([*args, "--contact-sigma-k", "1"]) == 2  # the folder exists now

@@ -31,6 +31,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
     parser.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
+    parser.add_argument(
+        "--baseline-stride",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also run the seed's per-pixel method on every N-th row/column (baseline_k.tiff)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
             contact_sigma_k=args.contact_sigma_k,
             ambient_k=args.ambient_k,
             ambient_sigma_k=float("inf") if args.ambient_sigma_k is None else args.ambient_sigma_k,
+            baseline_stride=args.baseline_stride,
         )
         from thermomap.emissivity import FitOptions
 
@@ -74,4 +82,12 @@ def _summary_lines(out: Path, info: dict[str, Any]) -> list[str]:
             f"eps {m['normal_emissivity']:.3f} ± {m['sigma_normal_emissivity']:.3f}  "
             f"median corrected {median}"
         )
+    base = info.get("baseline")
+    if base is not None:
+        parts = [
+            f"{name} {base[name]['median_k']:.2f} K ({base[name]['pixels']} px)"
+            for name in ("metal", "dielectric")
+            if "median_k" in base[name]
+        ]
+        lines.append(f"  seed per-pixel baseline (every {base['stride_px']} px): median " + ", ".join(parts))
     return lines

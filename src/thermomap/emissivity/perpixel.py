@@ -183,9 +183,11 @@ def fit_per_pixel(
         with np.errstate(invalid="ignore", divide="ignore"):
             s2 = 2.0 * res.cost / np.maximum(m - 4, 1)
             cov_tt = _inverse_diagonal(res.jtj)[:, 2]
+            var_tt = s2 * cov_tt
+        var_tt[~(var_tt >= 0.0)] = np.inf  # a numerically indefinite 4x4 problem: no usable sigma
         out["n"][cols], out["k"][cols] = np.exp(res.x[:, 0]), np.exp(res.x[:, 1])
         out["t"][cols], out["a"][cols] = res.x[:, 2], res.x[:, 3]
-        out["s"][cols] = np.sqrt(s2 * cov_tt)
+        out["s"][cols] = np.sqrt(var_tt)
         converged[cols] = res.converged
         n_iter[cols] = res.n_iter
 

@@ -20,9 +20,13 @@ import yaml
 from thermomap.camera import camera_from_intrinsics
 from thermomap.camera.base import CameraModel
 from thermomap.emissivity import (
+    METAL,
     EmissivityResult,
     FitOptions,
+    PerPixelFit,
+    classify_paper,
     correct_emissivity,
+    fit_per_pixel,
     output_arrays,
     plate_points,
     reference_pixels_in_frames,
@@ -73,6 +77,10 @@ class EmissivityRunOptions:
         Standard deviation of the ``ambient_k`` prior, kelvin (``inf``: only a starting point).
     edge_margin_m
         Reference pixels closer than this to the plate's edge (in the plate frame) are left out.
+    baseline_stride
+        Also run the seed's method on every ``baseline_stride``-th row and column of the plate
+        (labels by the sum of consecutive differences, then an independent 4-parameter fit per pixel):
+        the comparison the paper reports. ``None``: not run (it is slow: ~1 s per 1000 pixels).
     """
 
     image_topic: str = "/camnode/image_raw"
@@ -81,10 +89,13 @@ class EmissivityRunOptions:
     ambient_k: float | None = None
     ambient_sigma_k: float = float("inf")
     edge_margin_m: float = 0.005
+    baseline_stride: int | None = None
 
     def __post_init__(self) -> None:
         if self.max_frames is not None and self.max_frames < 1:
             raise ValueError(f"max_frames must be >= 1 or None, got {self.max_frames}")
+        if self.baseline_stride is not None and self.baseline_stride < 1:
+            raise ValueError(f"baseline_stride must be >= 1 or None, got {self.baseline_stride}")
         if not self.edge_margin_m >= 0:
             raise ValueError(f"edge_margin_m must be >= 0, got {self.edge_margin_m}")
 
@@ -104,7 +115,13 @@ class EmissivityRunResult:
     frames_skipped
         Frames whose markers were not found.
     summary
-        YAML-ready summary (:func:`thermomap.emissivity.summary` plus the frame counts).
+        YAML-ready summary (:func:`thermomap.emissivity.summary` plus the frame counts, and the
+        baseline's statistics under ``baseline`` when it ran).
+    baseline
+        The seed's per-pixel fit on the sampled pixels (NaN elsewhere), when
+        ``EmissivityRunOptions.baseline_stride`` was set.
+    baseline_labels
+        (H, W) the seed's metal/dielectric labels (every plate pixel), with ``baseline``.
     """
 
     result: EmissivityResult
@@ -112,6 +129,8 @@ class EmissivityRunResult:
     stamps_ns: npt.NDArray[np.int64]
     frames_skipped: int
     summary: dict[str, Any]
+    baseline: PerPixelFit | None = None
+    baseline_labels: npt.NDArray[np.int8] | None = None
 
     @property
     def frames_used(self) -> int:
@@ -259,7 +278,37 @@ def emissivity_from_frames(
     result = correct_emissivity(stack, theta, mask=mask, options=fit, view_pixels=pixels)
     info = summary(result)
     info["frames"] = {"used": len(images), "skipped": skipped, "reference_stamp_ns": stamps[0]}
-    return EmissivityRunResult(result, T_cam_plate, np.asarray(stamps, dtype=np.int64), skipped, info)
+    baseline, baseline_labels = None, None
+    if options.baseline_stride is not None:
+        baseline_labels, baseline = _seed_baseline(stack, theta, mask, options.baseline_stride)
+        info["baseline"] = _baseline_summary(baseline_labels, baseline, mask, options.baseline_stride)
+    stamps_ns = np.asarray(stamps, dtype=np.int64)
+    return EmissivityRunResult(result, T_cam_plate, stamps_ns, skipped, info, baseline, baseline_labels)
+
+
+def _seed_baseline(
+    stack: FloatArray, theta: FloatArray, mask: npt.NDArray[np.bool_], stride: int
+) -> tuple[npt.NDArray[np.int8], PerPixelFit]:
+    """The seed's method: its classification rule, then an unconstrained fit per sampled pixel."""
+    labels = classify_paper(stack, theta)
+    sample = np.zeros_like(mask)
+    sample[::stride, ::stride] = True
+    log.info("seed baseline: per-pixel fit of %d pixels", int((sample & mask).sum()))
+    return labels, fit_per_pixel(stack, theta, labels, mask=sample & mask)
+
+
+def _baseline_summary(
+    labels: npt.NDArray[np.int8], fit: PerPixelFit, mask: npt.NDArray[np.bool_], stride: int
+) -> dict[str, Any]:
+    info: dict[str, Any] = {"method": "seed per-pixel fit (Appendix B eq. 9)", "stride_px": stride}
+    for name, is_metal in (("metal", True), ("dielectric", False)):
+        cls = mask & ((labels == METAL) == is_metal) & np.isfinite(fit.temperature_k)
+        t = fit.temperature_k[cls]
+        info[name] = {"pixels": int(t.size)}
+        if t.size:
+            info[name]["median_k"] = float(np.median(t))
+            info[name]["p05_k"], info[name]["p95_k"] = (float(v) for v in np.percentile(t, [5, 95]))
+    return info
 
 
 def run_emissivity(
@@ -273,7 +322,8 @@ def run_emissivity(
 
     Writes ``materials.png`` and ``materials.npy`` (uint8 labels), ``corrected_k.tiff`` and
     ``sigma_k.tiff`` (float32 kelvin), ``before_after.png``, ``summary.yml`` and ``poses.npy``
-    ((F, 4, 4) ``T_cam_plate``), all at once (the folder appears only when complete).
+    ((F, 4, 4) ``T_cam_plate``), all at once (the folder appears only when complete); with
+    ``options.baseline_stride`` also ``baseline_k.tiff`` and ``baseline_materials.npy`` (the seed's method).
 
     Raises
     ------
@@ -300,6 +350,12 @@ def run_emissivity(
         for name in ("corrected_k", "sigma_k"):
             write_image(tmp / f"{name}.tiff", ThermalFrame(arrays[name], "32FC1", stamp, "thermal_camera"))
         write_png8(tmp / "before_after.png", arrays["before_after"])
+        if run.baseline is not None and run.baseline_labels is not None:
+            write_image(
+                tmp / "baseline_k.tiff",
+                ThermalFrame(run.baseline.temperature_k.astype(np.float32), "32FC1", stamp, "thermal_camera"),
+            )
+            np.save(tmp / "baseline_materials.npy", run.baseline_labels)
         (tmp / "summary.yml").write_text(yaml.safe_dump(run.summary, sort_keys=False), encoding="utf-8")
     return run
 
