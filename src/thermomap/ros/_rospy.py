@@ -19,7 +19,7 @@ from types import ModuleType
 
 from thermomap.errors import ThermomapError
 
-__all__ = ["RosUnavailableError", "import_ros", "ros_available", "ros_python_paths"]
+__all__ = ["RosUnavailableError", "import_ros", "ros_available", "ros_package_path", "ros_python_paths"]
 
 logger = logging.getLogger(__name__)
 
@@ -98,3 +98,12 @@ def ros_available() -> bool:
     except RosUnavailableError:
         return False
     return True
+
+
+def ros_package_path() -> Path:
+    """The folder of the ``thermomap`` ROS package (``package.xml``, ``launch/``, ``nodes/``).
+
+    Put it on ``ROS_PACKAGE_PATH`` so that ``roslaunch thermomap <node>.launch`` and
+    ``rosrun thermomap <node>`` find the nodes (``python -m thermomap.ros`` prints it).
+    """
+    return Path(__file__).resolve().parent

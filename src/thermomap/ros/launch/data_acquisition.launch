@@ -1,16 +1,20 @@
-<!-- data_acquisition: record synchronised raw pairs; rosservice call /data_acquisition/take, then .../save
-     (or press 1 / 2 + Enter in the node's terminal when run with rosrun-like stdin). -->
+<!-- data_acquisition: record synchronised raw pairs; rosservice call /data_acquisition/take, then .../save.
+     export ROS_PACKAGE_PATH=$(python -m thermomap.ros):$ROS_PACKAGE_PATH
+     roslaunch thermomap data_acquisition.launch out_dir:=$PWD/data python:=$(which python) -->
 <launch>
   <arg name="out_dir" default="."/>
   <arg name="python" default="python3"/>
   <arg name="min_pairs" default="1"/>
-  <node name="data_acquisition" pkg="rosbash" type="rosrun" output="screen"
-        launch-prefix="$(arg python) -m thermomap.ros.data_acquisition">
+  <arg name="image_topic" default="/camnode/image_raw"/>
+  <arg name="cloud_topic" default="/velodyne_points"/>
+  <arg name="sync_slop_s" default="0.05"/>
+  <node name="data_acquisition" pkg="thermomap" type="data_acquisition" output="screen"
+        launch-prefix="$(arg python)" required="true">
     <param name="out_dir" value="$(arg out_dir)"/>
     <param name="min_pairs" value="$(arg min_pairs)"/>
-    <param name="image_topic" value="/camnode/image_raw"/>
-    <param name="cloud_topic" value="/velodyne_points"/>
-    <param name="sync_slop_s" value="0.05"/>
+    <param name="image_topic" value="$(arg image_topic)"/>
+    <param name="cloud_topic" value="$(arg cloud_topic)"/>
+    <param name="sync_slop_s" value="$(arg sync_slop_s)"/>
     <param name="keyboard" value="false"/>
   </node>
 </launch>

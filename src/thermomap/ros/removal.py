@@ -1,0 +1,214 @@
+"""What the ``reflection_removal`` node does with each image, without ROS.
+
+:class:`ReflectionStream` feeds one radiometric frame at a time to the library's streaming remover
+(:mod:`thermomap.reflection`) and returns the corrected frame in the input's own encoding, stamp and
+frame id, plus the reflection mask:
+
+- with a ``marked_plate`` target, each frame is registered by the plate's markers
+  (:class:`thermomap.reflection.ReflectionPipeline`: find the markers, warp into the plate's
+  reference view, remove, warp the fill back); frames whose markers are not all found are rejected
+  (``None``), as ``thermomap reflections`` does;
+- without a target (a static camera), the remover works on the frames as they are: the image is
+  its own reference view.
+
+mono16 results are ``rint(kelvin / kelvin_per_count)`` clipped to 0…65535 (the same counts as the
+PNGs of ``thermomap reflections``); 32FC1 results are float32 kelvin. The mask is mono8, 255 where
+the remover replaced the pixel.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from thermomap.camera import CameraModel
+from thermomap.errors import InputError
+from thermomap.reflection import ReflectionPipeline, Remover, make_remover
+from thermomap.reflection.pipeline import Method
+from thermomap.targets import MarkedPlateTarget
+from thermomap.types import ThermalFrame
+
+__all__ = ["ReflectionStream", "RemovalParams", "RemovedFrame", "encode_like"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RemovalParams:
+    """Remover settings (ROS parameters of the same names; ``None`` keeps the library's default).
+
+    Attributes
+    ----------
+    method
+        ``envelope`` (lower temporal envelope, the library's default) or ``paper`` (the seed's two
+        weighted moving averages, Appendix B §4.2).
+    w_fast, w_slow
+        ``paper``: weights of the newest frame in ``I_avg1`` (0.3) and ``I_avg2`` (0.1).
+    threshold_k
+        Mask threshold, kelvin (``paper``: 0.15; ``envelope``: 5 × ``netd_k``).
+    window
+        ``envelope``: frames the envelope spans (24).
+    netd_k
+        ``envelope``: noise of one frame, kelvin.
+    """
+
+    method: Method = "envelope"
+    w_fast: float | None = None
+    w_slow: float | None = None
+    threshold_k: float | None = None
+    window: int | None = None
+    netd_k: float = 0.03
+
+    def make_remover(self) -> Remover:
+        """The remover these settings describe.
+
+        Raises
+        ------
+        ValueError
+            Unknown method or out-of-range values.
+        """
+        return make_remover(
+            self.method,
+            w_fast=self.w_fast,
+            w_slow=self.w_slow,
+            threshold_k=self.threshold_k,
+            window=self.window,
+            netd_k=self.netd_k,
+        )
+
+
+@dataclass(frozen=True)
+class RemovedFrame:
+    """One corrected image.
+
+    Attributes
+    ----------
+    corrected
+        The input frame's encoding, stamp and frame id with the reflections replaced.
+    mask
+        mono8 (H, W), 255 where the pixel was replaced, 0 elsewhere; same stamp and frame id.
+    corrected_k
+        (H, W) float32 kelvin before encoding.
+    """
+
+    corrected: ThermalFrame
+    mask: ThermalFrame
+    corrected_k: npt.NDArray[np.float32]
+
+
+def encode_like(frame: ThermalFrame, temperature_k: npt.ArrayLike) -> ThermalFrame:
+    """A frame with ``frame``'s encoding, stamp, frame id and scale holding ``temperature_k``.
+
+    Parameters
+    ----------
+    frame
+        The radiometric input frame (mono16 or 32FC1).
+    temperature_k
+        (H, W) kelvin of the frame's size.
+
+    Returns
+    -------
+    ThermalFrame
+        mono16: ``rint(kelvin / kelvin_per_count)`` clipped to 0…65535 as uint16; 32FC1: float32 kelvin.
+
+    Raises
+    ------
+    ValueError
+        ``temperature_k`` not of the frame's (H, W) shape.
+    InputError
+        A frame that is not radiometric.
+    """
+    kelvin = np.asarray(temperature_k)
+    if kelvin.shape != frame.image.shape[:2] or kelvin.ndim != 2:
+        raise ValueError(f"temperature_k must have shape {frame.image.shape[:2]}, got {kelvin.shape}")
+    if frame.encoding == "mono16":
+        counts = np.rint(kelvin / frame.kelvin_per_count)
+        image: npt.NDArray[np.generic] = np.clip(counts, 0, 65535).astype(np.uint16)
+    elif frame.encoding == "32FC1":
+        image = kelvin.astype(np.float32)
+    else:
+        raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
+    return ThermalFrame(image, frame.encoding, frame.stamp_ns, frame.frame_id, frame.kelvin_per_count)
+
+
+class ReflectionStream:
+    """Stateful reflection removal of an image stream (one camera, frames in order).
+
+    Parameters
+    ----------
+    target
+        The marked plate whose markers register the frames, or ``None`` for a static camera.
+    params
+        Remover settings.
+    camera
+        Camera model for distortion-aware registration (with a target); ``None``: distortion-free.
+
+    Attributes
+    ----------
+    frames
+        Frames corrected so far.
+    rejected
+        Frames rejected (markers not all found).
+    """
+
+    def __init__(
+        self,
+        target: MarkedPlateTarget | None,
+        params: RemovalParams | None = None,
+        camera: CameraModel | None = None,
+    ) -> None:
+        self.params = params or RemovalParams()
+        self.remover = self.params.make_remover()
+        self.target = target
+        self.pipeline = (
+            ReflectionPipeline(target, self.remover, camera=camera) if target is not None else None
+        )
+        self.frames = 0
+        self._shape: tuple[int, ...] | None = None
+
+    @property
+    def rejected(self) -> int:
+        return 0 if self.pipeline is None else self.pipeline.rejected
+
+    @property
+    def warmup_frames(self) -> int:
+        """Frames the remover needs before its background is settled."""
+        return int(self.remover.warmup_frames)
+
+    def process(self, frame: ThermalFrame) -> RemovedFrame | None:
+        """Correct the next frame; ``None`` when it is rejected (its markers are not all found).
+
+        Parameters
+        ----------
+        frame
+            mono16 counts or 32FC1 kelvin, (H, W), the same size as the first frame.
+
+        Raises
+        ------
+        InputError
+            A frame that is not radiometric.
+        ValueError
+            A frame of another size than the first.
+        """
+        if not frame.is_radiometric:
+            raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
+        if self._shape is not None and frame.image.shape != self._shape:
+            raise ValueError(f"frames must all have shape {self._shape}, got {frame.image.shape}")
+        self._shape = frame.image.shape
+        temperature_k = frame.temperature_k()
+        if self.pipeline is None:
+            step = self.remover.update(temperature_k)
+            corrected_k, mask = step.corrected_k, step.mask
+        else:
+            result = self.pipeline.process(temperature_k)
+            if result is None:
+                return None
+            corrected_k, mask = result.corrected_k, result.mask
+        self.frames += 1
+        mask_frame = ThermalFrame(
+            mask.astype(np.uint8) * np.uint8(255), "mono8", frame.stamp_ns, frame.frame_id
+        )
+        return RemovedFrame(encode_like(frame, corrected_k), mask_frame, np.asarray(corrected_k, np.float32))
