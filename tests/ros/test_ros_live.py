@@ -1,26 +1,23 @@
-"""Live test under a real roscore: play a recorded bag into the thermal_mapping node and compare.
+"""Live tests under a real roscore: play recorded bags into the nodes and compare with the library.
 
-roscore, the node, ``rosbag record`` and ``thermomap play`` run as separate processes on 127.0.0.1
-(a free port), each stopped by its PID at the end; every wait is bounded. The published clouds are
-read back from the recorded bag and compared with the library's mapping of the same frames.
+roscore (one per module, conftest.py), the node, ``rosbag record`` and ``thermomap play`` run as
+separate processes on 127.0.0.1 (a free port), each stopped by its PID at the end; every wait is
+bounded. What the nodes published is read back from the recorded bag and compared with the offline
+result on the same frames (``map_temperatures``; ``thermomap reflections``).
 """
 
 from __future__ import annotations
 
-import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
-import xmlrpc.client
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import ros_fixtures as fx
+from conftest import Master, Processes, wait_for
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.io.bags import BagReader
@@ -37,90 +34,19 @@ if shutil.which("roscore") is None or shutil.which("rosbag") is None or not ros_
     )
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Processes:
-    """Processes started by the test, stopped by PID (SIGINT, then SIGTERM, then SIGKILL)."""
-
-    def __init__(self, env: dict[str, str], cwd: Path) -> None:
-        self.env, self.cwd, self.started = env, cwd, []
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
-        with (self.cwd / f"{name}.log").open("wb") as log:  # the child keeps its own descriptor
-            proc = subprocess.Popen(
-                argv, env=self.env, cwd=self.cwd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-            )
-        self.started.append(proc)
-        return proc
-
-    @staticmethod
-    def stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if proc.poll() is not None:
-                return
-            os.killpg(proc.pid, sig)  # its own session: the process and the children it started
-            try:
-                proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                continue
-
-    def stop_all(self) -> None:
-        for proc in reversed(self.started):
-            self.stop(proc)
-
-
-@pytest.fixture
-def ros_env(tmp_path: Path) -> Iterator[tuple[Processes, str]]:
-    port = _free_port()
-    env = dict(os.environ)
-    env.update(
-        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
-        ROS_HOSTNAME="127.0.0.1",
-        ROS_IP="127.0.0.1",
-        ROS_HOME=str(tmp_path / "ros_home"),
-        ROS_LOG_DIR=str(tmp_path / "ros_log"),
-        PYTHONUNBUFFERED="1",
+def _play(procs: Processes, bag: Path, *extra: str) -> None:
+    play = subprocess.run(
+        [sys.executable, "-m", "thermomap", "play", str(bag), "--wait-subscribers", "10", *extra],
+        env=procs.env,
+        cwd=procs.cwd,
+        capture_output=True,
+        timeout=60,
+        check=False,
     )
-    procs = Processes(env, tmp_path)
-    try:
-        procs.start("roscore", ["roscore", "-p", str(port)])
-        master = env["ROS_MASTER_URI"]
-        _wait(lambda: _state(master) is not None, 20.0, "roscore did not come up", tmp_path / "roscore.log")
-        yield procs, master
-    finally:
-        procs.stop_all()
+    assert play.returncode == 0, play.stderr.decode(errors="replace")
 
 
-def _state(master_uri: str) -> list[list[tuple[str, list[str]]]] | None:
-    try:
-        with xmlrpc.client.ServerProxy(master_uri) as master:
-            code, _msg, state = master.getSystemState("/thermomap_test")  # type: ignore[misc]
-    except OSError:
-        return None
-    return state if code == 1 else None  # type: ignore[no-any-return]
-
-
-def _subscribers(master: str, topic: str) -> list[str]:
-    state = _state(master)
-    return [] if state is None else next((nodes for name, nodes in state[1] if name == topic), [])
-
-
-def _wait(condition: object, timeout_s: float, what: str, log: Path) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if callable(condition) and condition():
-            return
-        time.sleep(0.1)
-    tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
-    pytest.fail(f"{what} within {timeout_s} s; {log.name}:\n{tail}")
-
-
-def test_mapping_node_publishes_the_library_result(ros_env: tuple[Processes, str], tmp_path: Path) -> None:
-    procs, master = ros_env
+def test_mapping_node_publishes_the_library_result(master: Master, procs: Processes, tmp_path: Path) -> None:
     bag_path, calib_path = fx.write_wall_recording(tmp_path, duration_s=2.0, seed=7)
     node = procs.start(
         "node", [sys.executable, "-m", "thermomap.ros.thermal_mapping", f"_calibration:={calib_path}"]
@@ -129,28 +55,20 @@ def test_mapping_node_publishes_the_library_result(ros_env: tuple[Processes, str
     recorder = procs.start(
         "record", ["rosbag", "record", "-O", str(out_bag), "/pointcloud_rgb", "/pointcloud_intensity"]
     )
-    _wait(
-        lambda: _subscribers(master, "/velodyne_points"),
+    wait_for(
+        lambda: master.nodes_on(1, "/velodyne_points"),
         30.0,
         "the node did not subscribe",
         tmp_path / "node.log",
     )
-    _wait(
-        lambda: len(_subscribers(master, "/pointcloud_intensity")) > 0,
+    wait_for(
+        lambda: master.nodes_on(1, "/pointcloud_intensity"),
         30.0,
         "rosbag record did not subscribe",
         tmp_path / "record.log",
     )
-    play = subprocess.run(
-        [sys.executable, "-m", "thermomap", "play", str(bag_path), "--wait-subscribers", "10"],
-        env=procs.env,
-        cwd=tmp_path,
-        capture_output=True,
-        timeout=60,
-        check=False,
-    )
-    assert play.returncode == 0, play.stderr.decode(errors="replace")
-    time.sleep(4.0)  # the node finishes its last pair
+    _play(procs, bag_path)
+    time.sleep(3.0)  # the node finishes its last pair (~0.4 s each on a loaded machine)
     Processes.stop(recorder)
     assert node.poll() is None, (tmp_path / "node.log").read_text()
     Processes.stop(node)
@@ -176,3 +94,80 @@ def test_mapping_node_publishes_the_library_result(ros_env: tuple[Processes, str
         np.testing.assert_allclose(out.fields["intensity"], expected.temperature_k[mapped], atol=1e-4)
         colours, _ = colorize(expected.temperature_k[mapped])
         np.testing.assert_array_equal(rgb[out.stamp_ns].fields["rgb"], colours)
+
+
+@pytest.fixture(scope="module")
+def reflection_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A small simulated reflection recording (6 frames) and ``thermomap reflections`` on it."""
+    from thermomap.cli.main import main
+    from thermomap.sim.recording import write_recording
+    from thermomap.sim.scenarios import SurfaceOptions, simulate_surfaces
+
+    folder = tmp_path_factory.mktemp("reflection")
+    rec = write_recording(simulate_surfaces("reflection", SurfaceOptions(frames=6), 3), folder / "rec")
+    offline = folder / "offline"
+    args = ["-q", "reflections", str(rec / "reflection.bag"), "--target", str(rec / "target.yml")]
+    args += ["--calibration", str(rec / "true_calibration.yml"), "--window", "4", "--out", str(offline)]
+    assert main(args) == 0
+    return rec, offline
+
+
+@pytest.mark.slow  # ~10 s CPU: ray-casting the 6 frames (twice: with and without the can, for the truth)
+def test_reflection_node_publishes_the_offline_result(
+    master: Master, procs: Processes, tmp_path: Path, reflection_run: tuple[Path, Path]
+) -> None:
+    from thermomap.io import read_image
+
+    rec, offline = reflection_run
+    node = procs.start(
+        "node",
+        [
+            sys.executable,
+            "-m",
+            "thermomap.ros.reflection_removal",
+            f"_target:={rec / 'target.yml'}",
+            f"_calibration:={rec / 'true_calibration.yml'}",
+            "_window:=4",
+            "_publish_mask:=true",
+        ],
+    )
+    out_bag = tmp_path / "out.bag"
+    topics = ["/camnode/image_corrected", "/camnode/reflection_mask"]
+    recorder = procs.start("record", ["rosbag", "record", "-O", str(out_bag), *topics])
+    wait_for(
+        lambda: master.nodes_on(1, "/camnode/image_raw"),
+        30.0,
+        "the node did not subscribe",
+        tmp_path / "node.log",
+    )
+    wait_for(
+        lambda: all(master.nodes_on(1, t) for t in topics),
+        30.0,
+        "rosbag did not subscribe",
+        tmp_path / "record.log",
+    )
+    _play(procs, rec / "reflection.bag", "--topics", "/camnode/image_raw")
+    time.sleep(1.5)  # the last frames (a few ms each) reach the recorder
+    Processes.stop(recorder)
+    assert node.poll() is None, (tmp_path / "node.log").read_text()
+    Processes.stop(node)
+    assert "0 dropped" in (tmp_path / "node.log").read_text()  # the shutdown summary
+
+    with BagReader(out_bag) as bag:
+        corrected = {f.stamp_ns: f for f in bag.images("/camnode/image_corrected")}
+        masks = {f.stamp_ns: f for f in bag.images("/camnode/reflection_mask")}
+    expected = {int(p.stem): p for p in (offline / "corrected").glob("*.png")}
+    assert len(expected) >= 5 and set(corrected) == set(expected) == set(masks)
+    with BagReader(rec / "reflection.bag") as bag:
+        raw = {f.stamp_ns: f for f in bag.images("/camnode/image_raw")}
+    changed = 0
+    for stamp_ns, path in expected.items():
+        frame = corrected[stamp_ns]
+        assert (frame.encoding, frame.frame_id) == ("mono16", raw[stamp_ns].frame_id)
+        np.testing.assert_array_equal(frame.image, read_image(path).image)  # the same counts as offline
+        offline_mask = read_image(offline / "masks" / f"{stamp_ns}.png").image
+        np.testing.assert_array_equal(masks[stamp_ns].image, offline_mask)
+        replaced = masks[stamp_ns].image > 0
+        np.testing.assert_array_equal(frame.image[~replaced], raw[stamp_ns].image[~replaced])
+        changed += int(replaced.sum())
+    assert changed > 100  # the can's reflection was found and replaced on some frames

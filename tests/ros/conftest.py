@@ -1,0 +1,122 @@
+"""Live ROS helpers: a roscore on a free 127.0.0.1 port per test module, processes stopped by PID."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import time
+import xmlrpc.client
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Processes:
+    """Processes started by a test, stopped by PID (SIGINT, then SIGTERM, then SIGKILL)."""
+
+    def __init__(self, env: dict[str, str], cwd: Path) -> None:
+        self.env, self.cwd = env, cwd
+        self.started: list[subprocess.Popen[bytes]] = []
+
+    def start(self, name: str, argv: list[str], cwd: Path | None = None) -> subprocess.Popen[bytes]:
+        with ((cwd or self.cwd) / f"{name}.log").open("wb") as log:  # the child keeps its own descriptor
+            proc = subprocess.Popen(
+                argv,
+                env=self.env,
+                cwd=cwd or self.cwd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        self.started.append(proc)
+        return proc
+
+    @staticmethod
+    def stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if proc.poll() is not None:
+                return
+            os.killpg(proc.pid, sig)  # its own session: the process and the children it started
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                continue
+
+    def stop_all(self) -> None:
+        for proc in reversed(self.started):
+            self.stop(proc)
+
+
+class Master:
+    """The running roscore: its URI, environment for children, and graph queries."""
+
+    def __init__(self, uri: str, procs: Processes) -> None:
+        self.uri, self.procs = uri, procs
+
+    def state(self) -> list[list[tuple[str, list[str]]]] | None:
+        """``[publishers, subscribers, services]`` as ``(name, nodes)`` lists, or None when unreachable."""
+        try:
+            with xmlrpc.client.ServerProxy(self.uri) as master:
+                code, _msg, state = master.getSystemState("/thermomap_test")  # type: ignore[misc]
+        except OSError:
+            return None
+        return state if code == 1 else None  # type: ignore[no-any-return]
+
+    def nodes_on(self, kind: int, name: str) -> list[str]:
+        """Nodes publishing (0), subscribing (1) or serving (2) ``name``."""
+        state = self.state()
+        return [] if state is None else next((nodes for n, nodes in state[kind] if n == name), [])
+
+
+def wait_for(condition: Callable[[], object], timeout_s: float, what: str, log: Path) -> None:
+    """Poll ``condition`` every 0.1 s; fail with the tail of ``log`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.1)
+    tail = log.read_text(errors="replace")[-3000:] if log.exists() else ""
+    pytest.fail(f"{what} within {timeout_s} s; {log.name}:\n{tail}")
+
+
+@pytest.fixture(scope="module")
+def master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
+    """A roscore for the test module (skips are decided by the module before this runs)."""
+    folder = tmp_path_factory.mktemp("roscore")
+    port = free_port()
+    env = dict(os.environ)
+    env.update(
+        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
+        ROS_HOSTNAME="127.0.0.1",
+        ROS_IP="127.0.0.1",
+        ROS_HOME=str(folder / "ros_home"),
+        ROS_LOG_DIR=str(folder / "ros_log"),
+        PYTHONUNBUFFERED="1",
+    )
+    procs = Processes(env, folder)
+    try:
+        procs.start("roscore", ["roscore", "-p", str(port)])
+        m = Master(env["ROS_MASTER_URI"], procs)
+        wait_for(lambda: m.state() is not None, 20.0, "roscore did not come up", folder / "roscore.log")
+        yield m
+    finally:
+        procs.stop_all()
+
+
+@pytest.fixture
+def procs(master: Master, tmp_path: Path) -> Iterator[Processes]:
+    """Processes of one test (in its tmp_path), all stopped by PID at its end."""
+    mine = Processes(master.procs.env, tmp_path)
+    try:
+        yield mine
+    finally:
+        mine.stop_all()
