@@ -1,0 +1,98 @@
+"""Each node's launch file under a real ``roslaunch``: the node comes up on its topics and services.
+
+``roslaunch`` runs against the module's roscore (conftest.py) with ``ROS_PACKAGE_PATH`` holding the
+``thermomap`` ROS package (``python -m thermomap.ros``) and ``python:=`` this interpreter; every
+launch is stopped by its PID. Skipped with a reason where roslaunch is not installed.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import ros_fixtures as fx
+from conftest import Master, Processes, wait_for
+
+from thermomap.ros import ros_available
+from thermomap.ros._rospy import ros_package_path
+
+pytestmark = pytest.mark.ros
+
+if shutil.which("roscore") is None or shutil.which("roslaunch") is None or not ros_available():
+    pytest.skip(
+        "roslaunch is not installed (Debian: python3-roslaunch, pulled in by ros-core; .ci/install-ros.sh)",
+        allow_module_level=True,
+    )
+
+
+def _args(name: str, folder: Path) -> list[str]:
+    if name == "thermal_mapping":
+        _, calib = fx.write_wall_recording(folder, duration_s=0.0, seed=1)
+        return [f"calibration:={calib}"]
+    if name == "data_acquisition":
+        return [f"out_dir:={folder / 'data'}"]
+    from thermomap.sim.scenarios.surfaces import marked_plate
+    from thermomap.targets import save_target
+
+    save_target(folder / "target.yml", marked_plate())
+    return [f"target:={folder / 'target.yml'}", "publish_mask:=true"]
+
+
+# node -> (topics it must advertise, topics it must subscribe, services it must offer)
+_GRAPH = {
+    "thermal_mapping": (
+        ["/pointcloud_rgb", "/pointcloud_intensity"],
+        ["/camnode/image_raw", "/velodyne_points"],
+        [],
+    ),
+    "data_acquisition": (
+        [],
+        ["/camnode/image_raw", "/velodyne_points"],
+        ["/data_acquisition/take", "/data_acquisition/save"],
+    ),
+    "reflection_removal": (
+        ["/camnode/image_corrected", "/camnode/reflection_mask"],
+        ["/camnode/image_raw"],
+        [],
+    ),
+}
+
+
+def test_every_launch_file_has_its_node_entry() -> None:
+    launch = sorted(p.stem for p in (ros_package_path() / "launch").glob("*.launch"))
+    assert launch == sorted(_GRAPH)
+    for name in launch:
+        node = ros_package_path() / "nodes" / name
+        assert node.is_file() and node.stat().st_mode & 0o100, f"{node} must be an executable script"
+        assert f'type="{name}"' in (ros_package_path() / "launch" / f"{name}.launch").read_text()
+
+
+@pytest.mark.parametrize("name", sorted(_GRAPH))
+def test_launch_file_brings_the_node_up(name: str, master: Master, procs: Processes, tmp_path: Path) -> None:
+    procs.env = {**procs.env, "ROS_PACKAGE_PATH": str(ros_package_path())}
+    launch = procs.start(
+        "launch",
+        ["roslaunch", "thermomap", f"{name}.launch", f"python:={sys.executable}", *_args(name, tmp_path)],
+    )
+    advertised, subscribed, services = _GRAPH[name]
+    node = f"/{name}"
+
+    def up() -> bool:
+        return (
+            all(node in master.nodes_on(0, t) for t in advertised)
+            and all(node in master.nodes_on(1, t) for t in subscribed)
+            and all(node in master.nodes_on(2, s) for s in services)
+        )
+
+    wait_for(up, 60.0, f"{name} did not come up under roslaunch", tmp_path / "launch.log")
+    assert launch.poll() is None
+    Processes.stop(launch)
+    assert launch.returncode is not None
+    wait_for(
+        lambda: not master.nodes_on(1, "/camnode/image_raw"),
+        10.0,
+        f"{name} did not unregister",
+        tmp_path / "launch.log",
+    )
