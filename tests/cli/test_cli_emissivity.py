@@ -106,3 +106,38 @@ def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.C
     assert info["baseline"]["metal"]["pixels"] >= fitted_metal.sum()
 
     assert main([*args, "--contact-sigma-k", "1"]) == 2  # the folder exists now
+
+
+@pytest.mark.slow
+def test_viewing_angles_from_the_lidar(recording: Path, tmp_path: Path) -> None:
+    """`--angles-from lidar`: the plate plane found in every scan, moved into the camera frame by the
+    calibration and interpolated to the image stamps, gives the same viewing angles as the markers."""
+    out = tmp_path / "out"
+    args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
+    assert main([*args, "--contact-sigma-k", "1", "--angles-from", "lidar"]) == 0
+    angles = yaml.safe_load((out / "summary.yml").read_text())["viewing_angles"]
+    assert angles["source"] == "lidar"
+    assert angles["plate_planes"] == angles["clouds"] >= 3
+    assert angles["median_abs_difference_to_markers_deg"] < 0.5
+    used = yaml.safe_load((out / "summary.yml").read_text())["frames"]["used"]
+    assert used + angles["frames_without"] == 12 and used >= 8
+
+
+def test_angles_from_lidar_need_an_extrinsic(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    args = ["emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
+    args += [
+        "--calibration",
+        str(recording / "true_intrinsics.yml"),
+        "--out",
+        str(out),
+        "--angles-from",
+        "lidar",
+    ]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "extrinsic" in err[0] and "true_intrinsics.yml" in err[0]
+    assert not out.exists()

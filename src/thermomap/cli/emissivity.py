@@ -29,7 +29,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ambient-sigma-k", type=float, default=None, help="sigma of the --ambient-k prior, kelvin (inf)"
     )
+    parser.add_argument(
+        "--angles-from",
+        choices=("markers", "lidar"),
+        default="markers",
+        help="viewing angles from the markers' plate poses or from the LiDAR's plate plane (needs the extrinsic)",
+    )
     parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
+    parser.add_argument(
+        "--cloud-topic", default="/velodyne_points", help="point cloud topic (--angles-from lidar)"
+    )
     parser.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
     parser.add_argument(
         "--baseline-stride",
@@ -52,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
             ambient_k=args.ambient_k,
             ambient_sigma_k=float("inf") if args.ambient_sigma_k is None else args.ambient_sigma_k,
             baseline_stride=args.baseline_stride,
+            angles_from=args.angles_from,
+            cloud_topic=args.cloud_topic,
         )
         from thermomap.emissivity import FitOptions
 
@@ -74,6 +85,13 @@ def _summary_lines(out: Path, info: dict[str, Any]) -> list[str]:
         f"{out}: {frames['used']} frames used, {frames['skipped']} skipped (markers not found); "
         f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.3f} K, noise {info['noise_k']:.3f} K"
     ]
+    angles = info.get("viewing_angles", {})
+    if angles.get("source") == "lidar":
+        lines.append(
+            f"  viewing angles from the LiDAR: plate found in {angles['plate_planes']} of {angles['clouds']} clouds, "
+            f"{angles['frames_without']} frames without a plane around them; "
+            f"median |LiDAR - markers| {angles['median_abs_difference_to_markers_deg']:.2f} deg"
+        )
     for m in info["materials"]:
         corrected = info["classes"][m["label"]].get("corrected_k", {})
         median = f"{corrected['median']:.2f} K" if "median" in corrected else "n/a"

@@ -7,7 +7,7 @@ markers (PnP on the undistorted marker centres), then handed to :mod:`thermomap.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ import yaml
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.camera.base import CameraModel
+from thermomap.detect import find_plates
 from thermomap.emissivity import (
     METAL,
     EmissivityResult,
@@ -32,21 +33,25 @@ from thermomap.emissivity import (
     reference_pixels_in_frames,
     resample_to_reference,
     summary,
+    viewing_angles,
     viewing_angles_from_poses,
 )
 from thermomap.errors import CalibrationError, InputError
+from thermomap.geometry import Plane, Transform
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagReader
 from thermomap.io.calibration_file import read_calibration
 from thermomap.io.images import write_image, write_png8
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.targets import MarkedPlateTarget, load_target
-from thermomap.types import ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = [
     "EmissivityRunOptions",
     "EmissivityRunResult",
     "emissivity_from_frames",
+    "lidar_plate_candidates",
+    "planes_at_stamps",
     "plate_mask",
     "plate_pose_from_markers",
     "run_emissivity",
@@ -56,6 +61,8 @@ log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 _MIN_FRAMES = 3  # the fit needs several viewing angles
+_AGREE_ANGLE_RAD = np.radians(15.0)  # a LiDAR plate candidate must agree this well with the markers' plane
+_AGREE_DISTANCE_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,15 @@ class EmissivityRunOptions:
         Also run the seed's method on every ``baseline_stride``-th row and column of the plate
         (labels by the sum of consecutive differences, then an independent 4-parameter fit per pixel):
         the comparison the paper reports. ``None``: not run (it is slow: ~1 s per 1000 pixels).
+    angles_from
+        ``"markers"``: viewing angles from the plate poses the markers give; ``"lidar"``: from the
+        plate plane the LiDAR sees (needs clouds and the calibration's extrinsic), interpolated to
+        each image's stamp between the two clouds around it. The markers register the views either way.
+    cloud_topic
+        Point cloud topic, for ``angles_from="lidar"``.
+    max_plane_gap_ms
+        With ``angles_from="lidar"``: an image is used only if LiDAR plate planes exist within this
+        time before and after it (or one within a fifth of it); other frames are skipped and counted.
     """
 
     image_topic: str = "/camnode/image_raw"
@@ -90,8 +106,15 @@ class EmissivityRunOptions:
     ambient_sigma_k: float = float("inf")
     edge_margin_m: float = 0.005
     baseline_stride: int | None = None
+    angles_from: str = "markers"
+    cloud_topic: str = "/velodyne_points"
+    max_plane_gap_ms: float = 150.0
 
     def __post_init__(self) -> None:
+        if self.angles_from not in ("markers", "lidar"):
+            raise ValueError(f"angles_from must be 'markers' or 'lidar', got {self.angles_from!r}")
+        if not self.max_plane_gap_ms > 0:
+            raise ValueError(f"max_plane_gap_ms must be > 0, got {self.max_plane_gap_ms}")
         if self.max_frames is not None and self.max_frames < 1:
             raise ValueError(f"max_frames must be >= 1 or None, got {self.max_frames}")
         if self.baseline_stride is not None and self.baseline_stride < 1:
@@ -215,6 +238,7 @@ def emissivity_from_frames(
     camera: CameraModel,
     target: MarkedPlateTarget,
     options: EmissivityRunOptions = EmissivityRunOptions(),
+    lidar_candidates: Sequence[tuple[int, Sequence[Plane]]] | None = None,
 ) -> EmissivityRunResult:
     """Register frames of a marked plate by their markers, classify the materials and correct.
 
@@ -227,7 +251,11 @@ def emissivity_from_frames(
     target
         The marked plate seen in the frames.
     options
-        Frame limit, fit priors and the plate-edge margin.
+        Frame limit, fit priors, the plate-edge margin and where the viewing angles come from.
+    lidar_candidates
+        With ``options.angles_from == "lidar"``: per cloud ``(stamp_ns, planes)``, the plate-like
+        planes found in it, already in the camera frame (:func:`lidar_plate_candidates`); the one that
+        agrees with the markers' plane (within 15° and 0.3 m) is the plate.
 
     Returns
     -------
@@ -236,7 +264,9 @@ def emissivity_from_frames(
     Raises
     ------
     CalibrationError
-        If fewer than three frames show all markers.
+        If fewer than three frames show all markers (and, from the LiDAR, have a plate plane).
+    ValueError
+        If ``angles_from == "lidar"`` without ``lidar_candidates``.
     """
     images: list[FloatArray] = []
     poses: list[FloatArray] = []
@@ -262,10 +292,32 @@ def emissivity_from_frames(
         raise CalibrationError(
             f"markers found in {len(images)} frames ({skipped} skipped); need at least {_MIN_FRAMES}"
         )
+    angle_info: dict[str, Any] = {"source": options.angles_from}
+    lidar_planes: list[Plane] = []
+    if options.angles_from == "lidar":
+        if lidar_candidates is None:
+            raise ValueError("angles_from='lidar' needs lidar_candidates")
+        plane_stamps, planes = _pick_plates(lidar_candidates, np.asarray(stamps), poses)
+        at = planes_at_stamps(np.asarray(stamps), plane_stamps, planes, int(options.max_plane_gap_ms * 1e6))
+        keep = [i for i, plane in enumerate(at) if plane is not None]
+        angle_info.update(
+            clouds=len(lidar_candidates), plate_planes=len(planes), frames_without=len(at) - len(keep)
+        )
+        images, poses, stamps = [images[i] for i in keep], [poses[i] for i in keep], [stamps[i] for i in keep]
+        lidar_planes = [p for p in at if p is not None]
+        if len(images) < _MIN_FRAMES:
+            raise CalibrationError(
+                f"{len(images)} frames have markers and a LiDAR plate plane; need at least {_MIN_FRAMES}"
+            )
     T_cam_plate = np.stack(poses)
     pixels = reference_pixels_in_frames(camera, T_cam_plate, reference=0)
     stack = resample_to_reference(np.stack(images), pixels)
     theta = viewing_angles_from_poses(camera, T_cam_plate, reference=0)
+    if lidar_planes:
+        theta_markers = theta
+        theta = _angles_from_planes(camera, lidar_planes, pixels)
+        diff = np.abs(theta - theta_markers)
+        angle_info["median_abs_difference_to_markers_deg"] = float(np.degrees(np.nanmedian(diff)))
     mask = plate_mask(camera, T_cam_plate[0], target, options.edge_margin_m)
     mask &= np.all(np.isfinite(stack), axis=0)
     if not mask.any():
@@ -278,12 +330,136 @@ def emissivity_from_frames(
     result = correct_emissivity(stack, theta, mask=mask, options=fit, view_pixels=pixels)
     info = summary(result)
     info["frames"] = {"used": len(images), "skipped": skipped, "reference_stamp_ns": stamps[0]}
+    info["viewing_angles"] = angle_info
     baseline, baseline_labels = None, None
     if options.baseline_stride is not None:
         baseline_labels, baseline = _seed_baseline(stack, theta, mask, options.baseline_stride)
         info["baseline"] = _baseline_summary(baseline_labels, baseline, mask, options.baseline_stride)
     stamps_ns = np.asarray(stamps, dtype=np.int64)
     return EmissivityRunResult(result, T_cam_plate, stamps_ns, skipped, info, baseline, baseline_labels)
+
+
+def lidar_plate_candidates(
+    clouds: Iterable[PointCloud], target: MarkedPlateTarget, T_cam_lidar: npt.ArrayLike, *, seed: int = 0
+) -> list[tuple[int, tuple[Plane, ...]]]:
+    """Plate-sized planes of every scan, in the camera frame.
+
+    Parameters
+    ----------
+    clouds
+        Scans in the LiDAR frame.
+    target
+        The marked plate (its size is what is searched for).
+    T_cam_lidar
+        (4, 4) LiDAR to camera optical frame (``calibration_file.yml``).
+    seed
+        Seed of the plane search's RANSAC (the same seed gives the same planes).
+
+    Returns
+    -------
+    list
+        ``(stamp_ns, planes)`` per scan; ``planes`` is empty where no plate-like surface was found.
+    """
+    T = Transform.from_matrix(np.asarray(T_cam_lidar, dtype=np.float64))
+    rng = np.random.default_rng(seed)
+    out: list[tuple[int, tuple[Plane, ...]]] = []
+    for cloud in clouds:
+        search = find_plates(cloud, target.plate_size_m, rng=rng)
+        out.append((cloud.stamp_ns, tuple(c.plane.transformed(T) for c in search.candidates)))
+    return out
+
+
+def planes_at_stamps(
+    stamps_ns: npt.ArrayLike, plane_stamps_ns: npt.ArrayLike, planes: Sequence[Plane], max_gap_ns: int
+) -> list[Plane | None]:
+    """The plane at each stamp, interpolated between the measured planes before and after it.
+
+    The normal is interpolated along the great circle and the distance linearly; a stamp with a
+    measured plane within ``max_gap_ns / 5`` takes that plane when there is no pair around it.
+
+    Parameters
+    ----------
+    stamps_ns
+        (F,) stamps to evaluate, nanoseconds.
+    plane_stamps_ns
+        (C,) increasing stamps of ``planes``, nanoseconds.
+    planes
+        C planes in one frame.
+    max_gap_ns
+        Largest time from a stamp to the measured planes around it.
+
+    Returns
+    -------
+    list
+        F planes, ``None`` where no measured plane is close enough.
+    """
+    t = np.asarray(stamps_ns, dtype=np.int64)
+    tp = np.asarray(plane_stamps_ns, dtype=np.int64)
+    if tp.shape != (len(planes),):
+        raise ValueError(f"plane_stamps_ns must have shape ({len(planes)},), got {tp.shape}")
+    if tp.size > 1 and np.any(np.diff(tp) <= 0):
+        raise ValueError("plane_stamps_ns must be strictly increasing")
+    out: list[Plane | None] = []
+    for stamp in t:
+        j = int(np.searchsorted(tp, stamp))  # tp[j - 1] < stamp <= tp[j]
+        before, after = j - 1, j
+        around = before >= 0 and after < tp.size
+        if around and stamp - tp[before] <= max_gap_ns and tp[after] - stamp <= max_gap_ns:
+            alpha = float(stamp - tp[before]) / float(tp[after] - tp[before])
+            out.append(_interpolate(planes[before], planes[after], alpha))
+            continue
+        near = [
+            i for i in (before, after) if 0 <= i < tp.size and abs(int(tp[i]) - int(stamp)) <= max_gap_ns // 5
+        ]
+        out.append(planes[near[0]] if near else None)
+    return out
+
+
+def _interpolate(a: Plane, b: Plane, alpha: float) -> Plane:
+    angle = a.angle_to(b)
+    if angle < 1e-9:
+        normal = a.normal
+    else:
+        normal = (np.sin((1 - alpha) * angle) * a.normal + np.sin(alpha * angle) * b.normal) / np.sin(angle)
+    return Plane(normal, (1 - alpha) * a.distance + alpha * b.distance)
+
+
+def _marker_plane(T_cam_plate: FloatArray) -> Plane:
+    normal = T_cam_plate[:3, 2]
+    return Plane(normal, float(normal @ T_cam_plate[:3, 3]))
+
+
+def _pick_plates(
+    candidates: Sequence[tuple[int, Sequence[Plane]]],
+    image_stamps_ns: npt.NDArray[np.int64],
+    poses: list[FloatArray],
+) -> tuple[npt.NDArray[np.int64], list[Plane]]:
+    """Per scan, the candidate closest to the markers' plane of the nearest image, if it agrees."""
+    stamps: list[int] = []
+    planes: list[Plane] = []
+    for stamp, options in sorted(candidates, key=lambda c: c[0]):
+        if not options:
+            continue
+        ref = _marker_plane(poses[int(np.argmin(np.abs(image_stamps_ns - stamp)))])
+        scores = [(p.angle_to(ref), abs(p.distance - ref.distance)) for p in options]
+        best = int(np.argmin([a / _AGREE_ANGLE_RAD + d / _AGREE_DISTANCE_M for a, d in scores]))
+        angle, gap = scores[best]
+        if angle <= _AGREE_ANGLE_RAD and gap <= _AGREE_DISTANCE_M and (not stamps or stamp > stamps[-1]):
+            stamps.append(int(stamp))
+            planes.append(options[best])
+    return np.asarray(stamps, dtype=np.int64), planes
+
+
+def _angles_from_planes(camera: CameraModel, planes: Sequence[Plane], pixels: FloatArray) -> FloatArray:
+    """(F, H, W) viewing angle of each reference pixel's surface point in each view, from a plane per view."""
+    theta = np.full(pixels.shape[:-1], np.nan)
+    for f, plane in enumerate(planes):
+        uv = pixels[f].reshape(-1, 2)
+        seen = np.all(np.isfinite(uv), axis=1)
+        flat = theta[f].reshape(-1)
+        flat[seen] = viewing_angles(plane, camera, uv[seen])
+        theta[f] = flat.reshape(theta.shape[1:])
+    return theta
 
 
 def _seed_baseline(
@@ -338,9 +514,20 @@ def run_emissivity(
     target = load_target(target_path)
     if not isinstance(target, MarkedPlateTarget):
         raise InputError(f"expected a marked_plate target, got {type(target).__name__}", target_path)
-    camera = camera_from_intrinsics(read_calibration(calibration_path).intrinsics)
+    calibration = read_calibration(calibration_path)
+    camera = camera_from_intrinsics(calibration.intrinsics)
     with BagReader(Path(source)) as bag:
-        run = emissivity_from_frames(_radiometric(bag.images(options.image_topic)), camera, target, options)
+        candidates = None
+        if options.angles_from == "lidar":
+            if calibration.T_cam_lidar is None:
+                raise InputError(
+                    "viewing angles from the LiDAR need an extrinsic calibration", calibration_path
+                )
+            candidates = lidar_plate_candidates(
+                bag.clouds(options.cloud_topic), target, calibration.T_cam_lidar
+            )
+        frames = _radiometric(bag.images(options.image_topic))
+        run = emissivity_from_frames(frames, camera, target, options, candidates)
     arrays = output_arrays(run.result)
     with atomic_dir(out) as tmp:
         write_png8(tmp / "materials.png", arrays["materials_png"])
