@@ -375,7 +375,7 @@ def test_pair_weighting_makes_repeated_points_irrelevant(rng: np.random.Generato
         o.normal_cam, o.distance_cam_m, np.tile(o.points_lidar, (10, 1)), pair_id=o.pair_id
     )
     start = perturbed(T, rng, 0.5, 0.02)
-    kwargs = {"loss": "linear", "reject_outliers": False}
+    kwargs = {"loss": "linear", "reject_outliers": False, "weighting": "planes"}
     same = refine_extrinsic(obs, start, **kwargs).T_cam_lidar  # type: ignore[arg-type]
     moved = refine_extrinsic(heavy, start, **kwargs).T_cam_lidar  # type: ignore[arg-type]
     assert same.rotation_angle_to(moved) < 1e-9

@@ -84,14 +84,17 @@ def test_given_camera_sigmas_are_used_and_estimated_ones_are_close(rng: np.rando
     # The camera errors are estimated from 40 planes: within 40 % of the truth.
     assert estimated.sigma_cam_m[0] == pytest.approx(MC_NOISE.cam_offset_m, rel=0.4)
     assert estimated.sigma_cam_rad[0] == pytest.approx(MC_NOISE.cam_tilt_rad, rel=0.4)
-    # The LiDAR noise along each normal is the range noise times |cos| of the incidence angle.
+    # The GLS solve models the noise along the rays: it reports the range noise itself.
+    np.testing.assert_allclose(estimated.sigma_lidar_m, MC_NOISE.range_m, rtol=0.2)
+    # Plain weighted least squares: the noise along each normal, the range noise times |cos| of the incidence.
     problem = ExtrinsicProblem.of(obs)
     expected = [
         MC_NOISE.range_m
         * np.sqrt(np.mean((o.points_lidar @ o.normal_lidar / np.linalg.norm(o.points_lidar, axis=1)) ** 2))
         for o in problem
     ]
-    np.testing.assert_allclose(estimated.sigma_lidar_m, expected, rtol=0.2)
+    planes = refine_extrinsic(obs, T, weighting="planes").noise
+    np.testing.assert_allclose(planes.sigma_lidar_m, expected, rtol=0.2)
 
     given = [
         PlaneObservation(
@@ -104,10 +107,14 @@ def test_given_camera_sigmas_are_used_and_estimated_ones_are_close(rng: np.rando
         )
         for o in obs
     ]
-    result = refine_extrinsic(given, T)
+    result = refine_extrinsic(given, T, extra_camera_noise=False)
     np.testing.assert_allclose(result.noise.sigma_cam_m, 0.01)
     np.testing.assert_allclose(result.noise.sigma_cam_rad, 0.02)
     assert np.all(result.std_rotation_deg > 2 * refine_extrinsic(obs, T).std_rotation_deg)
+    # By default the given values are floors, with a common level estimated on top (here: nothing to add).
+    floors = refine_extrinsic(given, T).noise
+    assert np.all(floors.sigma_cam_m >= 0.01 - 1e-12)
+    assert np.all(floors.sigma_cam_rad >= 0.02 - 1e-12)
 
 
 def test_translation_covariance_propagates_the_left_perturbation(rng: np.random.Generator) -> None:

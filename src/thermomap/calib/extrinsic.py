@@ -10,14 +10,15 @@ plane the camera gives its Hesse form ``(n_c, d_c)`` in the camera frame and the
 with a Levenberg–Marquardt solver of its own over a left perturbation ``T ← exp(δ) T``, ``δ = (ρ, φ)``
 in the camera frame, so that the rotation stays a rotation.
 
-Plane weighting
----------------
-With ``pair_weighting=True`` every point of plane ``j`` gets the weight ``w_j = N / (G K_j)`` (``N`` points,
-``G`` planes, ``K_j`` points on plane ``j``): every plane carries the same total weight, whatever its number
-of points, and the weights average to one so the cost stays in m². The reason is statistical: each camera
-plane carries its own error, shared by all its points, which does not shrink with ``K_j`` and usually
-dominates the LiDAR noise (see :mod:`thermomap.calib.uncertainty`); a plate close to the LiDAR with many
-points is not worth more than a distant one.
+Weighting
+---------
+``weighting="gls"`` (the default) is the estimator weighted by the actual uncertainty of every plane: the
+LiDAR's range noise along each ray and each camera plane's own error (its PnP covariance plus a level
+estimated from the residuals), see :mod:`thermomap.calib.gls`. It starts from the per-point solve and
+re-weights twice, re-estimating the noise levels each time. ``"planes"`` gives every point of plane ``j``
+the weight ``w_j = N / (G K_j)`` (``N`` points, ``G`` planes, ``K_j`` points on plane ``j``): every plane
+the same total weight, whatever its number of points, which discards the information of planes with many
+points when the camera planes are good; ``"points"`` counts every point once (plain robust least squares).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.calib.gls import RayGeometry, ray_geometry, solve_gls, unit_rays_3n
 from thermomap.calib.initial import initial_from_planes, initial_from_trihedron
 from thermomap.calib.uncertainty import (
     NoiseModel,
@@ -47,6 +49,7 @@ __all__ = [
     "ExtrinsicResult",
     "LossName",
     "PlaneObservation",
+    "WeightingName",
     "point_to_plane_jacobian",
     "point_to_plane_residuals",
     "refine_extrinsic",
@@ -56,6 +59,7 @@ logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]
 LossName = Literal["huber", "cauchy", "linear"]
+WeightingName = Literal["gls", "planes", "points"]
 
 # Huber's and Cauchy's 95 %-efficiency tuning constants, in units of the residuals' robust sigma.
 _AUTO_SCALE_FACTOR = {"huber": 1.345, "cauchy": 2.385, "linear": 1.0}
@@ -67,6 +71,9 @@ _REJECTION_ROUNDS = 3
 _MAD_TO_SIGMA = 1.4826
 # Trimmed refits of a LiDAR plane fitted from the points: drop points beyond this many robust sigmas.
 _LIDAR_FIT_SIGMAS = 3.0
+# Re-weighting rounds of the GLS solve (noise levels re-estimated at each): the second changes the result by
+# a few thousandths of a degree, a third by nothing measurable.
+_GLS_ROUNDS = 2
 
 
 def check_unit_plane(normal: npt.ArrayLike, distance: float, name: str) -> tuple[Array, float]:
@@ -529,10 +536,12 @@ class ExtrinsicResult:
         *,
         loss: LossName = "huber",
         loss_scale_m: float | Literal["auto"] = 0.02,
-        pair_weighting: bool = True,
+        pair_weighting: bool | None = None,
         max_iterations: int = 100,
         reject_outliers: bool = True,
         require_observable: bool = True,
+        weighting: WeightingName = "gls",
+        extra_camera_noise: bool = True,
     ) -> ExtrinsicResult:
         """Estimate ``T_cam_lidar`` from scratch: closed-form initial guess, then :func:`refine_extrinsic`.
 
@@ -543,7 +552,8 @@ class ExtrinsicResult:
         initial
             Starting transform; by default :func:`~thermomap.calib.initial.initial_from_trihedron` when
             every pair has three planes, else :func:`~thermomap.calib.initial.initial_from_planes`.
-        loss, loss_scale_m, pair_weighting, max_iterations, reject_outliers, require_observable
+        loss, loss_scale_m, pair_weighting, max_iterations, reject_outliers, require_observable, weighting,
+        extra_camera_noise
             As for :func:`refine_extrinsic`.
 
         Raises
@@ -569,6 +579,8 @@ class ExtrinsicResult:
             max_iterations=max_iterations,
             reject_outliers=reject_outliers,
             require_observable=require_observable,
+            weighting=weighting,
+            extra_camera_noise=extra_camera_noise,
         )
 
     @property
@@ -583,12 +595,14 @@ def refine_extrinsic(
     *,
     loss: LossName = "huber",
     loss_scale_m: float | Literal["auto"] = 0.02,
-    pair_weighting: bool = True,
+    pair_weighting: bool | None = None,
     max_iterations: int = 100,
     require_observable: bool = True,
     reject_outliers: bool = True,
     ftol: float = 1e-10,
     xtol: float = 1e-10,
+    weighting: WeightingName = "gls",
+    extra_camera_noise: bool = True,
 ) -> ExtrinsicResult:
     """Refine ``T_cam_lidar`` by robust Levenberg–Marquardt on the point-to-plane residuals.
 
@@ -605,7 +619,8 @@ def refine_extrinsic(
         efficiency constant times the robust sigma (1.4826 MAD) of the initial residuals, re-estimated once
         from the converged residuals followed by a second (short) solve.
     pair_weighting
-        Give every plane the same total weight (module docstring); otherwise every point counts once.
+        Shorthand kept for callers of the first version: ``True`` is ``weighting="planes"``, ``False``
+        ``weighting="points"``; None (default) leaves ``weighting`` alone.
     max_iterations
         Maximum number of Levenberg–Marquardt steps (accepted or rejected) per solve.
     require_observable
@@ -618,6 +633,11 @@ def refine_extrinsic(
         of the loss scale; this removes that bias. ``False`` gives the pure M-estimator.
     ftol, xtol
         Convergence on the relative cost decrease and on the step (translation scaled by the typical range).
+    weighting
+        ``"gls"``, ``"planes"`` or ``"points"`` (module docstring).
+    extra_camera_noise
+        Estimate a camera-plane error level common to all planes on top of their given ``sigma_cam_*``
+        (e.g. the intrinsics' error, which PnP does not see); ``False`` trusts the given values where given.
 
     Returns
     -------
@@ -634,6 +654,11 @@ def refine_extrinsic(
     """
     if loss not in _AUTO_SCALE_FACTOR:
         raise ValueError(f"loss must be one of {sorted(_AUTO_SCALE_FACTOR)}, got {loss!r}")
+    if pair_weighting is not None:
+        weighting = "planes" if pair_weighting else "points"
+    if weighting not in ("gls", "planes", "points"):
+        raise ValueError(f"weighting must be 'gls', 'planes' or 'points', got {weighting!r}")
+    pair_weighting = weighting == "planes"
     if max_iterations < 1:
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     if not isinstance(initial, Transform):
@@ -680,6 +705,35 @@ def refine_extrinsic(
             T, more, converged, history = solve(T, mask)
             iterations += more
             histories.append(history)
+    gls_noise: NoiseModel | None = None
+    if weighting == "gls":
+        mask = np.ones(stacked.num_points, dtype=bool) if mask is None else mask
+        rays = unit_rays_3n(stacked.points_lidar_3n)
+        for _ in range(_GLS_ROUNDS):
+            geo = ray_geometry(
+                stacked.points_lidar_3n, rays, stacked.normals_cam_3n, stacked.distances_cam_m, T
+            )
+            _, noise = _ray_covariance(stacked, geo, mask, loss, scale_m, gls_noise, extra_camera_noise)
+            T, more, converged, history = solve_gls(
+                stacked.points_lidar_3n,
+                stacked.normals_cam_3n,
+                stacked.distances_cam_m,
+                stacked.plane_normals_cam,
+                stacked.starts,
+                T,
+                mask,
+                noise,
+                lambda r: robust_weights(r, loss, scale_m),
+                max_iterations=max_iterations,
+                ftol=ftol,
+                xtol=xtol,
+                range_m=range_m,
+            )
+            iterations += more
+            histories.append(history)
+            gls_noise = noise
+            if reject_outliers:
+                mask = inlier_mask(stacked, stacked.residuals(stacked.transformed(T)))
     weights = w_pair if mask is None else _weights(stacked, pair_weighting, mask)
     return _result(
         problem,
@@ -691,6 +745,34 @@ def refine_extrinsic(
         converged,
         np.concatenate(histories),
         observability.ratio,
+        gls_noise,
+        extra_camera_noise,
+    )
+
+
+def _ray_covariance(
+    stacked: StackedPlanes,
+    geo: RayGeometry,
+    mask: npt.NDArray[np.bool_],
+    loss: LossName,
+    scale_m: float,
+    estimator_noise: NoiseModel | None,
+    extra_camera_noise: bool,
+) -> tuple[Array, NoiseModel]:
+    """The two-level covariance and noise levels with range noise along the rays (:mod:`~thermomap.calib.gls`)."""
+    w = mask * robust_weights(geo.residuals_m, loss, scale_m) / (geo.cosines * geo.cosines)
+    return two_level_covariance(
+        geo.on_plane_3n.T,
+        stacked.plane_normals_cam,
+        geo.residuals_m,
+        w,
+        stacked.starts,
+        inliers=inlier_mask(stacked, geo.residuals_m) & mask,
+        sigma_cam_m=stacked.sigma_cam_m,
+        sigma_cam_rad=stacked.sigma_cam_rad,
+        estimator_noise=estimator_noise,
+        extra_camera_noise=extra_camera_noise,
+        point_noise_scale=geo.cosines,
     )
 
 
@@ -800,6 +882,8 @@ def _result(
     converged: bool,
     history: Array,
     observability_ratio: float,
+    gls_noise: NoiseModel | None = None,
+    extra_camera_noise: bool = False,
 ) -> ExtrinsicResult:
     stacked = problem.stacked
     q = stacked.transformed(T)
@@ -811,17 +895,30 @@ def _result(
     per_plane[n_in == 0] = np.nan
     rms = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("nan")
 
-    w = w_pair * robust_weights(r, loss, scale_m)
-    covariance, noise = two_level_covariance(
-        q,
-        stacked.plane_normals_cam,
-        r,
-        w,
-        stacked.starts,
-        inliers=inliers,
-        sigma_cam_m=stacked.sigma_cam_m,
-        sigma_cam_rad=stacked.sigma_cam_rad,
-    )
+    if gls_noise is not None:
+        geo = ray_geometry(
+            stacked.points_lidar_3n,
+            unit_rays_3n(stacked.points_lidar_3n),
+            stacked.normals_cam_3n,
+            stacked.distances_cam_m,
+            T,
+        )
+        covariance, noise = _ray_covariance(
+            stacked, geo, w_pair > 0, loss, scale_m, gls_noise, extra_camera_noise
+        )
+    else:
+        w = w_pair * robust_weights(r, loss, scale_m)
+        covariance, noise = two_level_covariance(
+            q,
+            stacked.plane_normals_cam,
+            r,
+            w,
+            stacked.starts,
+            inliers=inliers,
+            sigma_cam_m=stacked.sigma_cam_m,
+            sigma_cam_rad=stacked.sigma_cam_rad,
+            extra_camera_noise=extra_camera_noise,
+        )
     cov_t = translation_covariance(covariance, T.t)
     std_rot = np.degrees(np.sqrt(np.clip(np.diag(covariance)[3:], 0.0, None)))
     std_t = np.sqrt(np.clip(np.diag(cov_t), 0.0, None))

@@ -55,10 +55,12 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MIN_OBSERVABILITY_RATIO",
+    "MIN_TILT_LEVER_M",
     "LeaveOneOut",
     "NoiseModel",
     "Observability",
     "check_observability",
+    "gls_influence",
     "iid_covariance",
     "leave_one_out",
     "name_direction",
@@ -80,6 +82,9 @@ MIN_OBSERVABILITY_RATIO = 0.02
 _MIN_DOF = 3.0
 # Planes with fewer inliers than this use the pooled LiDAR noise.
 _MIN_INLIERS_OWN_SIGMA = 8
+# A plane's tilt about an in-plane axis enters the per-plane fits only when its points spread by at least this
+# much (RMS, metres) across that axis: one VLP-16 ring spreads by its range noise only (≤ 1.5 cm).
+MIN_TILT_LEVER_M = 0.025
 
 # Normals whose RMS component along some direction is below this (sin 9°) lack variety along it.
 _MIN_NORMAL_SPREAD = 0.15
@@ -139,6 +144,9 @@ def two_level_covariance(
     inliers: npt.ArrayLike | None = None,
     sigma_cam_m: npt.ArrayLike | None = None,
     sigma_cam_rad: npt.ArrayLike | None = None,
+    estimator_noise: NoiseModel | None = None,
+    extra_camera_noise: bool = False,
+    point_noise_scale: npt.ArrayLike | None = None,
 ) -> tuple[Array, NoiseModel]:
     """Covariance of the weighted point-to-plane estimator under the two-level model (module docstring).
 
@@ -162,6 +170,18 @@ def two_level_covariance(
         (N,) points used to estimate the noise levels (default: all).
     sigma_cam_m, sigma_cam_rad
         (G,) known camera-plane offset (metres) and tilt (radians) errors; NaN (or None) where unknown.
+    estimator_noise
+        When the estimate is the generalised least-squares one of :func:`gls_influence` (``weights`` then
+        being its per-point robust weights), the noise model its weights were built from; None: the plain
+        weighted least squares with ``weights``.
+    extra_camera_noise
+        Estimate a camera-plane error common to every plane on top of the known ``sigma_cam_*`` (which then
+        act as per-plane floors, e.g. the PnP covariance); otherwise only the planes without known values
+        get the estimated level.
+    point_noise_scale
+        (N,) ``s_k``: the LiDAR noise of point ``k`` along the normal is ``σ_l,j s_k`` (e.g. the cosine between
+        its ray and the normal, for range noise ``σ_l,j`` along the ray); default one. The per-plane fits
+        are then weighted by ``1 / s_k²`` and the reported ``sigma_lidar_m`` is the noise before scaling.
 
     Returns
     -------
@@ -182,6 +202,9 @@ def two_level_covariance(
     m = np.ones(n) if inliers is None else np.asarray(inliers, dtype=bool).astype(np.float64)
     if m.shape != (n,):
         raise ValueError(f"inliers must have shape ({n},), got {m.shape}")
+    s_pt = np.ones(n) if point_noise_scale is None else _as(point_noise_scale, (n,), "point_noise_scale")
+    if not np.all(s_pt > 0):
+        raise ValueError("point_noise_scale must be positive")
     known_off = _per_plane(sigma_cam_m, G, "sigma_cam_m")
     known_tilt = _per_plane(sigma_cam_rad, G, "sigma_cam_rad")
     _, index = _segments(st, n)
@@ -203,49 +226,67 @@ def two_level_covariance(
     # Planes with fewer than 3 inliers use all their points.
     n_in = np.add.reduceat(m, st)
     use = np.where((n_in >= 3)[index], m, 1.0)
+    n_use = np.add.reduceat(use, st)
+    use = use / (s_pt * s_pt)  # the fits weight every point by its inverse noise variance
     S_use = moments(use)
     centroid = S_use[:, 0, 1:] / S_use[:, 0, 0:1]
-    Mmap = _affine_maps(normals, centroid)  # (G, 9, 4): x = (a, J) = M (1, q)
+    axes, lever_m = _principal_axes(normals, S_use, centroid)
+    # The per-plane fit leaves out a tilt whose lever arm is too short to measure it (a plate crossed by one
+    # ring): there the in-plane spread is the range noise itself, which the fit would absorb.
+    fit = np.concatenate([np.ones((G, 1), dtype=bool), lever_m >= MIN_TILT_LEVER_M], axis=1)  # (G, 3)
+    Mmap = _affine_maps(normals, centroid, axes)  # (G, 9, 4): x = (a, J) = M (1, q)
 
     def gram(S: Array) -> Array:
         out: Array = np.einsum("gik,gkl,gjl->gij", Mmap, S, Mmap)
         return out
 
-    X_use, X_w, X_w2, X_uw = gram(S_use), gram(moments(w)), gram(moments(w * w)), gram(moments(use * w))
-    Gm = X_use[:, :3, :3]
+    X_use, X_w, X_uw = gram(S_use), gram(moments(w)), gram(moments(use * w * s_pt * s_pt))
+    X_w2 = gram(moments(w * w * s_pt * s_pt))
+    outer = fit[:, :, None] & fit[:, None, :]
+    Gm = np.where(outer, X_use[:, :3, :3], 0.0) + np.eye(3) * (~fit)[:, :, None]
     Ginv = np.asarray(np.linalg.pinv(Gm), dtype=np.float64)
-    h = np.einsum("gik,gk->gi", Mmap[:, :3], np.add.reduceat(X * (use * r), st, axis=1).T)
-    z_hat = np.einsum("gij,gj->gi", Ginv, h)  # (G, 3) fitted offset and tilt per plane
+    h = fit * np.einsum("gik,gk->gi", Mmap[:, :3], np.add.reduceat(X * (use * r), st, axis=1).T)
+    z_hat = np.einsum("gij,gj->gi", Ginv, h)  # (G, 3) fitted offset and tilts per plane
     ss = np.add.reduceat(use * r * r, st) - np.einsum("gi,gi->g", h, z_hat)
-    n_use = S_use[:, 0, 0]
-    dof_l = np.clip(n_use - 3.0, 0.0, None)
+    dof_l = np.clip(n_use - fit.sum(axis=1), 0.0, None)
     pooled = float(np.sum(np.clip(ss, 0, None)) / max(float(np.sum(dof_l)), 1.0))
     sigma_l2 = np.where(
         n_use >= _MIN_INLIERS_OWN_SIGMA, np.clip(ss, 0, None) / np.maximum(dof_l, 1.0), pooled
     )
 
-    H = X_w[:, 3:, 3:].sum(axis=0)
+    # The estimator's normal equations Σ_j C_j Σ_k w_k x_k r_k = 0, x = (a, J): C_j = [0, I] for weighted
+    # least squares, the generalised least-squares maps otherwise.
+    if estimator_noise is None:
+        C = np.zeros((G, 6, 9))
+        C[:, :, 3:] = np.eye(6)
+    else:
+        C = gls_influence(X_w, estimator_noise)
+    H = np.einsum("gij,gjk->ik", C, X_w[:, :, 3:])
+    H = 0.5 * (H + H.T)
     Hinv = _inverse(H)
-    Bstack = X_w[:, 3:, :3].transpose(1, 0, 2).reshape(6, 3 * G)  # B_j = Σ w J aᵀ
-    meat_l = np.einsum("g,gij->ij", sigma_l2, X_w2[:, 3:, 3:])
+    B = np.einsum("gij,gjk->gik", C, X_w[:, :, :3])  # (G, 6, 3): response to the camera-plane errors
+    Bstack = B.transpose(1, 0, 2).reshape(6, 3 * G)
+    meat_l = np.einsum("g,gij,gjk,glk->il", sigma_l2, C, X_w2, C)
 
     known_s = np.zeros((G, 3))
     known_s[:, 0] = np.nan_to_num(known_off) ** 2
     known_s[:, 1:] = (np.nan_to_num(known_tilt) ** 2)[:, None]
     unknown = np.zeros((G, 3, 2))
-    unknown[:, 0, 0] = np.isnan(known_off)
-    unknown[:, 1:, 1] = np.isnan(known_tilt)[:, None]
+    unknown[:, 0, 0] = True if extra_camera_noise else np.isnan(known_off)
+    unknown[:, 1:, 1] = True if extra_camera_noise else np.isnan(known_tilt)[:, None]
     if unknown.any():
-        Z = np.einsum("gij,gjk->gik", Ginv, X_use[:, :3, 3:]).reshape(3 * G, 6)  # per-plane fit of J
-        X_lidar = (sigma_l2[:, None, None] * np.einsum("gij,gjk->gik", Ginv, X_uw[:, :3, 3:])).reshape(
-            3 * G, 6
-        )
+        Z = (fit[:, :, None] * np.einsum("gij,gjk->gik", Ginv, X_use[:, :3, 3:])).reshape(3 * G, 6)
+        X_lidar = (
+            fit[:, :, None] * sigma_l2[:, None, None] * np.einsum("gij,gjk,glk->gil", Ginv, X_uw[:, :3, :], C)
+        ).reshape(3 * G, 6)
         lidar_diag = (
-            (sigma_l2[:, None] * np.diagonal(Ginv, axis1=1, axis2=2)).reshape(-1)
+            (fit * sigma_l2[:, None] * np.diagonal(Ginv, axis1=1, axis2=2)).reshape(-1)
             - 2.0 * np.sum((X_lidar @ Hinv) * Z, axis=1)
             + np.sum((Z @ Hinv @ meat_l @ Hinv) * Z, axis=1)
         )
-        sigma0_2, sigman_2, nu0, nun = _moment_estimates(Z, Hinv, Bstack, lidar_diag, z_hat, known_s, unknown)
+        sigma0_2, sigman_2, nu0, nun = _moment_estimates(
+            Z, Hinv, Bstack, lidar_diag, z_hat, known_s, unknown, fit
+        )
     else:
         sigma0_2 = sigman_2 = 0.0
         nu0 = nun = np.inf
@@ -278,13 +319,69 @@ def two_level_covariance(
     return cov, noise
 
 
-def _affine_maps(normals: Array, centroid: Array) -> Array:
+def _principal_axes(normals: Array, S: Array, centroid: Array) -> tuple[Array, Array]:
+    """(G, 2, 3) in-plane principal axes of every plane's points (widest first) and (G, 2) their spreads (m).
+
+    ``S`` are the per-plane moments ``Σ (1, q)(1, q)ᵀ`` (G, 4, 4).
+    """
+    second = S[:, 1:, 1:] / S[:, :1, :1] - centroid[:, :, None] * centroid[:, None, :]
+    E = np.stack(_in_plane_basis(normals), axis=1)  # (G, 2, 3)
+    C2 = np.einsum("gai,gij,gbj->gab", E, second, E)
+    lam, vec = np.linalg.eigh(C2)  # ascending
+    axes = np.einsum("gab,gai->gbi", vec[:, :, ::-1], E)
+    return axes, np.sqrt(np.clip(lam[:, ::-1], 0.0, None))
+
+
+def gls_influence(X_w: npt.ArrayLike, noise: NoiseModel) -> Array:
+    """Per-plane maps ``C_j`` of the generalised least-squares (GLS) normal equations.
+
+    Under the two-level model the residuals of plane ``j`` have the covariance
+    ``σ_l² W⁻¹ + A S Aᵀ`` (``W`` the robust weights, ``A`` the rows ``a_k = (1, u_k1, u_k2)``,
+    ``S = diag(σ_0², σ_n², σ_n²)``). Its inverse, by Woodbury, is
+    ``σ_l⁻² (W − W A M⁻¹ Aᵀ W)``, ``M = σ_l² S⁻¹ + Aᵀ W A``: a plane's points count as independent LiDAR
+    measurements except for the part the camera plane's own error explains, so a plane with many points
+    is worth at most what its camera plane is. The normal equations ``Σ_j Jᵀ C⁻¹ r = 0`` read
+    ``Σ_j C_j Σ_k w_k x_k r_k = 0`` with ``x = (a, J)`` and ``C_j = σ_l⁻² [−Jᵀ W A M⁻¹, I]`` (6 × 9).
+
+    Parameters
+    ----------
+    X_w
+        (G, 9, 9) per-plane ``Σ_k w_k x_k x_kᵀ``.
+    noise
+        The noise levels (per plane); zero camera errors give per-point weights ``σ_l⁻²``.
+
+    Returns
+    -------
+    (G, 6, 9) the maps ``C_j``.
+    """
+    X = np.asarray(X_w, dtype=np.float64)
+    G = X.shape[0]
+    if X.shape != (G, 9, 9):
+        raise ValueError(f"X_w must have shape (G, 9, 9), got {X.shape}")
+    s2 = np.maximum(np.asarray(noise.sigma_lidar_m, dtype=np.float64) ** 2, 1e-12)
+    root = np.stack(
+        [noise.sigma_cam_m, noise.sigma_cam_rad, noise.sigma_cam_rad], axis=1
+    )  # (G, 3) square roots of S
+    if root.shape != (G, 3) or s2.shape != (G,):
+        raise ValueError(f"noise must describe {G} planes")
+    AWA = X[:, :3, :3]
+    inner = root[:, :, None] * AWA * root[:, None, :] + s2[:, None, None] * np.eye(3)
+    Minv = root[:, :, None] * np.linalg.inv(inner) * root[:, None, :]  # (σ² S⁻¹ + AᵀWA)⁻¹, S may be 0
+    C = np.zeros((G, 6, 9))
+    C[:, :, :3] = -np.einsum("gij,gjk->gik", X[:, 3:, :3], Minv)
+    C[:, :, 3:] = np.eye(6)
+    out: Array = C / s2[:, None, None]
+    return out
+
+
+def _affine_maps(normals: Array, centroid: Array, axes: Array | None = None) -> Array:
     """(G, 9, 4) maps from (1, q) to (a0, a1, a2, J_ρ, J_φ) for every plane.
 
-    ``a = (1, e1·(q − c), e2·(q − c))`` with ``(e1, e2)`` in-plane axes; ``J_ρ = n``; ``J_φ = q × n = −[n]× q``.
+    ``a = (1, e1·(q − c), e2·(q − c))`` with ``(e1, e2)`` in-plane axes (``axes`` (G, 2, 3), default any
+    orthonormal pair); ``J_ρ = n``; ``J_φ = q × n = −[n]× q``.
     """
     G = normals.shape[0]
-    e1, e2 = _in_plane_basis(normals)
+    e1, e2 = _in_plane_basis(normals) if axes is None else (axes[:, 0], axes[:, 1])
     M = np.zeros((G, 9, 4))
     M[:, 0, 0] = 1.0
     M[:, 1, 0] = -np.einsum("gi,gi->g", e1, centroid)
@@ -304,6 +401,7 @@ def _moment_estimates(
     z_hat: Array,
     known_s: Array,
     unknown: Array,
+    fit: npt.NDArray[np.bool_],
 ) -> tuple[float, float, float, float]:
     """Method-of-moments estimates of the unknown camera offset and tilt variances, and their dof.
 
@@ -321,6 +419,7 @@ def _moment_estimates(
     rows = np.zeros((2, 3 * G))
     rows[0, 0::3] = 1.0
     rows[1, 1::3] = rows[1, 2::3] = 1.0
+    rows *= fit.reshape(-1)  # tilts the per-plane fits left out
     lhs = rows @ cols
     rhs = rows @ (observed - expected_known)
     active = [k for k in range(2) if unknown[..., k].any()]
