@@ -106,8 +106,9 @@ class PosePlanes:
     def num_planes(self) -> int:
         return int(self.normals_cam.shape[0])
 
-    def observations(self, use_camera_sigmas: bool = False) -> list[PlaneObservation]:
-        """One :class:`PlaneObservation` per plane (``plane_id`` = the plane's index)."""
+    def observations(self, use_camera_sigmas: bool = True) -> list[PlaneObservation]:
+        """One :class:`PlaneObservation` per plane (``plane_id`` = the plane's index), with the camera
+        planes' (PnP) standard deviations unless ``use_camera_sigmas`` is False."""
         out = []
         for j in range(self.num_planes):
             sig_m = (
@@ -218,10 +219,11 @@ def calibrate_pairs(
     with_leave_one_out
         Also re-solve with each pair left out (:func:`~thermomap.calib.uncertainty.leave_one_out`).
     use_camera_sigmas
-        Pass the camera planes' own (PnP) standard deviations to the noise model. By default the camera
-        planes' error is estimated from the residuals, which also covers what PnP cannot see (errors of the
-        intrinsics): on the real acfr set the PnP σ makes the rotation σ ten times smaller than the spread
-        of leave-one-out solutions, the residual-based σ matches it.
+        Trust the camera planes' own (PnP) standard deviations alone. By default they are per-plane floors
+        (they weight the planes, :mod:`thermomap.calib.gls`) and a camera-plane error level common to all
+        planes is estimated from the residuals on top: it covers what PnP cannot see (errors of the
+        intrinsics; on the real acfr set the PnP σ alone makes the rotation σ ten times smaller than the
+        spread of leave-one-out solutions) and LiDAR errors shared by a plane's points.
     initial
         Starting transform (default: the closed-form initial guess).
     **refine_kwargs
@@ -249,7 +251,8 @@ def calibrate_pairs(
         raise CalibrationError(
             f"{len(pairs)} {kind} pair(s) cannot constrain the calibration; need at least {need}"
         )
-    observations = [o for p in pairs for o in p.observations(use_camera_sigmas)]
+    observations = [o for p in pairs for o in p.observations()]
+    refine_kwargs.setdefault("extra_camera_noise", not use_camera_sigmas)
     result = ExtrinsicResult.from_estimate(observations, initial, **refine_kwargs)
     loo = None
     if with_leave_one_out and len(pairs) >= 2:

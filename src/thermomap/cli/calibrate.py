@@ -31,8 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--camera-sigmas",
         action="store_true",
-        help="trust the camera planes' PnP standard deviations (default: estimate the camera-plane noise from "
-        "the residuals, which also covers intrinsic errors)",
+        help="trust the camera planes' PnP standard deviations alone (default: they are per-plane floors, with a "
+        "common camera-plane error estimated from the residuals on top, which also covers intrinsic errors)",
     )
     parser.add_argument(
         "--parent-frame", default=None, help="LiDAR frame id (default: the recording's, or velodyne)"
