@@ -6,6 +6,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 import xmlrpc.client
 from collections.abc import Callable, Iterator
@@ -86,6 +87,18 @@ def wait_for(condition: Callable[[], object], timeout_s: float, what: str, log: 
         time.sleep(0.1)
     tail = log.read_text(errors="replace")[-3000:] if log.exists() else ""
     pytest.fail(f"{what} within {timeout_s} s; {log.name}:\n{tail}")
+
+
+def roslaunch(procs: Processes, name: str, *args: str) -> subprocess.Popen[bytes]:
+    """Start ``roslaunch thermomap <name>.launch python:=<this interpreter> args...`` (log: ``<name>.log``).
+
+    ``ROS_PACKAGE_PATH`` gets the ``thermomap`` ROS package (``python -m thermomap.ros``).
+    """
+    from thermomap.ros._rospy import ros_package_path
+
+    procs.env = {**procs.env, "ROS_PACKAGE_PATH": str(ros_package_path())}
+    argv = ["roslaunch", "thermomap", f"{name}.launch", f"python:={sys.executable}", *args]
+    return procs.start(name, argv)
 
 
 @pytest.fixture(scope="module")

@@ -3,17 +3,17 @@
 ``roslaunch`` runs against the module's roscore (conftest.py) with ``ROS_PACKAGE_PATH`` holding the
 ``thermomap`` ROS package (``python -m thermomap.ros``) and ``python:=`` this interpreter; every
 launch is stopped by its PID. Skipped with a reason where roslaunch is not installed.
+The live tests (test_ros_live.py) start thermal_mapping and reflection_removal through their launch
+files and check what they publish.
 """
 
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
-import ros_fixtures as fx
-from conftest import Master, Processes, wait_for
+from conftest import Master, Processes, roslaunch, wait_for
 
 from thermomap.ros import ros_available
 from thermomap.ros._rospy import ros_package_path
@@ -28,9 +28,6 @@ if shutil.which("roscore") is None or shutil.which("roslaunch") is None or not r
 
 
 def _args(name: str, folder: Path) -> list[str]:
-    if name == "thermal_mapping":
-        _, calib = fx.write_wall_recording(folder, duration_s=0.0, seed=1)
-        return [f"calibration:={calib}"]
     if name == "data_acquisition":
         return [f"out_dir:={folder / 'data'}"]
     from thermomap.sim.scenarios.surfaces import marked_plate
@@ -69,13 +66,11 @@ def test_every_launch_file_has_its_node_entry() -> None:
         assert f'type="{name}"' in (ros_package_path() / "launch" / f"{name}.launch").read_text()
 
 
-@pytest.mark.parametrize("name", sorted(_GRAPH))
+# thermal_mapping comes up under roslaunch in test_ros_live.py (not slow); reflection_removal there too,
+# but that test is slow (simulation), so its launch is also checked here.
+@pytest.mark.parametrize("name", ["data_acquisition", "reflection_removal"])
 def test_launch_file_brings_the_node_up(name: str, master: Master, procs: Processes, tmp_path: Path) -> None:
-    procs.env = {**procs.env, "ROS_PACKAGE_PATH": str(ros_package_path())}
-    launch = procs.start(
-        "launch",
-        ["roslaunch", "thermomap", f"{name}.launch", f"python:={sys.executable}", *_args(name, tmp_path)],
-    )
+    launch = roslaunch(procs, name, *_args(name, tmp_path))
     advertised, subscribed, services = _GRAPH[name]
     node = f"/{name}"
 
@@ -86,7 +81,7 @@ def test_launch_file_brings_the_node_up(name: str, master: Master, procs: Proces
             and all(node in master.nodes_on(2, s) for s in services)
         )
 
-    wait_for(up, 60.0, f"{name} did not come up under roslaunch", tmp_path / "launch.log")
+    wait_for(up, 60.0, f"{name} did not come up under roslaunch", tmp_path / f"{name}.log")
     assert launch.poll() is None
     Processes.stop(launch)
     assert launch.returncode is not None
@@ -94,5 +89,5 @@ def test_launch_file_brings_the_node_up(name: str, master: Master, procs: Proces
         lambda: not master.nodes_on(1, "/camnode/image_raw"),
         10.0,
         f"{name} did not unregister",
-        tmp_path / "launch.log",
+        tmp_path / f"{name}.log",
     )

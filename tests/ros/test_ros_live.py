@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import ros_fixtures as fx
-from conftest import Master, Processes, wait_for
+from conftest import Master, Processes, roslaunch, wait_for
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.io.bags import BagReader
@@ -27,9 +27,9 @@ from thermomap.ros import ros_available
 
 pytestmark = pytest.mark.ros
 
-if shutil.which("roscore") is None or shutil.which("rosbag") is None or not ros_available():
+if not all(shutil.which(tool) for tool in ("roscore", "rosbag", "roslaunch")) or not ros_available():
     pytest.skip(
-        "ROS 1 is not installed (roscore, rosbag, rospy); .ci/install-ros.sh installs it",
+        "ROS 1 is not installed (roscore, rosbag, roslaunch, rospy); .ci/install-ros.sh installs it",
         allow_module_level=True,
     )
 
@@ -47,10 +47,8 @@ def _play(procs: Processes, bag: Path, *extra: str) -> None:
 
 
 def test_mapping_node_publishes_the_library_result(master: Master, procs: Processes, tmp_path: Path) -> None:
-    bag_path, calib_path = fx.write_wall_recording(tmp_path, duration_s=2.0, seed=7)
-    node = procs.start(
-        "node", [sys.executable, "-m", "thermomap.ros.thermal_mapping", f"_calibration:={calib_path}"]
-    )
+    bag_path, calib_path = fx.write_wall_recording(tmp_path, duration_s=1.2, seed=7)
+    node = roslaunch(procs, "thermal_mapping", f"calibration:={calib_path}")  # its launch file
     out_bag = tmp_path / "out.bag"
     recorder = procs.start(
         "record", ["rosbag", "record", "-O", str(out_bag), "/pointcloud_rgb", "/pointcloud_intensity"]
@@ -59,7 +57,7 @@ def test_mapping_node_publishes_the_library_result(master: Master, procs: Proces
         lambda: master.nodes_on(1, "/velodyne_points"),
         30.0,
         "the node did not subscribe",
-        tmp_path / "node.log",
+        tmp_path / "thermal_mapping.log",
     )
     wait_for(
         lambda: master.nodes_on(1, "/pointcloud_intensity"),
@@ -70,7 +68,7 @@ def test_mapping_node_publishes_the_library_result(master: Master, procs: Proces
     _play(procs, bag_path)
     time.sleep(3.0)  # the node finishes its last pair (~0.4 s each on a loaded machine)
     Processes.stop(recorder)
-    assert node.poll() is None, (tmp_path / "node.log").read_text()
+    assert node.poll() is None, (tmp_path / "thermal_mapping.log").read_text()
     Processes.stop(node)
     assert out_bag.exists(), (tmp_path / "record.log").read_text()
 
@@ -119,17 +117,13 @@ def test_reflection_node_publishes_the_offline_result(
     from thermomap.io import read_image
 
     rec, offline = reflection_run
-    node = procs.start(
-        "node",
-        [
-            sys.executable,
-            "-m",
-            "thermomap.ros.reflection_removal",
-            f"_target:={rec / 'target.yml'}",
-            f"_calibration:={rec / 'true_calibration.yml'}",
-            "_window:=4",
-            "_publish_mask:=true",
-        ],
+    node = roslaunch(
+        procs,
+        "reflection_removal",
+        f"target:={rec / 'target.yml'}",
+        f"calibration:={rec / 'true_calibration.yml'}",
+        "window:=4",
+        "publish_mask:=true",
     )
     out_bag = tmp_path / "out.bag"
     topics = ["/camnode/image_corrected", "/camnode/reflection_mask"]
@@ -138,7 +132,7 @@ def test_reflection_node_publishes_the_offline_result(
         lambda: master.nodes_on(1, "/camnode/image_raw"),
         30.0,
         "the node did not subscribe",
-        tmp_path / "node.log",
+        tmp_path / "reflection_removal.log",
     )
     wait_for(
         lambda: all(master.nodes_on(1, t) for t in topics),
@@ -149,9 +143,9 @@ def test_reflection_node_publishes_the_offline_result(
     _play(procs, rec / "reflection.bag", "--topics", "/camnode/image_raw")
     time.sleep(1.5)  # the last frames (a few ms each) reach the recorder
     Processes.stop(recorder)
-    assert node.poll() is None, (tmp_path / "node.log").read_text()
+    assert node.poll() is None, (tmp_path / "reflection_removal.log").read_text()
     Processes.stop(node)
-    assert "0 dropped" in (tmp_path / "node.log").read_text()  # the shutdown summary
+    assert "0 dropped" in (tmp_path / "reflection_removal.log").read_text()  # the shutdown summary
 
     with BagReader(out_bag) as bag:
         corrected = {f.stamp_ns: f for f in bag.images("/camnode/image_corrected")}
