@@ -108,7 +108,11 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
     kernels.rasterize_kernel(tri_uv, w, tri, zbuf)
     _plain(kernels.rasterize_kernel)(tri_uv, w, tri, zbuf_plain)
     np.testing.assert_array_equal(zbuf_plain, zbuf)
-    lookup_args = (image, zbuf, True, True, 0.06, 0.03)
+    depth_px, depth_px_plain = np.empty_like(zbuf), np.empty_like(zbuf)
+    kernels.depth_footprint_kernel(zbuf, False, depth_px)
+    _plain(kernels.depth_footprint_kernel)(zbuf, False, depth_px_plain)
+    np.testing.assert_array_equal(depth_px_plain, depth_px)
+    lookup_args = (image, depth_px, True, False, 0.06, 0.03)
     for name in ("folding", "fisheye"):
         camera = _cameras()[name]
         model = kernels.MODEL_PINHOLE if name == "folding" else kernels.MODEL_FISHEYE
@@ -134,6 +138,17 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
         np.testing.assert_array_equal(fused[1], status)
         np.testing.assert_array_equal(fused[2], looked[0][0])
         np.testing.assert_array_equal(fused[3], looked[0][1])
+
+
+def test_the_depth_footprint_is_the_largest_of_the_four_pixels_read(rng: np.random.Generator) -> None:
+    inv_depth = np.where(rng.random((7, 9)) < 0.5, rng.uniform(0.1, 1.0, (7, 9)), 0.0)
+    out = np.full((7, 9), np.nan)
+    kernels.depth_footprint_kernel(inv_depth, False, out)
+    quads = np.stack([inv_depth[:-1, :-1], inv_depth[:-1, 1:], inv_depth[1:, :-1], inv_depth[1:, 1:]])
+    np.testing.assert_array_equal(out[:-1, :-1], quads.max(axis=0))
+    assert not out[-1].any() and not out[:, -1].any()  # never read: a reading's top-left pixel is inside
+    kernels.depth_footprint_kernel(inv_depth, True, out)
+    np.testing.assert_array_equal(out, inv_depth)
 
 
 def test_the_fused_pass_equals_project_then_lookup(rng: np.random.Generator) -> None:

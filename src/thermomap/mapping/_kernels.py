@@ -7,11 +7,17 @@ still runnable, which is how the tests check them against the NumPy path on smal
 (``thermomap.camera.pinhole``, ``thermomap.camera.fisheye``, :mod:`.sampling`, :mod:`.occlusion`,
 :mod:`.raster`), so the two paths agree to rounding.
 
-Layout for speed: points arrive as (N, 3) rows; they are copied block by block (:data:`BLOCK` points)
-into separate x, y, z buffers, so that the projection loop over a block is branch-free and runs in SIMD
-lanes, then the results are written back. The lookup (random access into the image and the z-buffer)
-is scalar. :func:`map_points_kernel` fuses projection, depth test and lookup in one pass over the
-points for a z-buffer known in advance.
+Layout for speed: points are handled in blocks of :data:`BLOCK` points whose buffers stay in L1 cache.
+Each block is copied from the (N, 3) rows into separate x, y, z buffers, projected by a branch-free
+loop that runs in SIMD lanes (``_project_block``, compiled with the ``_FASTMATH`` flags), its pixels
+written back, its bilinear footprints computed (SIMD again), and then read: four image values and one
+depth-test value per point (:func:`depth_footprint_kernel` precomputes, per frame, the largest of the
+four z-buffer pixels a reading covers), with unsigned indices. The reads are scalar: gathers are slow
+on this hardware and LLVM does not emit them. :func:`map_points_kernel` fuses projection, depth test
+and lookup in one pass over the points for a z-buffer known in advance. Measured on one core
+(``bench/bench_mapping.py``, L1-resident blocks): projection ~4.5 ns per point, copies ~3 ns,
+footprints ~1.3 ns, reads ~9 ns; float32 image reads were measured slower (a conversion per read)
+and are not used.
 
 Camera parameters travel as one float64 vector (:func:`camera_vector`); point status codes are the
 ``STATUS_*`` constants.
@@ -60,10 +66,23 @@ MODEL_FISHEYE = 1
 _CAMERA_VECTOR_SIZE = 25
 
 
+# fastmath without "nnan" / "ninf": NaN and infinity keep their meaning (invalid points, the status
+# tests); what is left allows fused multiply-adds and reassociation, which moves projections by
+# ~1e-13 px (measured; tests bound it at 1e-9 px).
+_FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
+
+
 def _jit(fn: F) -> F:
     if numba is None:
         return fn
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
+
+
+def _jit_fast(fn: F) -> F:
+    """As :func:`_jit` with the ``_FASTMATH`` flags, for the SIMD loops."""
+    if numba is None:
+        return fn
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)(fn)  # type: ignore[return-value]
 
 
 def camera_vector(
@@ -94,7 +113,7 @@ def camera_vector(
     return np.array(values, dtype=np.float64)
 
 
-@_jit
+@_jit_fast
 def _project_block(
     model: int, cam: Any, bx: Any, by: Any, bz: Any, m: int, bu: Any, bv: Any, bw: Any, bs: Any
 ) -> None:
@@ -186,27 +205,148 @@ def _project_block(
 
 
 @_jit
+def _load_points(points_flat: Any, start: int, m: int, bx: Any, by: Any, bz: Any) -> None:
+    """Copy ``m`` points from row ``start`` of a flattened (N, 3) array into x, y, z buffers."""
+    src = points_flat[3 * start : 3 * (start + m)]
+    for k in range(m):
+        bx[k] = src[3 * k]
+        by[k] = src[3 * k + 1]
+        bz[k] = src[3 * k + 2]
+
+
+@_jit
+def _store_pixels(bu: Any, bv: Any, bs: Any, m: int, start: int, uv_flat: Any, status: Any) -> None:
+    """Copy ``m`` pixels and status codes into row ``start`` of a flattened (N, 2) array and of (N,)."""
+    dst = uv_flat[2 * start : 2 * (start + m)]
+    for k in range(m):
+        dst[2 * k] = bu[k]
+        dst[2 * k + 1] = bv[k]
+    status[start : start + m] = bs[:m]
+
+
+@_jit_fast
+def _footprint_block(
+    bu: Any, bv: Any, bs: Any, m: int, width: int, height: int, bidx: Any, bfu: Any, bfv: Any
+) -> None:
+    """Top-left pixel index and bilinear weights of ``m`` pixels (as :func:`.sampling.sample_bilinear`).
+
+    Branch-free; points not inside the image read pixel (0, 0) and are masked by the lookup. Only
+    rounding-exact operations (floor, clamps, one subtraction), so ``fastmath`` changes nothing here.
+    """
+    u_top = width - 2.0
+    v_top = height - 2.0
+    for k in range(m):
+        good = bs[k] == STATUS_IN_IMAGE
+        u = bu[k] if good else 0.0
+        v = bv[k] if good else 0.0
+        u0 = min(max(math.floor(u), 0.0), u_top)
+        v0 = min(max(math.floor(v), 0.0), v_top)
+        bidx[k] = np.uint64(v0 * width + u0)
+        bfu[k] = min(max(u - u0, 0.0), 1.0)
+        bfv[k] = min(max(v - v0, 0.0), 1.0)
+
+
+@_jit
+def _lookup_block(
+    bidx: Any,
+    bfu: Any,
+    bfv: Any,
+    bu: Any,
+    bv: Any,
+    bw: Any,
+    bs: Any,
+    m: int,
+    image: Any,
+    depth_px: Any,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    temperature: Any,
+    occluded: Any,
+) -> None:
+    """Depth test and bilinear reading of ``m`` footprints into ``temperature[:m]``, ``occluded[:m]``.
+
+    ``image`` (H, W) in kelvin; ``depth_px`` (H, W) from :func:`depth_footprint_kernel`. The operations
+    and their order are those of :func:`.occlusion.occluded_points` and :func:`.sampling.sample_bilinear`,
+    so the results agree exactly. Branch-free but for the rare NaN pixel.
+    """
+    height, width = image.shape[0], image.shape[1]
+    row = np.uint64(width)  # unsigned indices: no negative-index wraparound per read
+    one = np.uint64(1)
+    img = image.reshape(image.size)
+    zb = depth_px.reshape(depth_px.size)
+    for k in range(m):
+        good = bs[k] == STATUS_IN_IMAGE
+        idx = bidx[k]
+        fu = bfu[k]
+        fv = bfv[k]
+        top = img[idx] * (1.0 - fu) + img[idx + one] * fu
+        bottom = img[idx + row] * (1.0 - fu) + img[idx + row + one] * fu
+        value = top * (1.0 - fv) + bottom * fv
+        hidden = False
+        if use_depth:
+            if nearest_footprint:
+                u = bu[k] if good else 0.0
+                v = bv[k] if good else 0.0
+                w = zb[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
+            else:
+                w = zb[idx]
+            z = bw[k]
+            hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
+        if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
+            value = 0.0
+            if (1.0 - fu) * (1.0 - fv) > 0.0:
+                value += img[idx] * ((1.0 - fu) * (1.0 - fv))
+            if fu * (1.0 - fv) > 0.0:
+                value += img[idx + one] * (fu * (1.0 - fv))
+            if (1.0 - fu) * fv > 0.0:
+                value += img[idx + row] * ((1.0 - fu) * fv)
+            if fu * fv > 0.0:
+                value += img[idx + row + one] * (fu * fv)
+        occluded[k] = hidden
+        temperature[k] = value if (good and not hidden) else math.nan
+
+
+@_jit
+def depth_footprint_kernel(inv_depth: Any, nearest_footprint: bool, out: Any) -> None:
+    """The z-buffer value each pixel's depth test reads, into ``out`` (H, W).
+
+    Bilinear footprint: ``out[r, c]`` = the largest of ``inv_depth[r:r + 2, c:c + 2]`` (the four
+    pixels a reading with top-left pixel (r, c) is interpolated from; the last row and column are
+    never read); nearest footprint: a copy. One read per point instead of four.
+    """
+    height, width = inv_depth.shape[0], inv_depth.shape[1]
+    if nearest_footprint:
+        out[:, :] = inv_depth
+        return
+    for r in range(height - 1):
+        for c in range(width - 1):
+            out[r, c] = max(
+                max(inv_depth[r, c], inv_depth[r, c + 1]), max(inv_depth[r + 1, c], inv_depth[r + 1, c + 1])
+            )
+    out[height - 1, :] = 0.0
+    out[:, width - 1] = 0.0
+
+
+@_jit
 def project_kernel(model: int, cam: Any, points: Any, uv: Any, z_cam: Any, status: Any) -> None:
     """Project (n, 3) LiDAR points: ``uv`` (n, 2, NaN unless projected), ``z_cam`` (n,), ``status`` (n,).
 
-    ``model``: :data:`MODEL_PINHOLE` or :data:`MODEL_FISHEYE`; ``cam``: :func:`camera_vector`.
+    ``model``: :data:`MODEL_PINHOLE` or :data:`MODEL_FISHEYE`; ``cam``: :func:`camera_vector`;
+    ``points`` and ``uv`` C-contiguous.
     """
     n = points.shape[0]
+    points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
     bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bs = np.empty(BLOCK, dtype=np.int8)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
-        for k in range(m):
-            bx[k] = points[start + k, 0]
-            by[k] = points[start + k, 1]
-            bz[k] = points[start + k, 2]
+        _load_points(points_flat, start, m, bx, by, bz)
         _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
-        for k in range(m):
-            uv[start + k, 0] = bu[k]
-            uv[start + k, 1] = bv[k]
-            z_cam[start + k] = bw[k]
-            status[start + k] = bs[k]
+        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
+        z_cam[start : start + m] = bw[:m]
 
 
 @_jit
@@ -215,9 +355,9 @@ def lookup_kernel(
     z_cam: Any,
     status: Any,
     image: Any,
-    inv_depth: Any,
+    depth_px: Any,
     use_depth: bool,
-    bilinear_footprint: bool,
+    nearest_footprint: bool,
     noise_m: float,
     relative_tolerance: float,
     temperature: Any,
@@ -226,45 +366,39 @@ def lookup_kernel(
     """Depth test and bilinear lookup of the points with ``status == STATUS_IN_IMAGE``.
 
     As :func:`.occlusion.occluded_points` (with ``tolerance = noise_m + relative_tolerance · z``) and
-    :func:`.sampling.sample_bilinear`. Writes ``temperature`` (NaN unless read) and ``occluded``.
-    Branch-free per point but for the rare NaN pixel: outside points read pixel (0, 0) and are masked.
+    :func:`.sampling.sample_bilinear`; ``depth_px`` is :func:`depth_footprint_kernel` of the z-buffer.
+    Writes ``temperature`` (NaN unless read) and ``occluded``.
     """
-    height, width = image.shape[0], image.shape[1]
-    img = image.reshape(image.size)
-    zb = inv_depth.reshape(inv_depth.size) if use_depth else img
-    nearest = not bilinear_footprint
-    for i in range(uv.shape[0]):
-        good = status[i] == STATUS_IN_IMAGE
-        u = uv[i, 0] if good else 0.0
-        v = uv[i, 1] if good else 0.0
-        u0 = min(max(math.floor(u), 0.0), width - 2.0)
-        v0 = min(max(math.floor(v), 0.0), height - 2.0)
-        idx = int(v0) * width + int(u0)
-        fu = min(max(u - u0, 0.0), 1.0)
-        fv = min(max(v - v0, 0.0), 1.0)
-        top = img[idx] * (1.0 - fu) + img[idx + 1] * fu
-        bottom = img[idx + width] * (1.0 - fu) + img[idx + width + 1] * fu
-        value = top * (1.0 - fv) + bottom * fv
-        hidden = False
-        if use_depth:
-            if nearest:
-                w = zb[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
-            else:
-                w = max(max(zb[idx], zb[idx + 1]), max(zb[idx + width], zb[idx + width + 1]))
-            z = z_cam[i]
-            hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
-        if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
-            value = 0.0
-            if (1.0 - fu) * (1.0 - fv) > 0.0:
-                value += img[idx] * ((1.0 - fu) * (1.0 - fv))
-            if fu * (1.0 - fv) > 0.0:
-                value += img[idx + 1] * (fu * (1.0 - fv))
-            if (1.0 - fu) * fv > 0.0:
-                value += img[idx + width] * ((1.0 - fu) * fv)
-            if fu * fv > 0.0:
-                value += img[idx + width + 1] * (fu * fv)
-        occluded[i] = hidden
-        temperature[i] = value if (good and not hidden) else math.nan
+    n = uv.shape[0]
+    width, height = image.shape[1], image.shape[0]
+    bu, bv, bfu, bfv = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bidx = np.empty(BLOCK, dtype=np.uint64)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        stop = start + m
+        for k in range(m):
+            bu[k] = uv[start + k, 0]
+            bv[k] = uv[start + k, 1]
+        bs = status[start:stop]
+        _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+        _lookup_block(
+            bidx,
+            bfu,
+            bfv,
+            bu,
+            bv,
+            z_cam[start:stop],
+            bs,
+            m,
+            image,
+            depth_px,
+            use_depth,
+            nearest_footprint,
+            noise_m,
+            relative_tolerance,
+            temperature[start:stop],
+            occluded[start:stop],
+        )
 
 
 @_jit
@@ -273,9 +407,9 @@ def map_points_kernel(
     cam: Any,
     points: Any,
     image: Any,
-    inv_depth: Any,
+    depth_px: Any,
     use_depth: bool,
-    bilinear_footprint: bool,
+    nearest_footprint: bool,
     noise_m: float,
     relative_tolerance: float,
     uv: Any,
@@ -283,31 +417,39 @@ def map_points_kernel(
     temperature: Any,
     occluded: Any,
 ) -> None:
-    """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output)."""
+    """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output).
+
+    Per block of :data:`BLOCK` points, all in L1 cache: copy in, project (SIMD), write the pixels and
+    status, footprints (SIMD), depth test and lookup (scalar reads). ``points`` and ``uv`` C-contiguous.
+    """
     n = points.shape[0]
+    width, height = image.shape[1], image.shape[0]
+    points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
     bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
+    bidx = np.empty(BLOCK, dtype=np.uint64)
     bs = np.empty(BLOCK, dtype=np.int8)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
         stop = start + m
-        for k in range(m):
-            bx[k] = points[start + k, 0]
-            by[k] = points[start + k, 1]
-            bz[k] = points[start + k, 2]
+        _load_points(points_flat, start, m, bx, by, bz)
         _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
-        for k in range(m):
-            uv[start + k, 0] = bu[k]
-            uv[start + k, 1] = bv[k]
-            status[start + k] = bs[k]
-        lookup_kernel(
-            uv[start:stop],
-            bw[:m],
-            status[start:stop],
+        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
+        _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+        _lookup_block(
+            bidx,
+            bfu,
+            bfv,
+            bu,
+            bv,
+            bw,
+            bs,
+            m,
             image,
-            inv_depth,
+            depth_px,
             use_depth,
-            bilinear_footprint,
+            nearest_footprint,
             noise_m,
             relative_tolerance,
             temperature[start:stop],

@@ -142,10 +142,16 @@ def rasterize(
 def _lookup_arguments(
     image_k: FloatArray, inv_depth: FloatArray | None, cfg: OcclusionConfig
 ) -> tuple[FloatArray, FloatArray, bool, bool, float, float]:
-    zbuf = np.ascontiguousarray(inv_depth, dtype=np.float64) if inv_depth is not None else np.zeros((2, 2))
+    """The kernels' image, depth-test image and depth-test parameters."""
     image = np.ascontiguousarray(image_k, dtype=np.float64)
+    nearest = cfg.footprint == "nearest"
+    if inv_depth is None:
+        depth_px = np.zeros((2, 2))
+    else:
+        depth_px = np.empty(inv_depth.shape)
+        kernels.depth_footprint_kernel(np.ascontiguousarray(inv_depth, dtype=np.float64), nearest, depth_px)
     noise = float(cfg.tolerance_m(0.0))
-    return image, zbuf, inv_depth is not None, cfg.footprint == "bilinear", noise, cfg.relative_tolerance
+    return image, depth_px, inv_depth is not None, nearest, noise, cfg.relative_tolerance
 
 
 def lookup(
