@@ -1,15 +1,17 @@
-"""ROS 1 nodes (rospy) on the seed's topics: ``thermal_mapping`` and ``data_acquisition``.
+"""ROS 1 nodes (rospy) on the seed's topics: ``thermal_mapping``, ``reflection_removal``, ``data_acquisition``.
 
 Importing this package does not import rospy: the library-side pieces (synchronisation, the
-mapping pipeline, the pair recorder, message conversions) work without ROS; the nodes import
-rospy through :func:`import_ros` when they start. See ``docs/ros.md``.
+mapping pipeline, the reflection stream, the pair recorder, message conversions) work without ROS;
+the nodes import rospy through :func:`import_ros` when they start. This folder is also the ROS
+package ``thermomap`` (``package.xml``, ``launch/``, ``nodes/``; :func:`ros_package_path`). See ``docs/ros.md``.
 """
 
 from __future__ import annotations
 
-from thermomap.ros._rospy import RosUnavailableError, import_ros, ros_available
+from thermomap.ros._rospy import RosUnavailableError, import_ros, ros_available, ros_package_path
 from thermomap.ros.pipeline import MappedClouds, MappingParams, MappingPipeline
 from thermomap.ros.record import PairRecorder
+from thermomap.ros.removal import ReflectionStream, RemovalParams, RemovedFrame
 from thermomap.ros.sync import ApproximatePairer, Pair
 
 __all__ = [
@@ -19,7 +21,11 @@ __all__ = [
     "MappingPipeline",
     "Pair",
     "PairRecorder",
+    "ReflectionStream",
+    "RemovalParams",
+    "RemovedFrame",
     "RosUnavailableError",
     "import_ros",
     "ros_available",
+    "ros_package_path",
 ]
