@@ -72,8 +72,11 @@ def import_ros(name: str = "rospy") -> ModuleType:
     except ImportError:
         pass
     added = []
+    explicit = set(os.environ.get("THERMOMAP_ROS_PYTHONPATH", "").split(os.pathsep)) - {""}
     for folder in ros_python_paths():
-        if folder not in sys.path and _system_python_matches(folder):
+        # A folder the user names is trusted: ROS Noetic's holds cpython-38 extensions (roslz4, tf2)
+        # next to the pure-Python rospy and messages the nodes need.
+        if folder not in sys.path and (folder in explicit or _system_python_matches(folder)):
             sys.path.append(folder)
             added.append(folder)
     if added:
