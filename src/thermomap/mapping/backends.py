@@ -108,7 +108,8 @@ def project(
         return uv, z_cam, status
     finite = np.isfinite(points_lidar).all(axis=1)
     points_cam = np.full((n, 3), np.nan)
-    points_cam[finite] = T_cam_lidar.apply(points_lidar[finite])  # (NaN rows would make matmul warn)
+    # NaN rows would make matmul warn; a C-contiguous Rᵀ keeps a multi-threaded BLAS from spinning
+    points_cam[finite] = points_lidar[finite] @ np.ascontiguousarray(T_cam_lidar.R.T) + T_cam_lidar.t
     uv, projected = camera.project(points_cam)
     z_cam = points_cam[:, 2]
     status = np.full(n, kernels.STATUS_INVALID, dtype=np.int8)

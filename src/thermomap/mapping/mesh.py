@@ -23,7 +23,7 @@ the range image (:meth:`RangeImage.normals`); where surfaces end is :mod:`thermo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -147,6 +147,10 @@ class RangeImage:
     step_rad: float
     ring_spacing_rad: float
     options: MeshOptions
+    # neighbour pairs and their continuity per direction, computed once (normals and silhouettes reuse them)
+    _pairs: dict[int, tuple[IntArray, IntArray, BoolArray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @classmethod
     def from_points(
@@ -242,8 +246,8 @@ class RangeImage:
             return out
         points = self.unit * self.range_m[:, None]
         joined_next = np.zeros(m, dtype=bool)  # point i and i + 1: one ring, one surface
-        a, b = self.neighbours(3)
-        joined_next[a[self.joined(a, b)]] = True
+        a, b, ok = self.joined_neighbours(3)
+        joined_next[a[ok]] = True
         # runs of joined points along a ring, and each point's run bounds
         run_start = np.flatnonzero(np.concatenate([[True], ~joined_next[:-1]]))
         run_of = np.cumsum(np.concatenate([[True], ~joined_next[:-1]])) - 1
@@ -258,9 +262,8 @@ class RangeImage:
         second6 = np.zeros((m, 6))
         centres = [np.arange(m)]
         for kind in (0, 1):
-            a, b = self.neighbours(kind)
+            a, b, ok = self.joined_neighbours(kind)
             other = np.full(m, -1, dtype=np.intp)
-            ok = self.joined(a, b)
             other[a[ok]] = b[ok]
             centres.append(other)
         for centre in centres:
@@ -289,6 +292,17 @@ class RangeImage:
         ``kind`` 0 / 1: the ring below / above (nearest azimuth); 2 / 3: the previous / next point of the
         same ring. Only neighbours within ``max_gap_rad`` in azimuth are returned.
         """
+        a, b, _ = self.joined_neighbours(kind)
+        return a, b
+
+    def joined_neighbours(self, kind: int) -> tuple[IntArray, IntArray, BoolArray]:
+        """:meth:`neighbours` and whether each pair is :meth:`joined` (computed once per direction)."""
+        if kind not in self._pairs:
+            a, b = self._neighbours(kind)
+            self._pairs[kind] = (a, b, self.joined(a, b))
+        return self._pairs[kind]
+
+    def _neighbours(self, kind: int) -> tuple[IntArray, IntArray]:
         m = len(self)
         if kind in (0, 1):
             direction = 2 * kind - 1

@@ -200,19 +200,33 @@ def silhouette_fractions(
         return np.zeros(s)
     if cfg.silhouette == "midpoint" or s == 0:
         return np.full(s, 0.5)
+    out: FloatArray = np.full(s, 0.5)
+    # Only silhouettes whose near sample (the arc's start) projects into the image can locate an edge;
+    # the others keep 1/2. A pixel of slack keeps the selection exact whatever the rounding.
+    near_uv, near_ok = camera.project(_apply(T_cam_lidar, points_lidar[silhouettes.near]))
+    todo = np.flatnonzero(near_ok & camera.in_image(near_uv, margin_px=-1.0))
+    if todo.size == 0:
+        return out
     t = np.linspace(0.0, 1.0, cfg.silhouette_samples)
-    arc = _arc(points_lidar, silhouettes, np.broadcast_to(t, (s, t.size)))
-    uv, ok = camera.project(T_cam_lidar.apply(arc.reshape(-1, 3)))
+    arc = _arc(points_lidar, silhouettes.subset(todo), np.broadcast_to(t, (todo.size, t.size)))
+    uv, ok = camera.project(_apply(T_cam_lidar, arc.reshape(-1, 3)))
     inside = ok & camera.in_image(uv)
     uv[~inside] = np.nan
-    values = sample_bilinear(image_k, uv).reshape(s, t.size)
+    values = sample_bilinear(image_k, uv).reshape(todo.size, t.size)
     start = values[:, 0]
     with np.errstate(invalid="ignore"):
         departure = np.abs(values - start[:, None])
     largest = np.max(np.where(np.isfinite(departure), departure, 0.0), axis=1)
     first = np.argmax(departure > 0.5 * largest[:, None], axis=1)
     located = np.where(largest >= cfg.edge_contrast_k, t[first], 1.0)
-    out: FloatArray = np.where(np.isfinite(start), located, 0.5)
+    out[todo] = np.where(np.isfinite(start), located, 0.5)
+    return out
+
+
+def _apply(T: Transform, points: FloatArray) -> FloatArray:
+    """``T.apply(points)`` with a C-contiguous rotation: (N, 3) @ (3, 3)ᵀ with the transposed view
+    makes a multi-threaded OpenBLAS spin its threads (~20× the CPU time on a loaded 2-core machine)."""
+    out: FloatArray = points @ np.ascontiguousarray(T.R.T) + T.t
     return out
 
 

@@ -340,7 +340,7 @@ def _mesh_depth_image(
     width, height = int(camera.width), int(camera.height)
     fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config)
     edge, strips = extend_silhouettes(P, mesh.silhouettes, fraction)
-    edge_uv, edge_z, edge_status = project(edge, camera, T, "numpy")
+    edge_uv, edge_z, edge_status = project(edge, camera, T, backend)
     vertices_uv = np.concatenate([uv, edge_uv])
     usable = np.concatenate([near, edge_status >= STATUS_OUTSIDE_IMAGE])
     z = np.concatenate([z_cam, edge_z])

@@ -61,6 +61,10 @@ class Silhouettes:
     def __len__(self) -> int:
         return int(self.near.shape[0])
 
+    def subset(self, which: IntArray) -> Silhouettes:
+        """The pairs ``which`` (indices into these silhouettes), without strips."""
+        return Silhouettes(self.near[which], self.far[which], self.far_unit[which], np.zeros((0, 2), np.intp))
+
     def reindexed(self, index: IntArray) -> Silhouettes:
         """The same silhouettes with point indices mapped through ``index`` (virtual neighbours stay -1)."""
         far = np.where(self.far >= 0, index[np.maximum(self.far, 0)], -1)
@@ -123,13 +127,13 @@ def find_silhouettes(image: RangeImage, normals_lidar: npt.ArrayLike) -> Silhoue
     m = len(image)
     points = image.unit * image.range_m[:, None]
     normal = normals[image.index]
-    along, above = image.neighbours(3), image.neighbours(1)
+    along, above = image.joined_neighbours(3), image.joined_neighbours(1)
     near_parts, far_parts, unit_parts, strip_parts = [], [], [], []
     count = 0
     for kind in range(6):
         if kind < 4:
-            a, b = image.neighbours(kind)
-            keep = (image.range_m[b] > image.range_m[a]) & ~image.joined(a, b)
+            a, b, joined = image.joined_neighbours(kind)
+            keep = (image.range_m[b] > image.range_m[a]) & ~joined
             keep[keep] = ~_continues(image, points, normal, a[keep], b[keep], kind)
             a, b = a[keep], b[keep]
             far, far_unit = image.index[b], image.unit[b]
@@ -144,8 +148,7 @@ def find_silhouettes(image: RangeImage, normals_lidar: npt.ArrayLike) -> Silhoue
             far_unit = _tilted(image.unit[a], (2 * kind - 9) * image.ring_spacing_rad)
         pair_of = np.full(m, -1, dtype=np.intp)  # pair index (within this kind) of each near point
         pair_of[a] = np.arange(a.size)
-        p_from, p_to = above if kind in (2, 3) else along  # where the edge of this kind runs on
-        linked = image.joined(p_from, p_to)
+        p_from, p_to, linked = above if kind in (2, 3) else along  # where the edge of this kind runs on
         s0, s1 = pair_of[p_from[linked]], pair_of[p_to[linked]]
         both = (s0 >= 0) & (s1 >= 0)
         near_parts.append(image.index[a])
