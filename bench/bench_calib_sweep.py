@@ -8,11 +8,14 @@ static pose) → ``write_dataset`` → ``read_dataset`` → ``calibrate_pairs``,
 translation errors against the simulator's truth, the reported 1 σ and the errors divided by σ per axis; at the
 end the RMS of error/σ per axis (honest: between 0.7 and 1.5) and the median errors. In the same run, as the
 baseline, the naive estimate: unweighted Levenberg–Marquardt (every point counts once, linear loss, no
-rejection) with its iid covariance ``σ² (JᵀJ)⁻¹``.
+rejection) with its iid covariance ``σ² (JᵀJ)⁻¹``; and where the error comes from: the same solve with the
+simulator's true camera planes (what remains is the LiDAR side's error) and with every LiDAR point moved along
+its ray onto the true plane (what remains is the camera side's).
 
 The acquired datasets are kept in ``--cache`` (default ``$THERMOMAP_BENCH_CACHE`` or a temporary folder), one
 folder per target, pose count and seed, so that a re-run only re-calibrates. The simulator renders on all cores
-(``thermomap.sim.parallel``); seeds run one after another.
+(``thermomap.sim.parallel``); seeds run one after another. ``--keep-bags`` keeps the simulations as well
+(about 0.3 GB per seed), so that deleting a seed's ``dataset/`` re-runs only the acquisition.
 """
 
 from __future__ import annotations
@@ -29,11 +32,12 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from thermomap.acquire import AcquireOptions, acquire
 from thermomap.acquire.dataset import read_dataset, write_dataset
 from thermomap.acquire.sources import BagSource
-from thermomap.calib import ExtrinsicResult, iid_covariance
+from thermomap.calib import ExtrinsicResult, PlaneObservation, iid_covariance
 from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.calib.uncertainty import translation_covariance
 from thermomap.geometry import Transform, so3_log
@@ -82,16 +86,20 @@ def _outcome(T: Transform, T_true: Transform, cov6: Array) -> Outcome:
     )
 
 
-def prepare(kind: str, seed: int, poses: int, cache: Path) -> Path:
-    """Simulate and acquire one seed (cached): the folder holding ``dataset/`` and ``true_calibration.yml``."""
+def prepare(kind: str, seed: int, poses: int, cache: Path, keep_bags: bool = False) -> Path:
+    """Simulate and acquire one seed (cached): the folder holding ``dataset/`` and ``true_calibration.yml``.
+
+    With ``keep_bags`` the simulation stays in ``<folder>/sim`` and a missing dataset is re-acquired from it.
+    """
     folder = cache / f"{kind}_{poses}_{seed}"
     if (folder / "dataset" / "dataset.yml").is_file():
         return folder
     cpu = time.process_time()
     wall = time.perf_counter()
     sim = folder / "sim"
-    rec = simulate_calibration(kind, CalibrationOptions(poses=poses), seed=seed)
-    write_recording(rec, sim, overwrite=True)
+    if not (sim / "ground_truth.yml").is_file():
+        rec = simulate_calibration(kind, CalibrationOptions(poses=poses), seed=seed)
+        write_recording(rec, sim, overwrite=True)
     target = load_target(sim / "target.yml")
     intrinsics = read_intrinsics(sim / "true_intrinsics.yml")
     source = BagSource(sim / f"{kind}.bag")
@@ -99,7 +107,8 @@ def prepare(kind: str, seed: int, poses: int, cache: Path) -> Path:
     write_dataset(acq, folder, source, folder_name="dataset")
     for name in ("true_calibration.yml", "ground_truth.yml"):
         shutil.copy(sim / name, folder / name)
-    shutil.rmtree(sim)
+    if not keep_bags:
+        shutil.rmtree(sim)
     print(
         f"   seed {seed}: simulated and acquired {len(acq.poses)} pairs in {time.perf_counter() - wall:.0f} s "
         f"wall ({time.process_time() - cpu:.0f} s CPU in this process)",
@@ -110,9 +119,7 @@ def prepare(kind: str, seed: int, poses: int, cache: Path) -> Path:
 
 def solve(folder: Path) -> tuple[Outcome, Outcome, float]:
     """The default calibration and the naive one of a prepared seed, and the default's CPU time (s)."""
-    truth = read_calibration(folder / "true_calibration.yml").T_cam_lidar
-    assert truth is not None
-    T_true = Transform.from_matrix(truth)
+    T_true = _truth(folder)
     dataset = read_dataset(folder / "dataset")
     pairs = [p.planes for p in dataset.usable_pairs]
     cpu = time.process_time()
@@ -125,6 +132,64 @@ def solve(folder: Path) -> tuple[Outcome, Outcome, float]:
     q = stacked.transformed(naive.T_cam_lidar)
     cov = iid_covariance(stacked.jacobian(q), np.ones(stacked.num_points), naive.residuals_m)
     return ours, _outcome(naive.T_cam_lidar, T_true, cov), cpu
+
+
+def _true_planes(
+    folder: Path, normals_cam: Array, distances_cam_m: Array
+) -> list[tuple[Array, float, Array, float]]:
+    """The simulator's camera and LiDAR planes closest to each estimated camera plane of a pair."""
+    truth = yaml.safe_load((folder / "ground_truth.yml").read_text())
+    best: list[tuple[Array, float, Array, float]] = []
+    for n, d in zip(normals_cam, distances_cam_m, strict=True):
+        candidates = [
+            (np.array(c["normal"]), float(c["distance_m"]), np.array(lid["normal"]), float(lid["distance_m"]))
+            for pose in truth["poses"]
+            for c, lid in zip(pose["planes_cam"], pose["planes_lidar"], strict=True)
+        ]
+        best.append(min(candidates, key=lambda c: float(np.linalg.norm(c[0] - n)) + abs(c[1] - d)))
+    return best
+
+
+def components(folder: Path) -> tuple[Outcome, Outcome]:
+    """Where the error comes from: the default solve with the true camera planes (LiDAR error only), and
+    with every LiDAR point moved along its ray onto the true plane (camera-plane error only)."""
+    T_true = _truth(folder)
+    pairs = [p.planes for p in read_dataset(folder / "dataset").usable_pairs]
+    true_cam, true_lidar = [], []
+    for pair in pairs:
+        for j, (n_c, d_c, n_l, d_l) in enumerate(
+            _true_planes(folder, pair.normals_cam, pair.distances_cam_m)
+        ):
+            pts = pair.points_lidar[j]
+            rays = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+            on_plane = rays * (d_l / (rays @ n_l))[:, None]
+            sig = {"sigma_cam_m": _sigma(pair.sigma_cam_m, j), "sigma_cam_rad": _sigma(pair.sigma_cam_rad, j)}
+            true_cam.append(PlaneObservation(n_c, d_c, pts, pair_id=pair.pair_id, plane_id=j, **sig))
+            true_lidar.append(
+                PlaneObservation(
+                    pair.normals_cam[j],
+                    float(pair.distances_cam_m[j]),
+                    on_plane,
+                    pair_id=pair.pair_id,
+                    plane_id=j,
+                    **sig,
+                )
+            )
+    out = []
+    for obs in (true_cam, true_lidar):
+        res = ExtrinsicResult.from_estimate(obs)
+        out.append(_outcome(res.T_cam_lidar, T_true, res.covariance))
+    return out[0], out[1]
+
+
+def _sigma(values: Array | None, j: int) -> float | None:
+    return None if values is None or not (np.isfinite(values[j]) and values[j] > 0) else float(values[j])
+
+
+def _truth(folder: Path) -> Transform:
+    truth = read_calibration(folder / "true_calibration.yml").T_cam_lidar
+    assert truth is not None
+    return Transform.from_matrix(truth)
 
 
 def _rms(values: list[Array]) -> Array:
@@ -148,20 +213,23 @@ def _report(name: str, outcomes: list[Outcome]) -> None:
     )
 
 
-def sweep(kind: str, seeds: int, poses: int, cache: Path) -> None:
+def sweep(kind: str, seeds: int, poses: int, cache: Path, keep_bags: bool = False) -> None:
     print(
         f"{kind}, {poses} poses, seeds {SEED_BASE}..{SEED_BASE + seeds - 1}: simulate → acquire → calibrate",
         flush=True,
     )
     print(f"  {'seed':>4}  {'error':>17}  {'σ total':>17}  error/σ (rx ry rz tx ty tz)   naive error")
-    ours, naive = [], []
+    ours, naive, lidar_only, camera_only = [], [], [], []
     cpu_total = 0.0
     for seed in range(SEED_BASE, SEED_BASE + seeds):
-        folder = prepare(kind, seed, poses, cache)
+        folder = prepare(kind, seed, poses, cache, keep_bags)
         o, n, cpu = solve(folder)
         cpu_total += cpu
         ours.append(o)
         naive.append(n)
+        lid, cam = components(folder)
+        lidar_only.append(lid)
+        camera_only.append(cam)
         s_rot = math.degrees(float(np.linalg.norm(o.std_rotation_rad)))
         s_t = 1000.0 * float(np.linalg.norm(o.std_translation_m))
         print(
@@ -171,6 +239,9 @@ def sweep(kind: str, seeds: int, poses: int, cache: Path) -> None:
         )
     _report("ours", ours)
     _report("naive", naive)
+    print("  where the error comes from (default solve, the other side replaced by the truth):")
+    _report("LiDAR", lidar_only)
+    _report("camera", camera_only)
     print(f"  calibration CPU time {1000 * cpu_total / seeds:.0f} ms per seed (default solve)")
 
 
@@ -189,11 +260,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--target", choices=("plate", "trihedron", "both"), default="both")
     parser.add_argument("--poses", type=int, default=15, help="static poses per seed (default 15)")
     parser.add_argument("--cache", type=Path, default=None, help="keep the acquired datasets here")
+    parser.add_argument(
+        "--keep-bags", action="store_true", help="keep the simulations too (re-acquire by deleting dataset/)"
+    )
     args = parser.parse_args([] if argv is None else argv)
     cache = _cache(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     for kind in ("plate", "trihedron") if args.target == "both" else (args.target,):
-        sweep(kind, args.seeds, args.poses, cache)
+        sweep(kind, args.seeds, args.poses, cache, args.keep_bags)
 
 
 if __name__ == "__main__":

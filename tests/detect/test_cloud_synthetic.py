@@ -14,6 +14,7 @@ import numpy.typing as npt
 import pytest
 
 from thermomap.detect.cloud_planes import AmbiguousTargetError, PlateSegment, segment_plate
+from thermomap.detect.cloud_surface import along_rays
 from thermomap.detect.cloud_trihedron import segment_trihedron
 from thermomap.geometry import Plane, rotation_angle, rotation_from_rpy, so3_exp
 from thermomap.types import PointCloud
@@ -171,7 +172,7 @@ def test_plate_found_in_furnished_room(seed: int) -> None:
     on_plate = plate.contains(cloud.points, tol_m=3 * RANGE_NOISE_M) & (plate.depth(cloud.points) > 0.03)
     assert np.isin(np.flatnonzero(on_plate), found.indices).mean() > 0.95
     assert found.inner_points.shape[0] > 0
-    assert np.all(plate.depth(found.inner_points) > 0.05 - 2 * RANGE_NOISE_M)
+    assert np.all(plate.depth(along_rays(found.inner_points, plate.plane())) > 0.05 - 2 * RANGE_NOISE_M)
     assert found.ring_count >= 3
     assert found.extent_m[1] <= max(PLATE_SIZE_M) + 0.1
 
@@ -291,7 +292,9 @@ def test_trihedron_found_with_faces_in_rule_order(seed: int) -> None:
         assert np.rad2deg(found.planes[position].angle_to(truth.plane(), sign_agnostic=True)) < 1.5
         assert found.face_points[position].shape[0] >= 20
         assert np.all(truth.contains(found.face_points[position], tol_m=4 * RANGE_NOISE_M))
-        assert np.all(truth.depth(found.face_points[position]) > 0.05 - 2 * RANGE_NOISE_M)
+        # Inner by where the rays meet the face (range noise moves a point along its ray, not across).
+        on_face = along_rays(found.face_points[position], truth.plane())
+        assert np.all(truth.depth(on_face) > 0.05 - 2 * RANGE_NOISE_M)
         np.testing.assert_array_equal(cloud.points[found.face_indices[position]], found.face_points[position])
     assert np.linalg.norm(found.corner_m - corner) < 0.03
     assert found.orthogonality_error_rad < np.deg2rad(3.0)

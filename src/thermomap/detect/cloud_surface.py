@@ -19,7 +19,7 @@ from thermomap.detect.cloud_patches import Patch, PatchIndex
 from thermomap.detect.cloud_scan import ScanLines
 from thermomap.geometry import Plane, fit_plane_ransac
 
-__all__ = ["Surface", "continuation_count", "extend_surface", "patch_surface", "surface_on_plane"]
+__all__ = ["Surface", "along_rays", "continuation_count", "extend_surface", "patch_surface", "surface_on_plane"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -48,6 +48,9 @@ class Surface:
         RMS distance of the supporting points from ``plane``, metres.
     ring_count
         Number of distinct rings among the supporting points.
+    ray_uv
+        (K, 2) plane coordinates of where the points' rays meet the plane (:func:`along_rays`), which
+        :meth:`inner` uses; None: ``uv``.
     """
 
     plane: Plane
@@ -57,6 +60,7 @@ class Surface:
     hull: FloatArray
     rms_m: float
     ring_count: int
+    ray_uv: FloatArray | None = None
 
     @property
     def area_m2(self) -> float:
@@ -69,8 +73,14 @@ class Surface:
         return float(np.max(np.linalg.norm(self.hull, axis=1)))
 
     def inner(self, margin_m: float) -> npt.NDArray[np.bool_]:
-        """(K,) True for the supporting points at least ``margin_m`` inside the outline."""
-        return depth_inside(self.uv, self.hull) >= margin_m
+        """(K,) True for the supporting points at least ``margin_m`` inside the outline.
+
+        A point's place is where its ray meets the plane (``ray_uv``): chosen by its noisy position, the
+        points kept near the margin would be those whose range error pushed them inwards, a selection that
+        tilts the kept points' plane.
+        """
+        uv = self.uv if self.ray_uv is None else self.ray_uv
+        return depth_inside(uv, self.hull) >= margin_m
 
 
 def patch_surface(
@@ -127,6 +137,24 @@ def _surface_of(scan: ScanLines, positions: IntArray) -> Surface | None:
     return surface_on_plane(scan, positions, plane)
 
 
+def along_rays(points: FloatArray, plane: Plane) -> FloatArray:
+    """(K, 3) where the rays from the sensor's origin through ``points`` (K, 3) meet ``plane``, metres.
+
+    A range error moves a return along its ray, so the orthogonal projection of a noisy point shifts across
+    the plane with the noise (by up to its range error times the sine of the incidence); the ray's
+    intersection does not. Selecting points by their place on the plane (deep inside the outline) must use
+    the latter, or the kept points' range errors correlate with their position and tilt the plane (by
+    about 0.2° per VLP-16 plate at 2–3 m). Rays within 3° of the plane keep the orthogonal projection.
+    """
+    norm = np.linalg.norm(points, axis=1)
+    rays = points / np.maximum(norm, 1e-12)[:, None]
+    cosine = rays @ plane.normal
+    ok = np.abs(cosine) >= 0.05
+    out = plane.project(points)
+    out[ok] = rays[ok] * (plane.distance / cosine[ok])[:, None]
+    return np.asarray(out, dtype=np.float64)
+
+
 def surface_on_plane(scan: ScanLines, positions: IntArray, plane: Plane) -> Surface | None:
     """The surface of the given scan points on a given plane; None when they are collinear on it."""
     pts = scan.points[positions]
@@ -143,6 +171,7 @@ def surface_on_plane(scan: ScanLines, positions: IntArray, plane: Plane) -> Surf
         hull=hull,
         rms_m=plane.fit_rms(pts),
         ring_count=int(np.unique(scan.ring[positions]).size),
+        ray_uv=frame.to_2d(along_rays(pts, plane)),
     )
 
 
