@@ -10,9 +10,18 @@ from thermomap.sim.scenarios.surfaces import marked_plate
 from thermomap.targets import MarkedPlateTarget
 
 PLATE_K, TAPE_K, ROOM_K = 296.0, 315.0, 295.0
+_RASTERS: dict[tuple[int, float], tuple[MarkedPlateTarget, npt.NDArray[np.float32]]] = {}
 
 
 def plate_raster(target: MarkedPlateTarget, m_per_px: float = 0.001) -> npt.NDArray[np.float32]:
+    """The plate's clean temperatures on a ``m_per_px`` grid (cached per target object: ~0.4 s each)."""
+    key = (id(target), m_per_px)
+    if key not in _RASTERS or _RASTERS[key][0] is not target:
+        _RASTERS[key] = (target, _raster(target, m_per_px))
+    return _RASTERS[key][1].copy()
+
+
+def _raster(target: MarkedPlateTarget, m_per_px: float) -> npt.NDArray[np.float32]:
     w, h = target.plate_size_m
     gx, gy = np.meshgrid(np.arange(0, w, m_per_px) + m_per_px / 2, np.arange(0, h, m_per_px) + m_per_px / 2)
     painted = target.painted_mask(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
@@ -50,5 +59,9 @@ def plate_homography(shift_px: float = 0.0, tilt: float = 0.0) -> npt.NDArray[np
     return np.array([[400.0, 10.0, 200.0 + shift_px], [5.0, 390.0, 100.0], [tilt, 0.0, 1.0]])
 
 
+_TARGET = marked_plate()
+
+
 def target() -> MarkedPlateTarget:
-    return marked_plate()
+    """The simulator's marked plate (one shared object, so its raster is computed once)."""
+    return _TARGET

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.errors import ThermomapError
+from thermomap.reflection._kernels import window_blobs
 from thermomap.targets import MarkedPlateTarget
 
 __all__ = ["MarkerDetection", "MarkerNotFoundError", "MarkerTracker", "check_image_k", "detect_markers"]
@@ -113,9 +114,14 @@ def _weighted_centre(signed: ImageF, threshold: float, x0: int, y0: int, bw: int
     above = window[window > threshold]
     plateau = float(above.mean()) if above.size else threshold
     weight = np.clip((window - low) / max(plateau - low, 1e-6), 0.0, 1.0)
-    total = weight.sum()
-    rows, cols = np.mgrid[ya:yb, xa:xb]
-    return np.array([(weight * cols).sum() / total, (weight * rows).sum() / total])
+    by_row, by_col = weight.sum(axis=1), weight.sum(axis=0)
+    total = by_row.sum()
+    return np.array(
+        [
+            by_col @ np.arange(xa, xb, dtype=np.float64) / total,
+            by_row @ np.arange(ya, yb, dtype=np.float64) / total,
+        ]
+    )
 
 
 def _homography(src: Array, dst: Array) -> Array | None:
@@ -324,9 +330,10 @@ class MarkerTracker:
             return None
         window = signed[y0:y1, x0:x1]
         lo, hi = float(window.min()), float(window.max())
-        centres, areas = _blobs(window, (lo + hi) / 2, (x0, y0))
+        centres, areas = window_blobs(window, (lo + hi) / 2, _MIN_AREA_PX)
         if len(centres) == 0:
             return None
+        centres = centres + np.array([x0, y0], dtype=np.float64)
         k = int(np.argmin(np.linalg.norm(centres - centre, axis=1)))
         return centres[k], float(areas[k])
 

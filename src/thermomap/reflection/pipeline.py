@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.camera import CameraModel
+from thermomap.reflection._kernels import back_warp, mask_tiles
 from thermomap.reflection.markers import MarkerNotFoundError, MarkerTracker, check_image_k
 from thermomap.reflection.registration import FrameRegistration, PlateView, check_homography
 from thermomap.reflection.remover import AverageRemover, EnvelopeRemover, RemovalStep
@@ -37,6 +38,7 @@ logger = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
 ImageF = npt.NDArray[np.float32]
 Method = Literal["paper", "envelope"]
+_TILE_PX = 4  # reference-view tiles that tell the back-warp which frame blocks to visit
 
 
 class Remover(Protocol):
@@ -144,6 +146,7 @@ class ReflectionPipeline:
         self.registration: FrameRegistration | None = None
         self.frames = 0
         self.rejected = 0
+        self._tiles: npt.NDArray[np.uint8] | None = None
 
     def _registration(self, shape: tuple[int, int], H_px: Array) -> FrameRegistration:
         if self.registration is None:
@@ -204,15 +207,21 @@ class ReflectionPipeline:
     def _back(self, image: ImageF, reg: FrameRegistration, H: Array, step: RemovalStep) -> CorrectedFrame:
         corrected = image.copy()
         mask = np.zeros(image.shape, dtype=bool)
-        if step.mask.any():
-            both = np.dstack([step.mask.astype(np.float32), step.background_k])
-            patch, (rs, cs) = reg.from_reference(both, H)
-            mask_patch, fill_patch = patch[..., 0], patch[..., 1]
-            with np.errstate(invalid="ignore"):
-                m = (mask_patch > 0.5) & np.isfinite(fill_patch)
-            sub = corrected[rs, cs]
-            sub[m] = fill_patch[m]
-            mask[rs, cs] = m
+        rows, cols = step.mask.shape
+        if self._tiles is None or self._tiles.shape != (-(-rows // _TILE_PX), -(-cols // _TILE_PX)):
+            self._tiles = np.empty((-(-rows // _TILE_PX), -(-cols // _TILE_PX)), dtype=np.uint8)
+        if mask_tiles(step.mask, _TILE_PX, self._tiles):
+            H_ref_img = np.linalg.inv(reg.H_img_ref(H))
+            back_warp(
+                reg.image_coords,
+                H_ref_img,
+                step.mask,
+                step.background_k,
+                self._tiles,
+                _TILE_PX,
+                corrected,
+                mask,
+            )
         return CorrectedFrame(corrected, mask, step, H)
 
 

@@ -115,6 +115,7 @@ class FrameRegistration:
         self.width, self.height = int(width), int(height)
         self.camera = camera
         self._coords = _inverse_maps(camera, self.width, self.height)
+        self._coords_planar = np.ascontiguousarray(np.moveaxis(self._coords, 2, 0))
         if camera is not None:
             intr = camera.intrinsics
             self._K = np.asarray(intr.K, dtype=np.float64)
@@ -122,6 +123,12 @@ class FrameRegistration:
             self._fisheye = intr.model == "fisheye"
 
     # ----------------------------------------------------------------- coordinates
+    @property
+    def image_coords(self) -> npt.NDArray[np.float32]:
+        """(2, height, width) float32 image coordinates ``x``, ``y`` of every pixel (normalised with a
+        camera), planar for vectorised loops."""
+        return self._coords_planar
+
     def to_image_coords(self, uv_px: npt.ArrayLike) -> Array:
         """(N, 2) pixels → the homography's image coordinates (normalised if there is a camera)."""
         uv = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
@@ -177,48 +184,111 @@ class FrameRegistration:
         image_ref = np.asarray(out, dtype=np.float32)
         return image_ref, np.isfinite(image_ref)
 
-    def footprint(self, H_img_plate: npt.ArrayLike, margin_px: int = 2) -> tuple[slice, slice]:
-        """Row and column slices of the frame that hold the plate (plus a margin)."""
-        H = self.H_img_ref(H_img_plate)
+    def footprint(
+        self,
+        H_img_plate: npt.ArrayLike,
+        margin_px: int = 2,
+        roi: tuple[int, int, int, int] | None = None,
+    ) -> tuple[slice, slice]:
+        """Row and column slices of the frame that hold the plate (plus a margin).
+
+        ``roi = (row0, row1, col0, col1)`` (half-open, reference pixels) limits it to that part of the
+        reference view.
+        """
         rows, cols = self.view.shape
-        edge_u = np.concatenate([np.arange(cols), np.full(rows, cols - 1), np.arange(cols), np.zeros(rows)])
-        edge_v = np.concatenate([np.zeros(cols), np.arange(rows), np.full(cols, rows - 1), np.arange(rows)])
-        p = np.column_stack([edge_u, edge_v, np.ones_like(edge_u)]) @ H.T
-        xy = p[:, :2] / p[:, 2:3]
-        if self.camera is None:
-            uv = xy
-        else:
-            uv, _ = self.camera.project(np.column_stack([xy, np.ones(len(xy))]))
-        uv = uv[np.isfinite(uv).all(axis=1)]
-        if len(uv) == 0:
-            return slice(0, 0), slice(0, 0)
-        u0 = int(np.clip(np.floor(uv[:, 0].min()) - margin_px, 0, self.width))
-        u1 = int(np.clip(np.ceil(uv[:, 0].max()) + margin_px + 1, 0, self.width))
-        v0 = int(np.clip(np.floor(uv[:, 1].min()) - margin_px, 0, self.height))
-        v1 = int(np.clip(np.ceil(uv[:, 1].max()) + margin_px + 1, 0, self.height))
+        box = np.array([(0, rows, 0, cols) if roi is None else roi], dtype=np.intp)
+        v0, v1, u0, u1 = (int(x) for x in self.footprints(H_img_plate, box, margin_px)[0])
         return slice(v0, v1), slice(u0, u1)
 
+    def footprints(
+        self, H_img_plate: npt.ArrayLike, rois: npt.ArrayLike, margin_px: int = 2
+    ) -> npt.NDArray[np.intp]:
+        """Frame rectangles ``(row0, row1, col0, col1)`` (K, 4) holding reference rectangles (K, 4).
+
+        Each reference rectangle ``(row0, row1, col0, col1)`` is half-open in reference pixels; its
+        image is bounded through its corners (no camera: edges stay straight) or 8 samples per edge
+        (the lens bends them), grown by ``margin_px`` and clipped to the frame (empty: ``row0 == row1``).
+        """
+        boxes = np.asarray(rois, dtype=np.float64).reshape(-1, 4)
+        H = self.H_img_ref(H_img_plate)
+        t = np.linspace(0.0, 1.0, 2 if self.camera is None else 8)
+        r0, r1 = boxes[:, 0:1], boxes[:, 1:2] - 1
+        c0, c1 = boxes[:, 2:3], boxes[:, 3:4] - 1
+        along_u = c0 + (c1 - c0) * t  # (K, S)
+        along_v = r0 + (r1 - r0) * t
+        ones = np.ones_like(along_u)
+        edge_u = np.concatenate([along_u, along_u, c0 * ones, c1 * ones], axis=1)
+        edge_v = np.concatenate([r0 * ones, r1 * ones, along_v, along_v], axis=1)
+        p = np.stack([edge_u, edge_v, np.ones_like(edge_u)], axis=-1) @ H.T  # (K, 4S, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = p[..., :2] / p[..., 2:3]
+        if self.camera is not None:
+            flat = xy.reshape(-1, 2)
+            uv_flat, _ = self.camera.project(np.column_stack([flat, np.ones(len(flat))]))
+            xy = uv_flat.reshape(xy.shape)
+        finite = np.isfinite(xy).all(axis=-1)
+        u = np.where(finite, xy[..., 0], np.nan)
+        v = np.where(finite, xy[..., 1], np.nan)
+        out = np.zeros((len(boxes), 4), dtype=np.intp)
+        ok = finite.any(axis=1)
+        if ok.any():
+            with np.errstate(invalid="ignore"):
+                out[ok, 0] = np.clip(np.floor(np.nanmin(v[ok], axis=1)) - margin_px, 0, self.height)
+                out[ok, 1] = np.clip(np.ceil(np.nanmax(v[ok], axis=1)) + margin_px + 1, 0, self.height)
+                out[ok, 2] = np.clip(np.floor(np.nanmin(u[ok], axis=1)) - margin_px, 0, self.width)
+                out[ok, 3] = np.clip(np.ceil(np.nanmax(u[ok], axis=1)) + margin_px + 1, 0, self.width)
+        return out
+
     def from_reference(
-        self, image_ref: npt.ArrayLike, H_img_plate: npt.ArrayLike, *, nearest: bool = False
+        self,
+        image_ref: npt.ArrayLike,
+        H_img_plate: npt.ArrayLike,
+        *,
+        nearest: bool = False,
+        origin_rc: tuple[int, int] = (0, 0),
     ) -> tuple[ImageF, tuple[slice, slice]]:
-        """Warp a reference image back into the frame, over the plate's footprint only.
+        """Warp a reference image (or a part of it) back into the frame, over its footprint only.
+
+        Parameters
+        ----------
+        image_ref
+            (rows, cols) or (rows, cols, channels) reference image, or a part of it whose top-left
+            pixel is reference pixel ``origin_rc`` = (row, col).
+        H_img_plate
+            Plate metres to image coordinates.
+        nearest
+            Nearest-neighbour instead of bilinear sampling.
 
         Returns
         -------
         patch
-            float32 image over ``rows × cols`` of the footprint (channels kept); NaN outside the plate.
+            float32 image over ``rows × cols`` of the footprint (channels kept); NaN outside the part.
         footprint
             ``(rows, cols)`` slices of the frame the patch covers.
         """
         ref = np.ascontiguousarray(image_ref, dtype=np.float32)
-        if ref.shape[:2] != self.view.shape or ref.ndim not in (2, 3):
-            raise ValueError(f"image_ref must have shape {self.view.shape} (+ channels), got {ref.shape}")
-        rs, cs = self.footprint(H_img_plate)
+        rows, cols = self.view.shape
+        r0, c0 = int(origin_rc[0]), int(origin_rc[1])
+        if (
+            ref.ndim not in (2, 3)
+            or r0 < 0
+            or c0 < 0
+            or r0 + ref.shape[0] > rows
+            or c0 + ref.shape[1] > cols
+            or min(ref.shape[:2]) < 1
+        ):
+            raise ValueError(
+                f"image_ref must fit the reference view {self.view.shape} (+ channels) at {origin_rc}, "
+                f"got shape {ref.shape}"
+            )
+        roi = (r0, r0 + ref.shape[0], c0, c0 + ref.shape[1])
+        rs, cs = self.footprint(H_img_plate, roi=roi)
         coords = self._coords[rs, cs]
         if coords.size == 0:
             return np.empty((0, 0), dtype=np.float32), (rs, cs)
-        H_ref_img = np.linalg.inv(self.H_img_ref(H_img_plate))
-        ref_uv = cv2.perspectiveTransform(coords, H_ref_img)
+        shift = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
+        H_part_img = shift @ np.linalg.inv(self.H_img_ref(H_img_plate))
+        ref_uv = cv2.perspectiveTransform(coords, H_part_img)
         flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
         patch = cv2.remap(ref, ref_uv, None, flags, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
         return np.asarray(patch, dtype=np.float32), (rs, cs)

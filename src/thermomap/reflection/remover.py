@@ -27,6 +27,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.reflection._kernels import average_update, envelope_update
+
 __all__ = ["AverageRemover", "EnvelopeRemover", "RemovalStep", "edge_threshold", "expected_min_normal"]
 
 ImageF = npt.NDArray[np.float32]
@@ -53,7 +55,7 @@ class RemovalStep:
 
 
 def _check_frame(image_k: npt.ArrayLike, shape: tuple[int, int] | None) -> ImageF:
-    image = np.asarray(image_k, dtype=np.float32)
+    image = np.ascontiguousarray(image_k, dtype=np.float32)
     if image.ndim != 2:
         raise ValueError(f"image_k must be a (rows, cols) reference image, got shape {image.shape}")
     if shape is not None and image.shape != shape:
@@ -121,6 +123,7 @@ class AverageRemover:
     def reset(self) -> None:
         self._avg1: ImageF | None = None
         self._avg2: ImageF | None = None
+        self._threshold: ImageF | None = None
         self.frames = 0
 
     @property
@@ -129,29 +132,33 @@ class AverageRemover:
         return 1 if self.w_slow >= 1 else math.ceil(math.log(0.1) / math.log(1 - self.w_slow))
 
     def update(self, image_k: npt.ArrayLike) -> RemovalStep:
-        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame."""
+        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame.
+
+        The returned arrays are new (the remover keeps its own state buffers).
+        """
         image = _check_frame(image_k, None if self._avg1 is None else self._avg1.shape)
-        seen = np.isfinite(image)
-        if self._avg1 is None or self._avg2 is None:
+        if self._avg1 is None or self._avg2 is None or self._threshold is None:
             self._avg1 = image.copy()
             self._avg2 = image.copy()
+            self._threshold = np.empty_like(image)
             self.frames = 1
             return RemovalStep(image.copy(), np.zeros(image.shape, dtype=bool), self._avg2.copy())
-        avg1, avg2 = self._avg1, self._avg2
-        fresh = seen & ~np.isfinite(avg1)  # first sight of a pixel starts both averages
-        avg1[fresh] = image[fresh]
-        avg2[fresh] = image[fresh]
-        new1 = self.w_fast * image + (1 - self.w_fast) * avg1
-        np.copyto(avg1, new1, where=seen)
-        threshold = edge_threshold(avg2, self.threshold_k, self.edge_px)
-        with np.errstate(invalid="ignore"):
-            mask = seen & (np.abs(image - avg1) > threshold)
-        update2 = seen & ~mask
-        new2 = self.w_slow * image + (1 - self.w_slow) * avg2
-        np.copyto(avg2, new2, where=update2)
-        corrected = np.where(mask, avg2, image)
+        corrected = np.empty_like(image)
+        mask = np.empty(image.shape, dtype=bool)
+        average_update(
+            image,
+            self._avg1,
+            self._avg2,
+            self.w_fast,
+            self.w_slow,
+            self.threshold_k,
+            self.edge_px,
+            self._threshold,
+            corrected,
+            mask,
+        )
         self.frames += 1
-        return RemovalStep(corrected, mask, avg2.copy())
+        return RemovalStep(corrected, mask, self._avg2.copy())
 
 
 def expected_min_normal(n: int) -> float:
@@ -203,7 +210,9 @@ class EnvelopeRemover:
         self.reset()
 
     def reset(self) -> None:
-        self._stack: ImageF | None = None
+        self._buf: ImageF | None = None
+        self._prefix: ImageF | None = None
+        self._threshold: ImageF | None = None
         self.frames = 0
 
     @property
@@ -212,18 +221,31 @@ class EnvelopeRemover:
         return self.window
 
     def update(self, image_k: npt.ArrayLike) -> RemovalStep:
-        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame."""
-        image = _check_frame(image_k, None if self._stack is None else self._stack.shape[1:])
-        if self._stack is None:
-            self._stack = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
-        self._stack[self.frames % self.window] = image
+        """Take the next registered frame (kelvin, NaN where not seen); return the corrected frame.
+
+        The returned arrays are new (the remover keeps its own state buffers).
+        """
+        image = _check_frame(image_k, None if self._buf is None else self._buf.shape[1:])
+        if self._buf is None or self._prefix is None or self._threshold is None:
+            self._buf = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
+            self._prefix = np.empty(image.shape, dtype=np.float32)
+            self._threshold = np.empty(image.shape, dtype=np.float32)
+        n = min(self.frames + 1, self.window)
+        background = np.empty_like(image)
+        corrected = np.empty_like(image)
+        mask = np.empty(image.shape, dtype=bool)
+        envelope_update(
+            image,
+            self._buf,
+            self._prefix,
+            self.frames % self.window,
+            float(self._bias[n - 1]),
+            self.threshold_k,
+            self.edge_px,
+            self._threshold,
+            background,
+            corrected,
+            mask,
+        )
         self.frames += 1
-        n = min(self.frames, self.window)
-        with np.errstate(invalid="ignore"):
-            low = np.fmin.reduce(self._stack[:n], axis=0)
-        background = low - np.float32(self._bias[n - 1])
-        threshold = edge_threshold(background, self.threshold_k, self.edge_px)
-        with np.errstate(invalid="ignore"):
-            mask = image - background > threshold
-        corrected = np.where(mask, background, image)
         return RemovalStep(corrected, mask, background)
