@@ -508,3 +508,132 @@ def rasterize_kernel(uv: Any, inv_depth: Any, triangles: Any, buf: Any) -> None:
                 value = plane_a * col + plane_b * y + plane_c
                 if value > buf[row, col]:
                     buf[row, col] = value
+
+
+@_jit
+def _smallest_eigenvector(
+    a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+) -> tuple[float, float, float, float, float, float]:
+    """One symmetric 3×3 matrix: (smallest, middle, largest eigenvalue, unit eigenvector of the smallest).
+
+    The closed form of :func:`thermomap.mapping.mesh.smallest_eigenvector`, term by term.
+    """
+    q = (a00 + a11 + a22) / 3.0
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    p = math.sqrt(((a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * off) / 6.0)
+    if not p > 0.0:  # a multiple of the identity (what the NumPy form gives through its NaN path)
+        return q, q, q, 0.0, 0.0, 1.0
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
+    half = det / 2.0
+    half = 0.0 if math.isnan(half) else half
+    phi = math.acos(min(max(half, -1.0), 1.0)) / 3.0
+    largest = q + 2.0 * p * math.cos(phi)
+    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    middle = 3.0 * q - largest - smallest
+    r00, r11, r22 = a00 - smallest, a11 - smallest, a22 - smallest
+    # rows of A − λ I: (r00, a01, a02), (a01, r11, a12), (a02, a12, r22); their pairwise cross products
+    c0 = (a01 * a12 - a02 * r11, a02 * a01 - r00 * a12, r00 * r11 - a01 * a01)
+    c1 = (a01 * r22 - a02 * a12, a02 * a02 - r00 * r22, r00 * a12 - a01 * a02)
+    c2 = (r11 * r22 - a12 * a12, a12 * a02 - a01 * r22, a01 * a12 - r11 * a02)
+    n0 = math.sqrt(c0[0] * c0[0] + c0[1] * c0[1] + c0[2] * c0[2])
+    n1 = math.sqrt(c1[0] * c1[0] + c1[1] * c1[1] + c1[2] * c1[2])
+    n2 = math.sqrt(c2[0] * c2[0] + c2[1] * c2[1] + c2[2] * c2[2])
+    best, length = c0, n0
+    if n1 > length:
+        best, length = c1, n1
+    if n2 > length:
+        best, length = c2, n2
+    if length > 0.0:
+        return smallest, middle, largest, best[0] / length, best[1] / length, best[2] / length
+    return smallest, middle, largest, 0.0, 0.0, 1.0
+
+
+@_jit
+def patch_normals_kernel(
+    points: Any,
+    prefix1: Any,
+    prefix2: Any,
+    first_of: Any,
+    last_of: Any,
+    centres: Any,
+    half_width: int,
+    planarity: float,
+    normals: Any,
+) -> None:
+    """Principal-component normals over range-image patches (:meth:`.mesh.RangeImage.normals`).
+
+    ``points`` (M, 3) sorted points; ``prefix1`` (M + 1, 3) and ``prefix2`` (M + 1, 6) prefix sums of
+    the coordinates and of their products (xx, xy, xz, yy, yz, zz); ``first_of`` / ``last_of`` (M,)
+    bounds of each point's run of joined ring neighbours; ``centres`` (3, M): the point itself and its
+    joined neighbours on the rings below and above (-1: none). Writes ``normals`` (M, 3), turned
+    towards the sensor, NaN where the patch has fewer than 3 points or is (nearly) a line.
+    """
+    m = points.shape[0]
+    for i in range(m):
+        total = 0.0
+        s1 = np.zeros(3)
+        s2 = np.zeros(6)
+        for j in range(3):
+            c = centres[j, i]
+            if c < 0:
+                continue
+            lo = max(c - half_width, first_of[c])
+            hi = min(c + half_width, last_of[c]) + 1
+            total += hi - lo
+            for d in range(3):
+                s1[d] += prefix1[hi, d] - prefix1[lo, d]
+            for d in range(6):
+                s2[d] += prefix2[hi, d] - prefix2[lo, d]
+        if total < 3.0:
+            normals[i, 0] = normals[i, 1] = normals[i, 2] = math.nan
+            continue
+        mx, my, mz = s1[0] / total, s1[1] / total, s1[2] / total
+        _, ev1, ev2, nx, ny, nz = _smallest_eigenvector(
+            s2[0] / total - mx * mx,
+            s2[1] / total - mx * my,
+            s2[2] / total - mx * mz,
+            s2[3] / total - my * my,
+            s2[4] / total - my * mz,
+            s2[5] / total - mz * mz,
+        )
+        if not ev1 > planarity * ev2:
+            normals[i, 0] = normals[i, 1] = normals[i, 2] = math.nan
+            continue
+        sign = -1.0 if nx * points[i, 0] + ny * points[i, 1] + nz * points[i, 2] > 0.0 else 1.0
+        normals[i, 0] = sign * nx
+        normals[i, 1] = sign * ny
+        normals[i, 2] = sign * nz
+
+
+@_jit
+def joined_kernel(
+    azimuth: Any,
+    range_m: Any,
+    unit: Any,
+    i: Any,
+    j: Any,
+    max_gap_rad: float,
+    theta_max_rad: float,
+    noise_slack_m: float,
+    out: Any,
+) -> None:
+    """Whether range-image points ``i[k]``, ``j[k]`` lie on one surface (:meth:`.mesh.RangeImage.joined`).
+
+    The formulas of ``mesh._continuous``, one pair at a time: within ``max_gap_rad`` in azimuth, and
+    ranges in a ratio a surface seen at up to ``theta_max_rad`` explains, plus the noise slack.
+    """
+    cos_max = math.cos(theta_max_rad)
+    for k in range(i.shape[0]):
+        a, b = i[k], j[k]
+        d0 = unit[a, 0] - unit[b, 0]
+        d1 = unit[a, 1] - unit[b, 1]
+        d2 = unit[a, 2] - unit[b, 2]
+        chord = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        alpha = 2.0 * math.asin(min(max(chord / 2.0, 0.0), 1.0))
+        ratio = math.cos(theta_max_rad - alpha) / cos_max if alpha < theta_max_rad else math.inf
+        near = min(range_m[a], range_m[b])
+        far = max(range_m[a], range_m[b])
+        close = abs(azimuth[a] - azimuth[b]) <= max_gap_rad
+        out[k] = close and far <= near * ratio + noise_slack_m

@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.geometry.checks import check_array, check_points
+from thermomap.mapping import _kernels as kernels
 
 if TYPE_CHECKING:
     from thermomap.mapping.silhouettes import Silhouettes
@@ -137,6 +138,8 @@ class RangeImage:
         Median elevation difference of adjacent rings, radians (0 with fewer than two rings).
     options
         Continuity thresholds.
+    compiled
+        Whether continuity tests and normals run as compiled loops (the same formulas) or in NumPy.
     """
 
     index: IntArray
@@ -147,6 +150,7 @@ class RangeImage:
     step_rad: float
     ring_spacing_rad: float
     options: MeshOptions
+    compiled: bool = False
     # neighbour pairs and their continuity per direction, computed once (normals and silhouettes reuse them)
     _pairs: dict[int, tuple[IntArray, IntArray, BoolArray]] = field(
         default_factory=dict, init=False, repr=False, compare=False
@@ -160,6 +164,7 @@ class RangeImage:
         options: MeshOptions | None = None,
         *,
         seam_azimuth_rad: float = math.pi,
+        compiled: bool | None = None,
     ) -> RangeImage:
         """Sort a scan into its range image.
 
@@ -176,6 +181,9 @@ class RangeImage:
         seam_azimuth_rad
             Azimuth (``atan2(y, x)``) where the 360° sweep is cut open: nothing is joined across it.
             Put it where nothing is looked at, e.g. behind the camera.
+        compiled
+            Run the continuity tests and normals as compiled loops (numba; ~10× faster, the same formulas)
+            or in NumPy; default: compiled when numba is installed.
         """
         opts = options or MeshOptions()
         P = check_points(points_lidar, "points_lidar", finite=False)
@@ -194,7 +202,8 @@ class RangeImage:
         diffs = np.diff(azimuth)[rank[1:] == rank[:-1]]
         diffs = diffs[diffs > 0.0]
         step = float(np.median(diffs)) if diffs.size else 0.0
-        return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, spacing, opts)
+        use_kernels = kernels.HAVE_NUMBA if compiled is None else compiled
+        return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, spacing, opts, use_kernels)
 
     def __len__(self) -> int:
         return int(self.index.shape[0])
@@ -206,6 +215,20 @@ class RangeImage:
 
     def joined(self, i: IntArray, j: IntArray) -> BoolArray:
         """Whether sorted points ``i`` and ``j`` are neighbours on one surface (module notes)."""
+        if self.compiled:
+            out = np.empty(np.shape(i), dtype=bool)
+            kernels.joined_kernel(
+                self.azimuth,
+                self.range_m,
+                self.unit,
+                np.ascontiguousarray(i, dtype=np.intp),
+                np.ascontiguousarray(j, dtype=np.intp),
+                self.max_gap_rad,
+                math.radians(self.options.max_incidence_deg),
+                self.options.noise_slack_m,
+                out,
+            )
+            return out
         close: BoolArray = np.abs(self.azimuth[i] - self.azimuth[j]) <= self.max_gap_rad
         return close & _continuous(self.range_m[i], self.range_m[j], self.unit[i], self.unit[j], self.options)
 
@@ -257,15 +280,22 @@ class RangeImage:
         products = np.column_stack([points[:, i] * points[:, j] for i, j in _PAIRS])
         prefix1 = np.concatenate([np.zeros((1, 3)), np.cumsum(points, axis=0)])
         prefix2 = np.concatenate([np.zeros((1, 6)), np.cumsum(products, axis=0)])
-        total = np.zeros(m)
-        first = np.zeros((m, 3))
-        second6 = np.zeros((m, 6))
         centres = [np.arange(m)]
         for kind in (0, 1):
             a, b, ok = self.joined_neighbours(kind)
             other = np.full(m, -1, dtype=np.intp)
             other[a[ok]] = b[ok]
             centres.append(other)
+        if self.compiled:
+            normal = np.empty((m, 3))
+            kernels.patch_normals_kernel(
+                points, prefix1, prefix2, first_of, last_of, np.stack(centres), half_width, _PLANARITY, normal
+            )
+            out[self.index] = normal
+            return out
+        total = np.zeros(m)
+        first = np.zeros((m, 3))
+        second6 = np.zeros((m, 6))
         for centre in centres:
             has = centre >= 0
             c = np.maximum(centre, 0)

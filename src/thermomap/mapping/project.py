@@ -189,7 +189,9 @@ def map_temperatures(
     cos_incidence = np.full(n, np.nan)
     mesh = None
     if rings is not None:
-        mesh = _ring_mesh(P, rings, near, T, config or OcclusionConfig())
+        mesh = _ring_mesh(
+            P, rings, near, T, config or OcclusionConfig(), backend, surfaces=config is not None
+        )
         with np.errstate(invalid="ignore", divide="ignore"):
             cos = np.abs(np.einsum("ij,ij->i", mesh.normals_lidar, ray)) / range_m
         cos_incidence = np.clip(cos, 0.0, 1.0)
@@ -270,7 +272,7 @@ def scan_depth_image(
     near = _near_image(uv, status, camera)
     if rings is None:
         return splat_depth_image(P, z_cam, uv, near, width, height, config)
-    mesh = _ring_mesh(P, rings, near, T, config)
+    mesh = _ring_mesh(P, rings, near, T, config, backend)
     return _mesh_depth_image(P, z_cam, uv, near, mesh, camera, T, image, config, backend)
 
 
@@ -360,17 +362,30 @@ class _RingMesh:
 
 
 def _ring_mesh(
-    P: FloatArray, rings: IntArray, near: BoolArray, T: Transform, cfg: OcclusionConfig
+    P: FloatArray,
+    rings: IntArray,
+    near: BoolArray,
+    T: Transform,
+    cfg: OcclusionConfig,
+    backend: Backend,
+    surfaces: bool = True,
 ) -> _RingMesh:
-    """The range-image mesh of the points ``near`` the image, with normals and silhouettes."""
+    """The range-image mesh of the points ``near`` the image: normals, and (``surfaces``) triangles and
+    silhouettes (only the depth test needs those)."""
     idx = np.flatnonzero(near)
     range_image = RangeImage.from_points(
-        P[idx], rings[idx], cfg.mesh_options, seam_azimuth_rad=_seam_azimuth(T)
+        P[idx],
+        rings[idx],
+        cfg.mesh_options,
+        seam_azimuth_rad=_seam_azimuth(T),
+        compiled=resolve_backend(backend) == "kernels",
     )
-    triangles = idx[range_image.triangles()]
     local_normals = range_image.normals()
     normals = np.full(P.shape, np.nan)
     normals[idx[: local_normals.shape[0]]] = local_normals
+    if not surfaces:
+        return _RingMesh(np.zeros((0, 3), dtype=np.intp), normals, Silhouettes.empty())
+    triangles = idx[range_image.triangles()]
     local = range_image.silhouettes(local_normals)
     return _RingMesh(triangles, normals, local.reindexed(idx))
 

@@ -61,6 +61,11 @@ class Silhouettes:
     def __len__(self) -> int:
         return int(self.near.shape[0])
 
+    @classmethod
+    def empty(cls) -> Silhouettes:
+        """No silhouettes."""
+        return _empty_silhouettes()
+
     def subset(self, which: IntArray) -> Silhouettes:
         """The pairs ``which`` (indices into these silhouettes), without strips."""
         return Silhouettes(self.near[which], self.far[which], self.far_unit[which], np.zeros((0, 2), np.intp))
