@@ -1,4 +1,4 @@
-"""The range image's compiled continuity tests and normals agree with its NumPy code."""
+"""The compiled range-image loops (continuity, normals, silhouette arcs) agree with the NumPy code."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from conftest import ParallaxCase
 
-from thermomap.mapping import RangeImage
+from thermomap.mapping import OcclusionConfig, RangeImage
 from thermomap.mapping import _kernels as kernels
+from thermomap.mapping.backends import silhouette_fractions
 
 
 def _plain(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -66,3 +67,25 @@ def test_the_mesh_kernels_as_plain_python_agree(images: tuple[RangeImage, RangeI
         assert np.isclose(np.linalg.norm(vector), 1.0)
         if np.ptp(np.linalg.eigvalsh(A)[:2]) > 1e-9:  # a simple smallest eigenvalue: its eigenvector
             np.testing.assert_allclose(A @ vector, values[0] * vector, atol=1e-9)
+
+
+def test_compiled_silhouette_fractions_equal_the_numpy_ones(
+    parallax_case: ParallaxCase, images: tuple[RangeImage, RangeImage]
+) -> None:
+    case = parallax_case
+    image = images[1]
+    silhouettes = image.silhouettes(image.normals()).reindexed(image.index)
+    fractions = [
+        silhouette_fractions(
+            case.points_lidar, silhouettes, case.camera, case.T_cam_lidar, case.frame_k, None, b
+        )
+        for b in ("numpy", "kernels")
+    ]
+    np.testing.assert_array_equal(fractions[1], fractions[0])
+    located = (fractions[0] != 0.5) & (fractions[0] != 1.0)
+    assert located.sum() > 50 and (fractions[0] == 0.5).sum() > 50  # edges found; arcs off the image
+    cfg = OcclusionConfig(silhouette="midpoint")
+    midpoint = silhouette_fractions(
+        case.points_lidar, silhouettes, case.camera, case.T_cam_lidar, case.frame_k, cfg, "kernels"
+    )
+    assert (midpoint == 0.5).all()

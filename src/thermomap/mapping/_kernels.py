@@ -637,3 +637,68 @@ def joined_kernel(
         far = max(range_m[a], range_m[b])
         close = abs(azimuth[a] - azimuth[b]) <= max_gap_rad
         out[k] = close and far <= near * ratio + noise_slack_m
+
+
+@_jit
+def silhouette_fractions_kernel(
+    model: int,
+    cam: Any,
+    near_points: Any,
+    far_unit: Any,
+    t: Any,
+    image: Any,
+    edge_contrast_k: float,
+    out: Any,
+) -> None:
+    """How far each silhouette's surface reaches towards its far ray (:func:`.occlusion.silhouette_fractions`).
+
+    ``near_points`` (S, 3) the near samples (LiDAR frame), ``far_unit`` (S, 3) the far rays, ``t`` (K,)
+    the arc fractions, ``image`` (H, W) kelvin. Per silhouette: the K arc points at
+    the near sample's range, projected, read bilinearly; the fraction is the first sample departing from
+    the start by more than half the largest departure, when that reaches ``edge_contrast_k``; 1 when
+    the arc shows no edge; 1/2 when the start is not in the image. Writes ``out`` (S,).
+    """
+    n_samples = t.shape[0]
+    width, height = image.shape[1], image.shape[0]
+    bx, by, bz = np.empty(n_samples), np.empty(n_samples), np.empty(n_samples)
+    bu, bv, bw = np.empty(n_samples), np.empty(n_samples), np.empty(n_samples)
+    bfu, bfv = np.empty(n_samples), np.empty(n_samples)
+    bidx = np.empty(n_samples, dtype=np.uint64)
+    bs = np.empty(n_samples, dtype=np.int8)
+    values = np.empty(n_samples)
+    hidden = np.empty(n_samples, dtype=np.bool_)
+    for s in range(near_points.shape[0]):
+        ax, ay, az = near_points[s, 0], near_points[s, 1], near_points[s, 2]
+        r_a = math.sqrt(ax * ax + ay * ay + az * az)
+        ux, uy, uz = ax / r_a, ay / r_a, az / r_a
+        fx, fy, fz = far_unit[s, 0], far_unit[s, 1], far_unit[s, 2]
+        for k in range(n_samples):
+            f = t[k]
+            dx = (1.0 - f) * ux + f * fx
+            dy = (1.0 - f) * uy + f * fy
+            dz = (1.0 - f) * uz + f * fz
+            scale = r_a / math.sqrt(dx * dx + dy * dy + dz * dz)
+            bx[k], by[k], bz[k] = dx * scale, dy * scale, dz * scale
+        _project_block(model, cam, bx, by, bz, n_samples, bu, bv, bw, bs)
+        _footprint_block(bu, bv, bs, n_samples, width, height, bidx, bfu, bfv)
+        _lookup_block(
+            bidx, bfu, bfv, bu, bv, bw, bs, n_samples, image, image, False, False, 0.0, 0.0, values, hidden
+        )
+        start = values[0]
+        if math.isnan(start):
+            out[s] = 0.5
+            continue
+        largest = 0.0
+        for k in range(n_samples):
+            departure = abs(values[k] - start)
+            if departure > largest:  # NaN (sample off the image) never counts
+                largest = departure
+        if not largest >= edge_contrast_k:
+            out[s] = 1.0
+            continue
+        located = t[0]
+        for k in range(n_samples):
+            if abs(values[k] - start) > 0.5 * largest:
+                located = t[k]
+                break
+        out[s] = located

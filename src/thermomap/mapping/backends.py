@@ -6,7 +6,8 @@ Three operations do per-point or per-pixel work and have two implementations:
   status codes: invalid, behind the camera, beyond the valid field of view, outside the image, inside);
 - ``rasterize``: triangles → inverse-depth z-buffer;
 - ``lookup``: the depth test against the z-buffer, then the bilinear temperature lookup;
-- ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance.
+- ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance;
+- ``silhouette_fractions``: where each silhouette's surface ends along its arc, read from the image.
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
 the vectorised NumPy code; ``"kernels"`` runs the loops of :mod:`thermomap.mapping._kernels`, compiled by
@@ -26,10 +27,21 @@ from thermomap.camera import CameraModel, FisheyeCamera, PinholeCamera
 from thermomap.geometry import Transform
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.occlusion import OcclusionConfig, occluded_points
+from thermomap.mapping.occlusion import silhouette_fractions as _numpy_silhouette_fractions
 from thermomap.mapping.raster import rasterize_triangles
 from thermomap.mapping.sampling import sample_bilinear
+from thermomap.mapping.silhouettes import Silhouettes
 
-__all__ = ["BACKENDS", "Backend", "lookup", "map_points", "project", "rasterize", "resolve_backend"]
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "lookup",
+    "map_points",
+    "project",
+    "rasterize",
+    "resolve_backend",
+    "silhouette_fractions",
+]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -233,3 +245,31 @@ def map_points(
         occluded,
     )
     return uv, status, temperature, occluded
+
+
+def silhouette_fractions(
+    points_lidar: FloatArray,
+    silhouettes: Silhouettes,
+    camera: CameraModel,
+    T_cam_lidar: Transform,
+    image_k: FloatArray,
+    config: OcclusionConfig | None = None,
+    backend: Backend = "auto",
+) -> FloatArray:
+    """:func:`thermomap.mapping.occlusion.silhouette_fractions`, one compiled loop per arc with the kernels."""
+    cfg = config or OcclusionConfig()
+    model = _kernel_model(camera, backend)
+    if model is None or cfg.silhouette != "image" or len(silhouettes) == 0:
+        return _numpy_silhouette_fractions(points_lidar, silhouettes, camera, T_cam_lidar, image_k, cfg)
+    out = np.empty(len(silhouettes))
+    kernels.silhouette_fractions_kernel(
+        model,
+        _camera_vector(camera, T_cam_lidar),
+        np.ascontiguousarray(points_lidar[silhouettes.near]),
+        np.ascontiguousarray(silhouettes.far_unit, dtype=np.float64),
+        np.linspace(0.0, 1.0, cfg.silhouette_samples),
+        np.ascontiguousarray(image_k, dtype=np.float64),
+        cfg.edge_contrast_k,
+        out,
+    )
+    return out

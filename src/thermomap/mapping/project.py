@@ -27,12 +27,19 @@ from thermomap.mapping._kernels import (
     STATUS_OUTSIDE_FOV,
     STATUS_OUTSIDE_IMAGE,
 )
-from thermomap.mapping.backends import Backend, lookup, map_points, project, rasterize, resolve_backend
+from thermomap.mapping.backends import (
+    Backend,
+    lookup,
+    map_points,
+    project,
+    rasterize,
+    resolve_backend,
+    silhouette_fractions,
+)
 from thermomap.mapping.mesh import RangeImage, check_ring
 from thermomap.mapping.occlusion import (
     OcclusionConfig,
     extend_silhouettes,
-    silhouette_fractions,
     splat_depth_image,
 )
 from thermomap.mapping.sampling import check_frame_kelvin
@@ -340,7 +347,7 @@ def _mesh_depth_image(
 ) -> FloatArray:
     """Z-buffer of the ring mesh plus the silhouette strips (:mod:`thermomap.mapping.occlusion`)."""
     width, height = int(camera.width), int(camera.height)
-    fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config)
+    fraction = silhouette_fractions(P, mesh.silhouettes, camera, T, image, config, backend)
     edge, strips = extend_silhouettes(P, mesh.silhouettes, fraction)
     edge_uv, edge_z, edge_status = project(edge, camera, T, backend)
     vertices_uv = np.concatenate([uv, edge_uv])
