@@ -141,7 +141,20 @@ def test_reflection_node_publishes_the_offline_result(
         tmp_path / "record.log",
     )
     _play(procs, rec / "reflection.bag", "--topics", "/camnode/image_raw")
-    time.sleep(1.5)  # the last frames (a few ms each) reach the recorder
+    # Wait until the recorder has (nearly) all frames on disk: rosbag writes 768 kB chunks, so all but
+    # the last < 1 MB are there once the node is done (bounded; the node may first compile its kernels).
+    n_expected = len(list((offline / "corrected").glob("*.png")))
+    active = tmp_path / "out.bag.active"
+    sizes: list[int] = []
+
+    def settled() -> bool:
+        sizes.append(active.stat().st_size if active.exists() else 0)
+        full = sizes[-1] >= n_expected * 640 * 480 * 3 - (1 << 20)
+        return full and len(sizes) > 10 and len(set(sizes[-10:])) == 1
+
+    wait_for(
+        settled, 60.0, "the corrected frames did not reach the recorder", tmp_path / "reflection_removal.log"
+    )
     Processes.stop(recorder)
     assert node.poll() is None, (tmp_path / "reflection_removal.log").read_text()
     Processes.stop(node)
