@@ -459,8 +459,16 @@ def map_points_kernel(
 
 @_jit
 def rasterize_kernel(uv: Any, inv_depth: Any, triangles: Any, buf: Any) -> None:
-    """Inverse-depth z-buffer of triangles, merged into ``buf`` (as :func:`.raster.rasterize_triangles`)."""
+    """Inverse-depth z-buffer of triangles, merged into ``buf`` (as :func:`.raster.rasterize_triangles`).
+
+    Per triangle, each edge's reciprocal height is taken once; per row, the span between the edges'
+    crossings (the NumPy rasteriser's ``(y − v_i) / (v_j − v_i)``, here as a product, equal to rounding).
+    """
     height, width = buf.shape[0], buf.shape[1]
+    eu = np.empty(3)
+    ev = np.empty(3)
+    ed = np.empty(3)
+    ei = np.empty(3)
     for k in range(triangles.shape[0]):
         i0, i1, i2 = triangles[k, 0], triangles[k, 1], triangles[k, 2]
         u_0, u_1, u_2 = uv[i0, 0], uv[i1, 0], uv[i2, 0]
@@ -473,41 +481,48 @@ def rasterize_kernel(uv: Any, inv_depth: Any, triangles: Any, buf: Any) -> None:
             continue
         if max(u_0, u_1, u_2) < -0.5 or min(u_0, u_1, u_2) > width - 0.5:
             continue
+        row_lo = max(math.ceil(min(v_0, v_1, v_2) - _EDGE_EPS), 0)
+        row_hi = min(math.floor(max(v_0, v_1, v_2) + _EDGE_EPS), height - 1)
+        if row_lo > row_hi:
+            continue
         dw1, dw2 = w_1 - w_0, w_2 - w_0
         plane_a = (dw1 * dv2 - dw2 * dv1) / area
         plane_b = (dw2 * du1 - dw1 * du2) / area
         plane_c = w_0 - plane_a * u_0 - plane_b * v_0
-        row_lo = max(math.ceil(min(v_0, v_1, v_2) - _EDGE_EPS), 0)
-        row_hi = min(math.floor(max(v_0, v_1, v_2) + _EDGE_EPS), height - 1)
+        # edges (0, 1), (1, 2), (2, 0): start u, start v, u extent, 1 / v extent (0: horizontal)
+        eu[0], eu[1], eu[2] = u_0, u_1, u_2
+        ev[0], ev[1], ev[2] = v_0, v_1, v_2
+        ed[0], ed[1], ed[2] = u_1 - u_0, u_2 - u_1, u_0 - u_2
+        for e in range(3):
+            dv = (v_1 - v_0) if e == 0 else ((v_2 - v_1) if e == 1 else (v_0 - v_2))
+            ei[e] = 1.0 / dv if dv != 0.0 else 0.0
         for row in range(row_lo, row_hi + 1):
             y = float(row)
             x_min = math.inf
             x_max = -math.inf
             for e in range(3):
-                if e == 0:
-                    ui, uj, vi, vj = u_0, u_1, v_0, v_1
-                elif e == 1:
-                    ui, uj, vi, vj = u_1, u_2, v_1, v_2
-                else:
-                    ui, uj, vi, vj = u_2, u_0, v_2, v_0
+                ui, vi = eu[e], ev[e]
+                vj = ev[(e + 1) % 3]
                 if y < min(vi, vj) - _EDGE_EPS or y > max(vi, vj) + _EDGE_EPS:
                     continue
-                if vj == vi:
-                    x_min = min(x_min, min(ui, uj))
-                    x_max = max(x_max, max(ui, uj))
+                if ei[e] == 0.0:
+                    x_min = min(x_min, min(ui, ui + ed[e]))
+                    x_max = max(x_max, max(ui, ui + ed[e]))
                 else:
-                    f = min(max((y - vi) / (vj - vi), 0.0), 1.0)
-                    x = ui + f * (uj - ui)
+                    f = min(max((y - vi) * ei[e], 0.0), 1.0)
+                    x = ui + f * ed[e]
                     x_min = min(x_min, x)
                     x_max = max(x_max, x)
             if not x_min <= x_max:
                 continue
             c_lo = math.ceil(max(x_min - _EDGE_EPS, 0.0))
             c_hi = math.floor(min(x_max + _EDGE_EPS, width - 1.0))
+            base = plane_b * y + plane_c
+            line = buf[row]
             for col in range(c_lo, c_hi + 1):
-                value = plane_a * col + plane_b * y + plane_c
-                if value > buf[row, col]:
-                    buf[row, col] = value
+                value = plane_a * col + base
+                if value > line[col]:
+                    line[col] = value
 
 
 @_jit
@@ -624,15 +639,19 @@ def joined_kernel(
     The formulas of ``mesh._continuous``, one pair at a time: within ``max_gap_rad`` in azimuth, and
     ranges in a ratio a surface seen at up to ``theta_max_rad`` explains, plus the noise slack.
     """
-    cos_max = math.cos(theta_max_rad)
+    # cos(θ − α) / cos θ = cos α + tan θ · sin α with α = 2 asin(c / 2) for the chord c between the unit
+    # rays: cos α = 1 − c² / 2, sin α = c √(1 − c² / 4); and α < θ ⇔ c < 2 sin(θ / 2). No
+    # transcendental call per pair; equal to the NumPy form to rounding.
+    tan_max = math.tan(theta_max_rad)
+    chord_max = 2.0 * math.sin(theta_max_rad / 2.0)
     for k in range(i.shape[0]):
         a, b = i[k], j[k]
         d0 = unit[a, 0] - unit[b, 0]
         d1 = unit[a, 1] - unit[b, 1]
         d2 = unit[a, 2] - unit[b, 2]
-        chord = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        alpha = 2.0 * math.asin(min(max(chord / 2.0, 0.0), 1.0))
-        ratio = math.cos(theta_max_rad - alpha) / cos_max if alpha < theta_max_rad else math.inf
+        c2 = min(d0 * d0 + d1 * d1 + d2 * d2, 4.0)
+        sin_alpha = math.sqrt(c2 * (1.0 - 0.25 * c2))
+        ratio = (1.0 - 0.5 * c2) + tan_max * sin_alpha if c2 < chord_max * chord_max else math.inf
         near = min(range_m[a], range_m[b])
         far = max(range_m[a], range_m[b])
         close = abs(azimuth[a] - azimuth[b]) <= max_gap_rad
