@@ -10,6 +10,13 @@ method (``envelope``, ``paper``) it reports CPU time per frame (``time.process_t
 - ``markers+lens``: the whole pipeline with a distorting lens model (warps through the distortion).
 
 Every configuration runs the sequence once untimed (numba and OpenCV warm-up), then timed.
+
+``python -m bench.bench_reflection --quality REC`` scores a ``thermomap simulate reflection``
+recording instead (``REC`` holds ``reflection.bag``, ``target.yml``, ``true_calibration.yml`` and
+``ground_truth.npz``): ``thermomap reflections`` with each method and registration (markers, LiDAR),
+RMS error inside the true reflection mask on the plate from the warm-up on, its reduction against the
+raw frames, and the RMS change outside the mask; then a reflection that does not move: one frame of
+the recording held still (``--static-frames`` copies with fresh NETD noise) through the library.
 """
 
 from __future__ import annotations
@@ -19,8 +26,11 @@ import os
 for _var in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
@@ -106,7 +116,7 @@ def _remover_only(method: Method, refs: list[ImageF]) -> Callable[[], Step]:
     return setup
 
 
-def main() -> None:
+def _speed() -> None:
     cv2.setNumThreads(1)
     frames = _frames(FRAMES, np.random.default_rng(0))
     target = marked_plate()
@@ -138,6 +148,100 @@ def main() -> None:
     for f in frames:
         check.process(f)
     print(f"marker tracking: {check.tracker.full_searches} full search(es), {check.rejected} rejected")
+
+
+def _score(
+    corrected_k: npt.NDArray[np.float64],
+    rec: dict[str, npt.NDArray[np.generic]],
+    raw_k: npt.NDArray[np.float64],
+    start: int,
+) -> str:
+    from thermomap.reflection import score_removal
+
+    plate = np.isin(rec["material_id_images"], [1, 4])  # duct tape, bare aluminium
+    late = slice(start, None)
+    score = score_removal(
+        corrected_k[late],
+        raw_k[late],
+        rec["clean_k_images"][late],
+        rec["reflection_mask_images"][late],
+        plate[late],
+    )
+    return (
+        f"inside {score.raw_inside_k:6.2f} K raw -> {score.corrected_inside_k:6.3f} K "
+        f"({100 * score.reduction:5.1f} % less), added outside {score.added_outside_k:.3f} K "
+        f"({score.pixels_inside} px inside)"
+    )
+
+
+def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
+    from thermomap.cli.main import main as thermomap
+    from thermomap.io import BagReader, read_image
+    from thermomap.reflection import EnvelopeRemover, ReflectionPipeline
+    from thermomap.targets import load_target
+
+    rec = dict(np.load(rec_dir / "ground_truth.npz"))
+    with BagReader(rec_dir / "reflection.bag") as bag:
+        raw = np.stack([f.temperature_k() for f in bag.images("/camnode/image_raw")]).astype(np.float64)
+    print(f"{rec_dir}: {len(raw)} frames; scores from frame {start} on, plate pixels")
+    runs: list[tuple[str, list[str]]] = [
+        ("envelope, markers", []),
+        ("envelope, lidar", ["--registration", "lidar"]),
+        ("envelope, lidar, edge 4 px", ["--registration", "lidar", "--edge-px", "4"]),
+        ("paper, markers", ["--method", "paper"]),
+        ("paper w_fast 0.05, markers", ["--method", "paper", "--w-fast", "0.05"]),
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, extra in runs:
+            out = Path(tmp) / name.replace(" ", "_").replace(",", "")
+            args = [
+                "-q",
+                "reflections",
+                str(rec_dir / "reflection.bag"),
+                "--target",
+                str(rec_dir / "target.yml"),
+            ]
+            args += ["--calibration", str(rec_dir / "true_calibration.yml"), "--out", str(out), *extra]
+            c0 = time.process_time()
+            if thermomap(args) != 0:
+                print(f"{name:28s} failed")
+                continue
+            cpu = time.process_time() - c0
+            files = sorted((out / "corrected").glob("*.png"), key=lambda p: int(p.stem))
+            index = np.searchsorted(rec["image_stamps_ns"], [int(p.stem) for p in files])
+            corrected = np.full(raw.shape, np.nan)  # rejected frames (no output) are not scored
+            corrected[index] = np.stack([read_image(p).temperature_k() for p in files])
+            note = f"; {len(raw) - len(files)} frame(s) rejected, not scored" if len(files) < len(raw) else ""
+            print(f"{name:28s} {_score(corrected, rec, raw, start)}; CLI {cpu:.1f} s CPU{note}")
+
+    # A reflection that does not move: the middle frame held still, fresh noise per copy.
+    k = len(raw) // 2
+    rng = np.random.default_rng(0)
+    held = raw[k] + rng.normal(0.0, 0.03, (static_frames, *raw[k].shape))
+    still = {
+        key: np.repeat(rec[key][k : k + 1], static_frames, axis=0) for key in rec if key.endswith("_images")
+    }
+    pipe = ReflectionPipeline(load_target(rec_dir / "target.yml"), EnvelopeRemover())  # type: ignore[arg-type]
+    out_k = []
+    for f in held:
+        res = pipe.process(f)
+        out_k.append(res.corrected_k if res is not None else np.full(f.shape, np.nan))
+    corrected = np.stack(out_k).astype(np.float64)
+    print(f"static, envelope, markers     {_score(corrected, still, held, min(24, static_frames - 1))}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--quality", type=Path, default=None, help="score a simulate-reflection recording")
+    parser.add_argument("--start", type=int, default=16, help="--quality: first scored frame")
+    parser.add_argument(
+        "--static-frames", type=int, default=30, help="--quality: frames of the still reflection"
+    )
+    args = parser.parse_args()
+    if args.quality is None:
+        _speed()
+    else:
+        _quality(args.quality, args.start, args.static_frames)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,9 @@
 """``thermomap reflections INPUT --target target.yml --out OUT``: remove moving thermal reflections.
 
-INPUT is a bag (the image topic is read) with frames of a ``marked_plate`` target. Writes
+INPUT is a bag (the image topic is read) with frames of a ``marked_plate`` target. Registration by
+the plate's markers (default), or with ``--registration lidar`` by the 3D model: the plate's pose from
+each LiDAR scan (``--cloud-topic``) and the LiDAR-camera calibration (``--calibration`` with
+``extrinsicRotTrans``), interpolated to each image's stamp; no markers needed. Writes
 ``OUT/corrected/<stamp_ns>.png`` (16-bit, the input's encoding), ``OUT/masks/<stamp_ns>.png``,
 ``OUT/before_after.png`` and, with ``--bag``, ``OUT/corrected.bag`` with the corrected image topic.
 """
@@ -24,7 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-slow", type=float, default=None, help="paper: weight of I_avg2 (0.1)")
     parser.add_argument("--threshold-k", type=float, default=None, help="mask threshold, kelvin")
     parser.add_argument("--window", type=int, default=None, help="envelope: frames (24)")
+    parser.add_argument(
+        "--edge-px", type=float, default=None, help="registration tolerance at edges, reference px (0.5)"
+    )
+    parser.add_argument(
+        "--registration",
+        choices=("markers", "lidar"),
+        default="markers",
+        help="markers: find the plate's markers per frame; lidar: plate pose from the clouds (needs --calibration)",
+    )
     parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
+    parser.add_argument(
+        "--cloud-topic", default="/velodyne_points", help="cloud topic (--registration lidar)"
+    )
     parser.add_argument("--bag", action="store_true", help="also write OUT/corrected.bag")
 
 
@@ -41,8 +56,12 @@ def run(args: argparse.Namespace) -> int:
     if not isinstance(target, MarkedPlateTarget):
         raise InputError(f"expected a marked_plate target, got {type(target).__name__}", args.target)
     camera = None
+    calibration = None
     if args.calibration is not None:
-        camera = camera_from_intrinsics(read_calibration(args.calibration).intrinsics)
+        calibration = read_calibration(args.calibration)
+        camera = camera_from_intrinsics(calibration.intrinsics)
+    if args.registration == "lidar" and (calibration is None or calibration.T_cam_lidar is None):
+        raise InputError("--registration lidar needs --calibration with extrinsicRotTrans", args.calibration)
     try:
         remover = make_remover(
             args.method,
@@ -50,10 +69,17 @@ def run(args: argparse.Namespace) -> int:
             w_slow=args.w_slow,
             threshold_k=args.threshold_k,
             window=args.window,
+            edge_px=args.edge_px,
         )
     except ValueError as err:
         raise InputError(str(err)) from err
-    pipe = ReflectionPipeline(target, remover, camera=camera)
+    with BagReader(args.input) as bag:
+        track = None
+        m_per_px = None
+        if args.registration == "lidar":
+            assert calibration is not None and calibration.T_cam_lidar is not None
+            track, m_per_px = _pose_track(bag, args.cloud_topic, target, calibration)
+    pipe = ReflectionPipeline(target, remover, camera=camera, m_per_px=m_per_px)
     with atomic_dir(args.out) as out, BagReader(args.input) as bag:
         (out / "corrected").mkdir()
         (out / "masks").mkdir()
@@ -61,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         if writer is not None:
             writer.open()
         try:
-            written, picture = _process(args, bag, pipe, out, writer)
+            written, picture = _process(args, bag, pipe, out, writer, track)
         except BaseException:
             if writer is not None:
                 writer.abort()
@@ -70,19 +96,44 @@ def run(args: argparse.Namespace) -> int:
             writer.close()
         if picture is not None:
             write_png8(out / "before_after.png", _before_after(*picture))
+    why = "markers not found" if track is None else "no plate pose within 150 ms"
     print(
-        f"{args.out}: {written} corrected frames, {pipe.rejected} rejected (markers not found); "
+        f"{args.out}: {written} corrected frames, {pipe.rejected} rejected ({why}); "
         f"warm-up {remover.warmup_frames} frames"
     )
     return 0 if written else 1
 
 
-def _process(args: argparse.Namespace, bag: Any, pipe: Any, out: Path, writer: Any) -> tuple[int, Any]:
+def _pose_track(bag: Any, topic: str, target: Any, calibration: Any) -> tuple[Any, float]:
+    """Plate poses from every scan of ``topic``, and the reference pixel size of the first."""
+    import numpy as np
+
+    from thermomap.errors import InputError
+    from thermomap.reflection import PoseTrack, plate_pose_from_cloud, reference_m_per_px
+
+    rng = np.random.default_rng(0)
+    track = PoseTrack()
+    first = None
+    for cloud in bag.clouds(topic):
+        pose = plate_pose_from_cloud(cloud, target, calibration.T_cam_lidar, rng=rng)
+        if pose is not None:
+            track.add(pose)
+            first = pose if first is None or pose.stamp_ns < first.stamp_ns else first
+    if first is None:
+        raise InputError(f"no scan on {topic} shows the plate", None)
+    focal_px = float(calibration.intrinsics.K[0, 0])
+    return track, reference_m_per_px(first.T_cam_plate, focal_px, target.plate_size_m)
+
+
+def _process(
+    args: argparse.Namespace, bag: Any, pipe: Any, out: Path, writer: Any, track: Any
+) -> tuple[int, Any]:
     import numpy as np
 
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
     from thermomap.io import write_image, write_png8
+    from thermomap.reflection import homography_from_pose
     from thermomap.types import ThermalFrame
 
     written = 0
@@ -93,7 +144,15 @@ def _process(args: argparse.Namespace, bag: Any, pipe: Any, out: Path, writer: A
         for i, frame in enumerate(bag.images(args.image_topic)):
             if not frame.is_radiometric:
                 raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
-            res = pipe.process(frame.temperature_k())
+            if track is None:
+                res = pipe.process(frame.temperature_k())
+            else:
+                T_cam_plate = track.at(frame.stamp_ns)
+                if T_cam_plate is None:
+                    pipe.rejected += 1
+                    res = None
+                else:
+                    res = pipe.process(frame.temperature_k(), homography_from_pose(T_cam_plate))
             tick(i + 1, total)
             if res is None:
                 continue

@@ -60,10 +60,18 @@ def make_remover(
     threshold_k: float | None = None,
     window: int | None = None,
     netd_k: float = 0.03,
+    edge_px: float | None = None,
 ) -> Remover:
-    """A remover by name with its defaults; unset parameters keep the defaults."""
+    """A remover by name with its defaults; unset parameters keep the defaults.
+
+    ``edge_px`` is the registration tolerance (reference pixels, default 0.5): raise it to the
+    registration's error when that is worse than the markers' (e.g. by the 3D model).
+    """
+    edge = 0.5 if edge_px is None else float(edge_px)
+    if edge < 0:
+        raise ValueError(f"edge_px must be non-negative, got {edge}")
     if method == "paper":
-        kw: dict[str, float] = {}
+        kw: dict[str, float] = {"edge_px": edge}
         if w_fast is not None:
             kw["w_fast"] = w_fast
         if w_slow is not None:
@@ -73,7 +81,7 @@ def make_remover(
         return AverageRemover(**kw)
     if method == "envelope":
         return EnvelopeRemover(
-            window=24 if window is None else window, netd_k=netd_k, threshold_k=threshold_k
+            window=24 if window is None else window, netd_k=netd_k, threshold_k=threshold_k, edge_px=edge
         )
     raise ValueError(f"method must be 'paper' or 'envelope', got {method!r}")
 
