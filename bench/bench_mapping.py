@@ -12,7 +12,12 @@
    z-buffer is built once per frame from the frame's VLP-16 scan and is timed in part 2. Rates are
    points per second of *process CPU time* (one thread), which on a shared machine is the per-core
    figure; wall-clock rates are printed too.
-2. One whole frame (a 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup), milliseconds.
+   The compiled pass alone (:func:`thermomap.mapping._kernels.map_points_kernel` into output arrays
+   reused across runs) is printed as well: fresh output arrays cost their page faults (~3 ms per 1 M
+   points here), which the API call pays on every run.
+2. One whole frame (ring mesh, silhouettes, z-buffer, lookup), milliseconds: the simulated room's VLP-16
+   scan (0.2° azimuth steps, 28 800 points) and the ROS node's cloud shape (``bench/bench_ros.py``: a
+   360° 16-ring scan of 52 632 points, ~10 500 of them in the camera's view).
 3. The issue's numbers on the simulated room (``tests/mapping/conftest.py``), with and without the
    occlusion handling, over three rig draws.
 
@@ -38,9 +43,10 @@ import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
 
 from thermomap.camera import PinholeCamera  # noqa: E402
+from thermomap.geometry import Transform  # noqa: E402
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, map_temperatures, scan_depth_image  # noqa: E402
 from thermomap.mapping import _kernels as kernels  # noqa: E402
-from thermomap.mapping.backends import Backend  # noqa: E402
+from thermomap.mapping.backends import Backend, _camera_vector, _lookup_arguments  # noqa: E402
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mapping"))
@@ -109,6 +115,17 @@ def _opencv_baseline(points: Array, case: ParallaxCase) -> Array:
     return out
 
 
+def _kernel_pass_rate(points: Array, case: ParallaxCase, zbuf: Array) -> float:
+    """Points per CPU second of the fused compiled pass alone, into output arrays reused across runs."""
+    n = points.shape[0]
+    outputs = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n), np.empty(n, bool))
+    arguments = _lookup_arguments(case.frame_k, zbuf, OcclusionConfig())
+    model = kernels.MODEL_PINHOLE
+    cam = _camera_vector(case.camera, case.T_cam_lidar)
+    rate, _, _ = cpu_rate(partial(kernels.map_points_kernel, model, cam, points, *arguments, *outputs), n)
+    return rate
+
+
 def part_throughput(case: ParallaxCase) -> None:
     print("1. per-point path: transform + distortion + depth test + bilinear lookup (one core)")
     cv2.setNumThreads(1)
@@ -121,11 +138,16 @@ def part_throughput(case: ParallaxCase) -> None:
         k_cpu, k_wall, temp_kernels = cpu_rate(partial(_per_point_path, points, case, zbuf, "kernels"), n)
         np_cpu, np_wall, temp_numpy = cpu_rate(partial(_per_point_path, points, case, zbuf, "numpy"), n, 1)
         cv_cpu, cv_wall, temp_cv = cpu_rate(partial(_opencv_baseline, points, case), n, slow_repeat)
+        pass_cpu = _kernel_pass_rate(points, case, zbuf)
         agree = np.allclose(temp_kernels, temp_numpy, atol=1e-9, equal_nan=True)
         print(
             f"   {n / 1e6:>4.0f} M points, M points/s (CPU | wall): kernels {k_cpu / 1e6:5.1f} | {k_wall / 1e6:5.1f}, "
             f"NumPy {np_cpu / 1e6:4.1f} | {np_wall / 1e6:4.1f}, cv2.projectPoints + nearest {cv_cpu / 1e6:4.1f} | "
             f"{cv_wall / 1e6:4.1f};  kernels ÷ cv2 {k_cpu / cv_cpu:.1f}×, kernels ÷ NumPy {k_cpu / np_cpu:.1f}×"
+        )
+        print(
+            f"        compiled pass alone (outputs reused) {pass_cpu / 1e6:5.1f} M points/s CPU, "
+            f"÷ cv2 {pass_cpu / cv_cpu:.1f}×, {100 * pass_cpu / GOAL_POINTS_PER_S:.0f} % of the goal"
         )
         print(
             f"        mapped {100 * np.isfinite(temp_kernels).mean():.1f} % (cv2, no depth test: "
@@ -137,19 +159,37 @@ def part_throughput(case: ParallaxCase) -> None:
     )
 
 
+def _ros_cloud() -> tuple[Array, npt.NDArray[np.uint16], Array, PinholeCamera, Transform]:
+    """The cloud, frame, camera and rig of ``bench/bench_ros.py`` (the ROS test fixtures)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
+    import ros_fixtures as fx  # type: ignore[import-not-found]
+
+    front = fx.wall_cloud(fx.T0_NS, np.random.default_rng(0), n_azimuth=1800)
+    points = np.concatenate([front.points, front.points * np.array([-1.0, -1.0, 1.0])])
+    ring = np.concatenate([front.fields["ring"]] * 2)
+    frame_k = fx.frame(0, fx.T0_NS).temperature_k()
+    return points, ring, frame_k, PinholeCamera(fx.intrinsics()), Transform.from_matrix(fx.T_CAM_LIDAR)
+
+
 def part_frame(case: ParallaxCase) -> None:
-    print("2. one frame: 28 800-point VLP-16 scan, ring mesh, silhouettes, z-buffer, lookup (ms, CPU | wall)")
+    print("2. one frame: ring mesh, silhouettes, z-buffer, lookup (ms per frame, CPU | wall)")
+    points, ring, frame_k, camera, T = _ros_cloud()
+    frames = [
+        ("room scan", case.points_lidar, case.ring, case.frame_k, case.camera, case.T_cam_lidar),
+        ("ROS cloud", points, ring, frame_k, camera, T),
+    ]
     backends: tuple[Backend, ...] = ("kernels", "numpy")
-    for backend in backends:
-        frame = partial(
-            map_temperatures, case.points_lidar, case.frame_k, case.camera, case.T_cam_lidar, ring=case.ring
-        )
-        f_cpu, f_wall, result = cpu_rate(partial(frame, backend=backend), 1, repeat=5)
-        z_cpu, z_wall, _ = cpu_rate(partial(_zbuffer, case, backend), 1, repeat=5)
-        print(
-            f"   {backend:>7}: {1e3 / f_cpu:5.1f} | {1e3 / f_wall:5.1f} per frame, of which the z-buffer "
-            f"{1e3 / z_cpu:5.1f} | {1e3 / z_wall:5.1f}; {result.counts}"
-        )
+    for name, P, rings, image, cam, T_cl in frames:
+        print(f"   {name}: {P.shape[0]} points")
+        for backend in backends:
+            for occlusion in (True, False):
+                frame = partial(map_temperatures, P, image, cam, T_cl, ring=rings, occlusion=occlusion)
+                f_cpu, f_wall, result = cpu_rate(partial(frame, backend=backend), 1, repeat=7)
+                print(
+                    f"   {backend:>7}, occlusion {occlusion!s:5}: {1e3 / f_cpu:6.1f} | {1e3 / f_wall:6.1f}; "
+                    f"in view {result.counts['mapped'] + result.counts['occluded']}, "
+                    f"occluded {result.counts['occluded']}, mapped {result.counts['mapped']}"
+                )
 
 
 def _scores(case: ParallaxCase, occlusion: bool | OcclusionConfig) -> tuple[int, int, int, int, int, int]:
