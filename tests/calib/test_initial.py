@@ -142,3 +142,34 @@ def test_too_few_planes_are_degenerate(rng: np.random.Generator) -> None:
     obs = make_plate_observations(rng, T, 2, EXACT)
     with pytest.raises(DegenerateError, match="at least 3 planes"):
         initial_from_planes(obs)
+
+
+def test_trihedron_face_crossed_by_one_ring_gets_its_normal_from_the_other_two(
+    rng: np.random.Generator,
+) -> None:
+    """A face hit by a single ring has nearly collinear points whose fitted normal can be far off (in the
+    acquired simulator sets up to 55°, which flipped the handedness); its normal comes from the other two."""
+    T = true_transform(rng)
+    obs = make_trihedron_observations(rng, T, 4, Noise(outlier_fraction=0.0))
+    thinned = []
+    for o in obs:
+        points = o.points_lidar
+        if o.plane_id == 0:
+            elevation = np.round(np.degrees(np.arcsin(points[:, 2] / np.linalg.norm(points, axis=1))))
+            points = points[elevation == np.median(elevation)]
+        thinned.append(
+            PlaneObservation(o.normal_cam, o.distance_cam_m, points, pair_id=o.pair_id, plane_id=o.plane_id)
+        )
+    assert errors(initial_from_trihedron(thinned), T)[0] < 0.5
+
+
+def test_one_inconsistent_trihedron_pair_is_left_out(rng: np.random.Generator) -> None:
+    T = true_transform(rng)
+    obs = make_trihedron_observations(rng, T, 3, EXACT)
+    a, b = obs[0], obs[1]
+    swapped = [
+        PlaneObservation(b.normal_cam, b.distance_cam_m, a.points_lidar, pair_id=a.pair_id, plane_id=0),
+        PlaneObservation(a.normal_cam, a.distance_cam_m, b.points_lidar, pair_id=a.pair_id, plane_id=1),
+        obs[2],
+    ]
+    assert errors(initial_from_trihedron(swapped + obs[3:]), T)[0] < 1e-6

@@ -38,6 +38,9 @@ Array = npt.NDArray[np.float64]
 MIN_NORMAL_SPREAD = 0.025
 # A trihedron's three normals must be this far from coplanar (|det| of the 3×3 normal matrix).
 _MIN_TRIHEDRON_DET = 0.5
+# A face whose points spread by less than this across their main direction (RMS, metres) is too thin for
+# its own normal: one ring spreads by its range noise only, two rings 2° apart at 2 m by about 3.5 cm.
+_MIN_FACE_SPREAD_M = 0.05
 # Robust re-weighting of the translation solve: Huber at this many robust sigmas of the plane residuals.
 _HUBER_SIGMAS = 1.345
 _MAD_TO_SIGMA = 1.4826
@@ -56,6 +59,10 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
     corner solving ``Nᵀ x = d`` in each frame), with the LiDAR points' centroids standing in for the fitted
     LiDAR distances.
 
+    A face sampled too thinly for its own normal (nearly collinear points) gets the cross product of the
+    other two; pairs with two thin faces, or whose LiDAR and camera faces differ in handedness, are left
+    out of the rotation average (Kabsch on the normals when no pair is left).
+
     Parameters
     ----------
     observations
@@ -68,18 +75,22 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
     Raises
     ------
     ValueError
-        If a pair does not have three planes, or its LiDAR and camera normals differ in handedness
-        (faces matched inconsistently).
+        If a pair does not have three planes, or every usable pair's LiDAR and camera normals differ in
+        handedness (faces matched inconsistently).
     DegenerateError
         If a pair's normals are nearly coplanar (no unique corner).
     """
     pairs = _group_by_pair(observations)
     Rs = []
+    mismatched = []
     for pair_id, planes in pairs.items():
         if len(planes) != 3:
             raise ValueError(f"a trihedron pair needs 3 planes, pair {pair_id!r} has {len(planes)}")
-        N_l = np.column_stack([o.plane_lidar.normal for o in planes])
         N_c = np.column_stack([o.normal_cam for o in planes])
+        N_l = _lidar_normals(planes, float(np.linalg.det(N_c)))
+        if N_l is None:
+            logger.info("initial_from_trihedron: pair %r has two faces sampled too thinly; skipped", pair_id)
+            continue
         det_l, det_c = float(np.linalg.det(N_l)), float(np.linalg.det(N_c))
         if min(abs(det_l), abs(det_c)) < _MIN_TRIHEDRON_DET:
             raise DegenerateError(
@@ -87,14 +98,26 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
                 f"{abs(det_l):.2f} in the LiDAR frame, {abs(det_c):.2f} in the camera frame); not a trihedron"
             )
         if np.sign(det_l) != np.sign(det_c):
-            raise ValueError(
-                f"pair {pair_id!r}: the LiDAR and camera faces have opposite handedness; "
-                "the faces are matched inconsistently or a normal is flipped"
-            )
+            mismatched.append(pair_id)
+            continue
         flip = np.diag([1.0, 1.0, np.sign(det_l)])
         R_tl = nearest_rotation(N_l @ flip)
         R_tc = nearest_rotation(N_c @ flip)
         Rs.append(R_tc @ R_tl.T)
+    if mismatched and not Rs:
+        raise ValueError(
+            f"pair {mismatched[0]!r}: the LiDAR and camera faces have opposite handedness; "
+            "the faces are matched inconsistently or a normal is flipped"
+        )
+    if mismatched:
+        logger.warning(
+            "initial_from_trihedron: pairs %s have LiDAR and camera faces of opposite handedness; left out of "
+            "the rotation average",
+            ", ".join(mismatched),
+        )
+    if not Rs:
+        logger.info("initial_from_trihedron: no pair with three well-sampled faces; Kabsch on the normals")
+        return initial_from_planes(observations)
     R_all = np.array(Rs)
     R = average_rotations(R_all)
     if len(Rs) > 2:
@@ -108,6 +131,35 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
             R = average_rotations(R_all[keep])
     obs = [o for planes in pairs.values() for o in planes]
     return Transform(R, solve_translation(obs, R))
+
+
+def _lidar_normals(planes: Sequence[PlaneObservation], det_cam: float) -> Array | None:
+    """(3, 3) the LiDAR normals of a trihedron pair as columns, a thinly sampled face's from the other two.
+
+    A face crossed by one or two rings far from the corner has nearly collinear points, whose fitted normal
+    can be tens of degrees off; the faces being orthogonal, its normal is the cross product of the other two
+    (with the handedness of the camera's normals). None when two faces are thin.
+    """
+    thin = [_across_spread_m(o.points_lidar) < _MIN_FACE_SPREAD_M for o in planes]
+    N = np.column_stack([o.plane_lidar.normal for o in planes])
+    if sum(thin) > 1:
+        return None
+    if any(thin):
+        k = thin.index(True)
+        i, j = [m for m in range(3) if m != k]
+        n = np.cross(N[:, i], N[:, j])
+        n /= np.linalg.norm(n)
+        N[:, k] = n
+        if np.sign(np.linalg.det(N)) != np.sign(det_cam):
+            N[:, k] = -n
+    return N
+
+
+def _across_spread_m(points: Array) -> float:
+    """RMS spread of points across their main direction (second singular value / √K), metres."""
+    centred = points - points.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    return float(s[1] / np.sqrt(points.shape[0]))
 
 
 def initial_from_planes(observations: Sequence[PlaneObservation]) -> Transform:
