@@ -158,7 +158,9 @@ class Transform:
         Points in the target frame, same shape as ``points``.
         """
         p = _check_points_or_point(points)
-        out: Array = p @ self.R.T + self.t
+        out: Array = (
+            p @ np.ascontiguousarray(self.R.T) + self.t
+        )  # a transposed view sends OpenBLAS down a slow threaded path
         return out
 
     def apply_direction(self, directions: npt.ArrayLike) -> Array:
@@ -174,7 +176,7 @@ class Transform:
         Vectors in the target frame, same shape as ``directions``.
         """
         d = _check_points_or_point(directions, "directions")
-        out: Array = d @ self.R.T
+        out: Array = d @ np.ascontiguousarray(self.R.T)
         return out
 
     @classmethod
