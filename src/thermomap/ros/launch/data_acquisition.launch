@@ -10,6 +10,7 @@
   <arg name="sync_slop_s" default="0.05"/>
   <node name="data_acquisition" pkg="thermomap" type="data_acquisition" output="screen"
         launch-prefix="$(arg python)" required="true">
+    <env name="OPENBLAS_NUM_THREADS" value="1"/>  <!-- small matrices: BLAS threads only spin -->
     <param name="out_dir" value="$(arg out_dir)"/>
     <param name="min_pairs" value="$(arg min_pairs)"/>
     <param name="image_topic" value="$(arg image_topic)"/>

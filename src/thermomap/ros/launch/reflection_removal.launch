@@ -19,6 +19,7 @@
   <arg name="kelvin_per_count" default="0.01"/>
   <node name="reflection_removal" pkg="thermomap" type="reflection_removal" output="screen"
         launch-prefix="$(arg python)" required="true">
+    <env name="OPENBLAS_NUM_THREADS" value="1"/>  <!-- small matrices: BLAS threads only spin -->
     <param name="target" value="$(arg target)"/>
     <param name="calibration" value="$(arg calibration)"/>
     <param name="image_topic" value="$(arg image_topic)"/>

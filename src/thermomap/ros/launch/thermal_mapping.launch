@@ -15,6 +15,7 @@
   <arg name="occlusion" default="true"/>
   <node name="thermal_mapping" pkg="thermomap" type="thermal_mapping" output="screen"
         launch-prefix="$(arg python)" required="true">
+    <env name="OPENBLAS_NUM_THREADS" value="1"/>  <!-- small matrices: BLAS threads only spin -->
     <param name="calibration" value="$(arg calibration)"/>
     <param name="image_topic" value="$(arg image_topic)"/>
     <param name="cloud_topic" value="$(arg cloud_topic)"/>
