@@ -1,3 +1,10 @@
+"""``thermomap reflections`` end to end on a short ``simulate reflection`` recording.
+
+One 8-frame recording (module fixture, ~15 s of simulation) serves every test. With 8 frames the camera
+moves 14 cm between frames, so the can's reflection dwells on a plate pixel for 1-2 frames only: a
+4-frame envelope is warm from frame 3 on (the 48-frame numbers are in docs/reflection.md).
+"""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,6 +14,8 @@ import pytest
 
 from thermomap.cli.main import main
 
+FRAMES, WINDOW, WARM = 8, 4, 3
+
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -14,8 +23,37 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from thermomap.sim.scenarios import SurfaceOptions, simulate_surfaces
 
     out = tmp_path_factory.mktemp("refl") / "rec"
-    write_recording(simulate_surfaces("reflection", SurfaceOptions(frames=12), 3), out)
+    write_recording(simulate_surfaces("reflection", SurfaceOptions(frames=FRAMES), 3), out)
     return out
+
+
+def _run(recording: Path, out: Path, *extra: str) -> int:
+    args = ["-q", "reflections", str(recording / "reflection.bag"), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out), *extra]
+    return main(args)
+
+
+def _frames(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (F,) and temperatures (F, H, W) of the PNGs in a folder, in stamp order."""
+    from thermomap.io import read_image
+
+    files = sorted(folder.glob("*.png"), key=lambda p: int(p.stem))
+    return np.array([int(p.stem) for p in files]), np.stack([read_image(p).temperature_k() for p in files])
+
+
+def _masks(folder: Path) -> np.ndarray:
+    """(F, H, W) bool masks of the 8-bit PNGs in a folder, in stamp order."""
+    from thermomap.io import read_image
+
+    files = sorted(folder.glob("*.png"), key=lambda p: int(p.stem))
+    return np.stack([np.asarray(read_image(p).image) > 127 for p in files])
+
+
+def _raw(recording: Path) -> np.ndarray:
+    from thermomap.io import BagReader
+
+    with BagReader(recording / "reflection.bag") as bag:
+        return np.stack([f.temperature_k() for f in bag.images("/camnode/image_raw")]).astype(np.float64)
 
 
 def test_wrong_target_type_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -30,22 +68,70 @@ def test_wrong_target_type_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "marked_plate" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_reflections_end_to_end(recording: Path, tmp_path: Path) -> None:
-    from thermomap.io import read_image
+def test_lidar_registration_needs_extrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import yaml
 
+    from thermomap.camera.intrinsics import Intrinsics
+    from thermomap.io import write_intrinsics
+    from thermomap.sim.scenarios.surfaces import marked_plate
+    from thermomap.targets.schema import target_to_dict
+
+    (tmp_path / "target.yml").write_text(yaml.safe_dump(target_to_dict(marked_plate())))
+    K = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
+    write_intrinsics(tmp_path / "intrinsics.yml", Intrinsics("pinhole", K, np.zeros(5), 640, 480))
+    (tmp_path / "x.bag").write_bytes(b"")
+    args = ["reflections", str(tmp_path / "x.bag"), "--target", str(tmp_path / "target.yml")]
+    args += ["--calibration", str(tmp_path / "intrinsics.yml"), "--out", str(tmp_path / "o")]
+    assert main([*args, "--registration", "lidar"]) == 2
+    assert "extrinsicRotTrans" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow  # the module's simulation (~15 s) is shared by the tests that need it
+def test_reflections_end_to_end_meets_done_when(recording: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    args = ["-q", "reflections", str(recording / "reflection.bag"), "--target", str(recording / "target.yml")]
-    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out), "--window", "8"]
-    assert main(args) == 0
-    corrected = sorted((out / "corrected").glob("*.png"))
-    assert len(corrected) == 12 and (out / "before_after.png").exists()
+    assert _run(recording, out, "--window", str(WINDOW), "--bag") == 0
+    stamps, frames = _frames(out / "corrected")
+    assert len(frames) == FRAMES and (out / "before_after.png").exists() and (out / "corrected.bag").exists()
+    masks = _masks(out / "masks")
     truth = np.load(recording / "ground_truth.npz")
-    clean, mask = truth["clean_k_images"], truth["reflection_mask_images"]
-    frames = np.stack([read_image(p).temperature_k() for p in corrected])
+    assert np.array_equal(stamps, truth["image_stamps_ns"])
+    clean, true_mask = truth["clean_k_images"], truth["reflection_mask_images"]
+    raw = _raw(recording)
     plate = np.isin(truth["material_id_images"], [1, 4])  # duct tape, bare aluminium
-    late = slice(6, None)
-    inside = mask[late] & plate[late]
-    err = frames[late][inside] - clean[late][inside]
-    assert inside.sum() > 100
-    assert np.sqrt(np.mean(err**2)) < 3.0  # raw error there is ~40 K
+    late = slice(WARM, None)
+    inside = true_mask[late] & plate[late]
+    outside = ~true_mask[late] & plate[late]
+    assert inside.sum() > 1000
+    raw_rms = np.sqrt(np.mean((raw[late][inside] - clean[late][inside]) ** 2))
+    corrected_rms = np.sqrt(np.mean((frames[late][inside] - clean[late][inside]) ** 2))
+    added_rms = np.sqrt(np.mean((frames[late][outside] - raw[late][outside]) ** 2))
+    assert raw_rms > 20.0  # the can's reflection is there
+    assert corrected_rms < 0.1 * raw_rms  # done when: >= 90 % less RMS error inside the true mask
+    assert added_rms <= 0.1  # done when: at most 0.1 K RMS added outside it
+    # Untouched pixels keep their input values (to the PNG's 0.01 K step), masked ones are filled.
+    untouched = ~masks
+    assert np.abs(frames[untouched] - raw[untouched]).max() <= 0.006
+    assert np.abs(frames[late][inside] - raw[late][inside]).mean() > 10.0
+
+
+@pytest.mark.slow  # shares the module's simulation
+def test_reflections_registered_by_lidar(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "lidar"
+    assert _run(recording, out, "--window", str(WINDOW), "--registration", "lidar") == 0
+    stamps, frames = _frames(out / "corrected")
+    masks = _masks(out / "masks")
+    truth = np.load(recording / "ground_truth.npz")
+    index = np.searchsorted(truth["image_stamps_ns"], stamps)
+    assert len(frames) >= FRAMES - 2  # frames farther than 150 ms from a scan are rejected
+    raw = _raw(recording)[index]
+    clean, true_mask = truth["clean_k_images"][index], truth["reflection_mask_images"][index]
+    plate = np.isin(truth["material_id_images"][index], [1, 4])
+    late = slice(WARM, None)
+    inside = true_mask[late] & plate[late]
+    raw_rms = np.sqrt(np.mean((raw[late][inside] - clean[late][inside]) ** 2))
+    corrected_rms = np.sqrt(np.mean((frames[late][inside] - clean[late][inside]) ** 2))
+    # Registration by the rings is good to a few pixels, not the markers' 0.1 px: a weaker bound.
+    assert corrected_rms < 0.5 * raw_rms
+    untouched = ~masks
+    assert np.abs(frames[untouched] - raw[untouched]).max() <= 0.006
