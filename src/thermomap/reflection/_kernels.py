@@ -81,12 +81,13 @@ def threshold_map(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
         o = out[i]
         o[0] = _threshold_at(b, i, 0, threshold_k, edge_px)
         o[cols - 1] = _threshold_at(b, i, cols - 1, threshold_k, edge_px)
+        b0 = b[i]
         nans = 0
         for j in range(1, cols - 1):  # a vectorised count first: rows without NaN are done
-            nans += o[j] != o[j]
+            nans += (o[j] != o[j]) | (b0[j] != b0[j])
         if nans:
             for j in range(1, cols - 1):
-                if o[j] != o[j]:  # a NaN neighbour (not seen): take the centre value for it
+                if o[j] != o[j] or b0[j] != b0[j]:  # NaN neighbours take the centre value
                     o[j] = _threshold_at(b, i, j, threshold_k, edge_px)
 
 
