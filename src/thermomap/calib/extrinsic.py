@@ -674,9 +674,11 @@ def refine_extrinsic(
 
     q0 = stacked.transformed(initial)
     range_m = float(np.sqrt(np.mean(np.sum(q0 * q0, axis=1))))
+    # Every plane counts once in the check, whatever the weighting: it asks about the poses' geometry (the
+    # thresholds were measured so), not about which plane has the most points.
     observability = check_observability(
         stacked.jacobian(q0),
-        w_pair,
+        stacked.pair_weights(),
         characteristic_range_m=range_m,
         R_cam_lidar=initial.R,
         raise_on_degenerate=require_observable,
