@@ -41,8 +41,10 @@ __all__ = [
     "camera_vector",
     "lookup_kernel",
     "map_points_kernel",
+    "map_points_texel_kernel",
     "project_kernel",
     "rasterize_kernel",
+    "texel_table_kernel",
 ]
 
 try:  # pragma: no cover - depends on the environment
@@ -60,6 +62,7 @@ STATUS_OUTSIDE_IMAGE = 3  # projected, outside the image
 STATUS_IN_IMAGE = 4
 _EDGE_EPS = 1e-9  # as raster._EDGE_EPS
 BLOCK = 1024
+TEXEL_SLOTS = 8  # one 64-byte cache line per pixel: four temperatures, then the depth-test values
 MODEL_PINHOLE = 0
 MODEL_FISHEYE = 1
 # camera vector: R (9, row-major), t (3), fx, fy, skew, cx, cy, distortion (5; fisheye: 4 + 0), limit, width, height
@@ -309,6 +312,105 @@ def _lookup_block(
 
 
 @_jit
+def texel_table_kernel(
+    image: Any, inv_depth: Any, use_depth: bool, nearest_footprint: bool, out: Any
+) -> None:
+    """The per-frame texel table: everything one point's reading needs, in one 64-byte record.
+
+    ``out`` (H · W, 8) float64, row ``r · W + c`` for the reading whose top-left pixel is (r, c) (the last
+    row and column are never read and stay unset): the four kelvin values ``image[r, c]``,
+    ``image[r, c + 1]``, ``image[r + 1, c]``, ``image[r + 1, c + 1]``, then the depth-test values: for
+    the bilinear footprint the largest of the four z-buffer pixels (as :func:`depth_footprint_kernel`),
+    for the nearest footprint the four z-buffer pixels in the same order; zeros without a depth test.
+    """
+    height, width = image.shape[0], image.shape[1]
+    for r in range(height - 1):
+        for c in range(width - 1):
+            rec = out[r * width + c]
+            rec[0] = image[r, c]
+            rec[1] = image[r, c + 1]
+            rec[2] = image[r + 1, c]
+            rec[3] = image[r + 1, c + 1]
+            rec[4] = rec[5] = rec[6] = rec[7] = 0.0
+            if use_depth and nearest_footprint:
+                rec[4] = inv_depth[r, c]
+                rec[5] = inv_depth[r, c + 1]
+                rec[6] = inv_depth[r + 1, c]
+                rec[7] = inv_depth[r + 1, c + 1]
+            elif use_depth:
+                rec[4] = max(
+                    max(inv_depth[r, c], inv_depth[r, c + 1]),
+                    max(inv_depth[r + 1, c], inv_depth[r + 1, c + 1]),
+                )
+
+
+@_jit
+def _texel_lookup_block(
+    bidx: Any,
+    bfu: Any,
+    bfv: Any,
+    bu: Any,
+    bv: Any,
+    bw: Any,
+    bs: Any,
+    m: int,
+    texels: Any,
+    width: int,
+    height: int,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    temperature: Any,
+    occluded: Any,
+) -> None:
+    """:func:`_lookup_block` reading one texel record (:func:`texel_table_kernel`) per point.
+
+    The same operations in the same order on the same values, so the results are identical.
+    """
+    slots = np.uint64(TEXEL_SLOTS)
+    flat = texels.reshape(texels.size)
+    for k in range(m):
+        good = bs[k] == STATUS_IN_IMAGE
+        base = bidx[k] * slots
+        t00 = flat[base]
+        t01 = flat[base + np.uint64(1)]
+        t10 = flat[base + np.uint64(2)]
+        t11 = flat[base + np.uint64(3)]
+        fu = bfu[k]
+        fv = bfv[k]
+        top = t00 * (1.0 - fu) + t01 * fu
+        bottom = t10 * (1.0 - fu) + t11 * fu
+        value = top * (1.0 - fv) + bottom * fv
+        hidden = False
+        if use_depth:
+            if nearest_footprint:  # which of the four pixels round(u), round(v) is (0 or 1 step each way)
+                u = bu[k] if good else 0.0
+                v = bv[k] if good else 0.0
+                u0 = min(max(math.floor(u), 0.0), width - 2.0)
+                v0 = min(max(math.floor(v), 0.0), height - 2.0)
+                du = min(max(round(u), 0), width - 1) - u0
+                dv = min(max(round(v), 0), height - 1) - v0
+                w = flat[base + np.uint64(4 + 2 * dv + du)]
+            else:
+                w = flat[base + np.uint64(4)]
+            z = bw[k]
+            hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
+        if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
+            value = 0.0
+            if (1.0 - fu) * (1.0 - fv) > 0.0:
+                value += t00 * ((1.0 - fu) * (1.0 - fv))
+            if fu * (1.0 - fv) > 0.0:
+                value += t01 * (fu * (1.0 - fv))
+            if (1.0 - fu) * fv > 0.0:
+                value += t10 * ((1.0 - fu) * fv)
+            if fu * fv > 0.0:
+                value += t11 * (fu * fv)
+        occluded[k] = hidden
+        temperature[k] = value if (good and not hidden) else math.nan
+
+
+@_jit
 def depth_footprint_kernel(inv_depth: Any, nearest_footprint: bool, out: Any) -> None:
     """The z-buffer value each pixel's depth test reads, into ``out`` (H, W).
 
@@ -448,6 +550,62 @@ def map_points_kernel(
             m,
             image,
             depth_px,
+            use_depth,
+            nearest_footprint,
+            noise_m,
+            relative_tolerance,
+            temperature[start:stop],
+            occluded[start:stop],
+        )
+
+
+@_jit
+def map_points_texel_kernel(
+    model: int,
+    cam: Any,
+    points: Any,
+    texels: Any,
+    width: int,
+    height: int,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    uv: Any,
+    status: Any,
+    temperature: Any,
+    occluded: Any,
+) -> None:
+    """:func:`map_points_kernel` reading one texel record per point (:func:`texel_table_kernel`).
+
+    The same results; measured no faster on this hardware (``bench/bench_mapping.py``), so opt-in.
+    """
+    n = points.shape[0]
+    points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
+    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+    bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
+    bidx = np.empty(BLOCK, dtype=np.uint64)
+    bs = np.empty(BLOCK, dtype=np.int8)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        stop = start + m
+        _load_points(points_flat, start, m, bx, by, bz)
+        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
+        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
+        _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+        _texel_lookup_block(
+            bidx,
+            bfu,
+            bfv,
+            bu,
+            bv,
+            bw,
+            bs,
+            m,
+            texels,
+            width,
+            height,
             use_depth,
             nearest_footprint,
             noise_m,

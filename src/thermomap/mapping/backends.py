@@ -6,7 +6,10 @@ Three operations do per-point or per-pixel work and have two implementations:
   status codes: invalid, behind the camera, beyond the valid field of view, outside the image, inside);
 - ``rasterize``: triangles → inverse-depth z-buffer;
 - ``lookup``: the depth test against the z-buffer, then the bilinear temperature lookup;
-- ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance;
+- ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance (float32
+  points, as a VLP-16 driver delivers them, are read as they are; ``texels=True`` reads one
+  per-frame :func:`texel_table` record per point instead of four image pixels and a depth value:
+  the same results, measured no faster here, see ``bench/bench_mapping.py``);
 - ``silhouette_fractions``: where each silhouette's surface ends along its arc, read from the image.
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
@@ -41,9 +44,11 @@ __all__ = [
     "rasterize",
     "resolve_backend",
     "silhouette_fractions",
+    "texel_table",
 ]
 
 FloatArray = npt.NDArray[np.float64]
+PointsArray = npt.NDArray[np.float64] | npt.NDArray[np.float32]
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 StatusArray = npt.NDArray[np.int8]
@@ -86,15 +91,23 @@ def _camera_vector(camera: CameraModel, T_cam_lidar: Transform) -> FloatArray:
     return out
 
 
+def _kernel_points(points_lidar: PointsArray) -> PointsArray:
+    """C-contiguous points for the kernels: float32 stays float32 (read and widened per point), else float64."""
+    if points_lidar.dtype == np.float32:
+        narrow: npt.NDArray[np.float32] = np.ascontiguousarray(points_lidar, dtype=np.float32)
+        return narrow
+    return np.ascontiguousarray(points_lidar, dtype=np.float64)
+
+
 def project(
-    points_lidar: FloatArray, camera: CameraModel, T_cam_lidar: Transform, backend: Backend = "auto"
+    points_lidar: PointsArray, camera: CameraModel, T_cam_lidar: Transform, backend: Backend = "auto"
 ) -> tuple[FloatArray, FloatArray, StatusArray]:
     """Project LiDAR points with the full camera model.
 
     Parameters
     ----------
     points_lidar
-        (N, 3) float64 points in the LiDAR frame, metres (non-finite rows allowed).
+        (N, 3) float64 or float32 points in the LiDAR frame, metres (non-finite rows allowed).
     camera
         The camera model; its image size must be known.
     T_cam_lidar
@@ -115,9 +128,10 @@ def project(
     model = _kernel_model(camera, backend)
     if model is not None:
         uv, z_cam, status = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=np.int8)
-        P = np.ascontiguousarray(points_lidar, dtype=np.float64)
+        P = _kernel_points(points_lidar)
         kernels.project_kernel(model, _camera_vector(camera, T_cam_lidar), P, uv, z_cam, status)
         return uv, z_cam, status
+    points_lidar = np.asarray(points_lidar, dtype=np.float64)
     finite = np.isfinite(points_lidar).all(axis=1)
     points_cam = np.full((n, 3), np.nan)
     # NaN rows would make matmul warn; a C-contiguous Rᵀ keeps a multi-threaded BLAS from spinning
@@ -208,16 +222,68 @@ def lookup(
     return temperature, occluded
 
 
+def texel_table(
+    image_k: FloatArray, inv_depth: FloatArray | None, config: OcclusionConfig | None
+) -> FloatArray:
+    """The per-frame texel table of :func:`map_points` with ``texels=True``.
+
+    Parameters
+    ----------
+    image_k
+        (H, W) kelvin.
+    inv_depth
+        (H, W) inverse-depth z-buffer, 1/metres, or ``None`` for no depth test.
+    config
+        The depth test's footprint.
+
+    Returns
+    -------
+    (H · W, 8) float64, 64-byte aligned (one cache line per record): for the reading whose top-left pixel
+    is (r, c), row ``r · W + c`` holds its four kelvin values and its depth-test values
+    (:func:`thermomap.mapping._kernels.texel_table_kernel`).
+    """
+    height, width = image_k.shape
+    cfg = config or OcclusionConfig()
+    nbytes = height * width * kernels.TEXEL_SLOTS * 8
+    raw = np.empty(nbytes + 64, dtype=np.uint8)
+    offset = -raw.ctypes.data % 64
+    table = raw[offset : offset + nbytes].view(np.float64).reshape(height * width, kernels.TEXEL_SLOTS)
+    table[-width:] = 0.0  # last row: never read, but defined
+    table[width - 1 :: width] = 0.0  # last column
+    depth = np.zeros((2, 2)) if inv_depth is None else np.ascontiguousarray(inv_depth, dtype=np.float64)
+    kernels.texel_table_kernel(
+        np.ascontiguousarray(image_k, dtype=np.float64),
+        depth,
+        inv_depth is not None,
+        cfg.footprint == "nearest",
+        table,
+    )
+    return table
+
+
 def map_points(
-    points_lidar: FloatArray,
+    points_lidar: PointsArray,
     camera: CameraModel,
     T_cam_lidar: Transform,
     image_k: FloatArray,
     inv_depth: FloatArray | None,
     config: OcclusionConfig | None,
     backend: Backend = "auto",
+    *,
+    texels: bool | FloatArray = False,
 ) -> tuple[FloatArray, StatusArray, FloatArray, BoolArray]:
     """:func:`project` then :func:`lookup`, fused into one pass over the points by the kernels.
+
+    Parameters
+    ----------
+    points_lidar
+        (N, 3) float64 or float32 points, metres; float32 is read as it is (no widened copy).
+    camera, T_cam_lidar, image_k, inv_depth, config, backend
+        As :func:`project` and :func:`lookup`.
+    texels
+        ``True``: build the frame's :func:`texel_table` and read one record per point; or a table
+        already built for this frame, z-buffer and footprint (a streaming caller's reuse); ``False``:
+        read the image and the depth-test image directly. Same results either way; kernels only.
 
     Returns
     -------
@@ -234,11 +300,33 @@ def map_points(
     n = points_lidar.shape[0]
     uv, status = np.empty((n, 2)), np.empty(n, dtype=np.int8)
     temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
-    kernels.map_points_kernel(
+    cfg = config or OcclusionConfig()
+    cam = _camera_vector(camera, T_cam_lidar)
+    points = _kernel_points(points_lidar)
+    if texels is False:
+        kernels.map_points_kernel(
+            model, cam, points, *_lookup_arguments(image_k, inv_depth, cfg), uv, status, temperature, occluded
+        )
+        return uv, status, temperature, occluded
+    height, width = image_k.shape
+    table = texel_table(image_k, inv_depth, cfg) if texels is True else texels
+    if table.shape != (height * width, kernels.TEXEL_SLOTS) or table.dtype != np.float64:
+        raise ValueError(
+            f"texels must have shape ({height * width}, {kernels.TEXEL_SLOTS}) float64, "
+            f"got {table.shape} {table.dtype}"
+        )
+    noise = float(cfg.tolerance_m(0.0))
+    kernels.map_points_texel_kernel(
         model,
-        _camera_vector(camera, T_cam_lidar),
-        np.ascontiguousarray(points_lidar, dtype=np.float64),
-        *_lookup_arguments(image_k, inv_depth, config or OcclusionConfig()),
+        cam,
+        points,
+        np.ascontiguousarray(table),
+        width,
+        height,
+        inv_depth is not None,
+        cfg.footprint == "nearest",
+        noise,
+        cfg.relative_tolerance,
         uv,
         status,
         temperature,

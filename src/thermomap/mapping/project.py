@@ -302,7 +302,8 @@ def lookup_temperatures(
     Parameters
     ----------
     points_lidar, frame_kelvin, camera, T_cam_lidar
-        As :func:`map_temperatures`.
+        As :func:`map_temperatures`; float32 points (a VLP-16 driver's) are read as they are, without a
+        widened copy, with the same results as their float64 values.
     inv_depth
         (H, W) inverse-depth z-buffer, or ``None`` for no depth test.
     occlusion
@@ -310,13 +311,24 @@ def lookup_temperatures(
     backend
         ``"auto"``, ``"numpy"`` or ``"kernels"``.
     """
-    P = check_points(points_lidar, "points_lidar", finite=False)
+    P = _check_points_keep_float32(points_lidar)
     width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
     zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
     T = _as_transform(T_cam_lidar)
     uv, status, temperature, occluded = map_points(P, camera, T, image, zbuf, occlusion, backend)
     return PointTemperatures(temperature, uv, status == STATUS_IN_IMAGE, occluded)
+
+
+def _check_points_keep_float32(
+    points_lidar: npt.ArrayLike,
+) -> npt.NDArray[np.float64] | npt.NDArray[np.float32]:
+    """:func:`check_points`, except that a float32 (N, 3) array stays float32 (the kernels widen per point)."""
+    float32 = isinstance(points_lidar, np.ndarray) and points_lidar.dtype == np.float32
+    if float32 and np.ndim(points_lidar) == 2 and np.shape(points_lidar)[1] == 3:
+        out: npt.NDArray[np.float32] = np.asarray(points_lidar)
+        return out
+    return check_points(points_lidar, "points_lidar", finite=False)
 
 
 def _image_size(camera: CameraModel) -> tuple[int, int]:
