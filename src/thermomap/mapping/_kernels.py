@@ -312,6 +312,129 @@ def _lookup_block(
 
 
 @_jit
+def _gather_block(bidx: Any, m: int, img: Any, width: int, zb: Any, use_depth: bool, g: Any) -> None:
+    """The four pixels of each footprint, and its depth-test value, into the rows of ``g`` (5, >= m).
+
+    Nothing but loads and stores, so that the out-of-order core overlaps the scattered reads; the
+    arithmetic follows in :func:`_mix_block` as a SIMD loop.
+    """
+    row = np.uint64(width)
+    one = np.uint64(1)
+    g0, g1, g2, g3, g4 = g[0], g[1], g[2], g[3], g[4]
+    if use_depth:
+        for k in range(m):
+            i = bidx[k]
+            g0[k] = img[i]
+            g1[k] = img[i + one]
+            g2[k] = img[i + row]
+            g3[k] = img[i + row + one]
+            g4[k] = zb[i]
+    else:
+        for k in range(m):
+            i = bidx[k]
+            g0[k] = img[i]
+            g1[k] = img[i + one]
+            g2[k] = img[i + row]
+            g3[k] = img[i + row + one]
+
+
+@_jit
+def _mix_block(
+    g: Any,
+    bfu: Any,
+    bfv: Any,
+    bw: Any,
+    bs: Any,
+    m: int,
+    use_depth: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    temperature: Any,
+    occluded: Any,
+) -> int:
+    """Bilinear mix and depth test of gathered footprints (:func:`_gather_block`); branch-free.
+
+    The expressions of :func:`_lookup_block` in the same order (no ``fastmath``: identical results).
+    Returns how many shown readings came out NaN (a NaN among the four pixels), for :func:`_nan_fix_block`.
+    """
+    g0, g1, g2, g3, g4 = g[0], g[1], g[2], g[3], g[4]
+    nan_count = 0
+    for k in range(m):
+        good = bs[k] == STATUS_IN_IMAGE
+        fu = bfu[k]
+        fv = bfv[k]
+        top = g0[k] * (1.0 - fu) + g1[k] * fu
+        bottom = g2[k] * (1.0 - fu) + g3[k] * fu
+        value = top * (1.0 - fv) + bottom * fv
+        z = bw[k]
+        hidden = use_depth & good & (g4[k] * (z - (noise_m + relative_tolerance * z)) > 1.0)
+        shown = good & ~hidden
+        nan_count += shown & (value != value)
+        occluded[k] = hidden
+        temperature[k] = value if shown else math.nan
+    return nan_count
+
+
+@_jit
+def _nan_fix_block(g: Any, bfu: Any, bfv: Any, bs: Any, m: int, occluded: Any, temperature: Any) -> None:
+    """Shown readings that came out NaN: the pixels of non-zero weight only (as :func:`_lookup_block`)."""
+    g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
+    for k in range(m):
+        if bs[k] != STATUS_IN_IMAGE or occluded[k] or not math.isnan(temperature[k]):
+            continue
+        fu = bfu[k]
+        fv = bfv[k]
+        value = 0.0
+        if (1.0 - fu) * (1.0 - fv) > 0.0:
+            value += g0[k] * ((1.0 - fu) * (1.0 - fv))
+        if fu * (1.0 - fv) > 0.0:
+            value += g1[k] * (fu * (1.0 - fv))
+        if (1.0 - fu) * fv > 0.0:
+            value += g2[k] * ((1.0 - fu) * fv)
+        if fu * fv > 0.0:
+            value += g3[k] * (fu * fv)
+        temperature[k] = value
+
+
+@_jit
+def _read_block(
+    bidx: Any,
+    bfu: Any,
+    bfv: Any,
+    bu: Any,
+    bv: Any,
+    bw: Any,
+    bs: Any,
+    m: int,
+    image: Any,
+    depth_px: Any,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    g: Any,
+    temperature: Any,
+    occluded: Any,
+) -> None:
+    """:func:`_lookup_block`'s results, split in a pure gather and a SIMD mix (``g``: (5, >= m) scratch).
+
+    The nearest footprint's depth read depends on the rounded pixel, not the footprint: it takes the
+    single-loop :func:`_lookup_block`.
+    """
+    if use_depth and nearest_footprint:
+        _lookup_block(
+            bidx, bfu, bfv, bu, bv, bw, bs, m, image, depth_px, True, True, noise_m, relative_tolerance,
+            temperature, occluded,
+        )  # fmt: skip
+        return
+    img = image.reshape(image.size)
+    zb = depth_px.reshape(depth_px.size)
+    _gather_block(bidx, m, img, image.shape[1], zb, use_depth, g)
+    if _mix_block(g, bfu, bfv, bw, bs, m, use_depth, noise_m, relative_tolerance, temperature, occluded):
+        _nan_fix_block(g, bfu, bfv, bs, m, occluded, temperature)
+
+
+@_jit
 def texel_table_kernel(
     image: Any, inv_depth: Any, use_depth: bool, nearest_footprint: bool, out: Any
 ) -> None:
@@ -475,6 +598,7 @@ def lookup_kernel(
     width, height = image.shape[1], image.shape[0]
     bu, bv, bfu, bfv = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bidx = np.empty(BLOCK, dtype=np.uint64)
+    g = np.empty((5, BLOCK + 8))  # rows 8 doubles longer than a page multiple apart: no 4 KiB aliasing
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
         stop = start + m
@@ -483,7 +607,7 @@ def lookup_kernel(
             bv[k] = uv[start + k, 1]
         bs = status[start:stop]
         _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
-        _lookup_block(
+        _read_block(
             bidx,
             bfu,
             bfv,
@@ -498,6 +622,7 @@ def lookup_kernel(
             nearest_footprint,
             noise_m,
             relative_tolerance,
+            g,
             temperature[start:stop],
             occluded[start:stop],
         )
@@ -532,6 +657,7 @@ def map_points_kernel(
     bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
     bidx = np.empty(BLOCK, dtype=np.uint64)
     bs = np.empty(BLOCK, dtype=np.int8)
+    g = np.empty((5, BLOCK + 8))
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
         stop = start + m
@@ -539,7 +665,7 @@ def map_points_kernel(
         _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
         _store_pixels(bu, bv, bs, m, start, uv_flat, status)
         _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
-        _lookup_block(
+        _read_block(
             bidx,
             bfu,
             bfv,
@@ -554,6 +680,7 @@ def map_points_kernel(
             nearest_footprint,
             noise_m,
             relative_tolerance,
+            g,
             temperature[start:stop],
             occluded[start:stop],
         )
@@ -844,6 +971,7 @@ def silhouette_fractions_kernel(
     bs = np.empty(n_samples, dtype=np.int8)
     values = np.empty(n_samples)
     hidden = np.empty(n_samples, dtype=np.bool_)
+    g = np.empty((5, n_samples))
     for s in range(near_points.shape[0]):
         ax, ay, az = near_points[s, 0], near_points[s, 1], near_points[s, 2]
         r_a = math.sqrt(ax * ax + ay * ay + az * az)
@@ -858,8 +986,8 @@ def silhouette_fractions_kernel(
             bx[k], by[k], bz[k] = dx * scale, dy * scale, dz * scale
         _project_block(model, cam, bx, by, bz, n_samples, bu, bv, bw, bs)
         _footprint_block(bu, bv, bs, n_samples, width, height, bidx, bfu, bfv)
-        _lookup_block(
-            bidx, bfu, bfv, bu, bv, bw, bs, n_samples, image, image, False, False, 0.0, 0.0, values, hidden
+        _read_block(
+            bidx, bfu, bfv, bu, bv, bw, bs, n_samples, image, image, False, False, 0.0, 0.0, g, values, hidden
         )
         start = values[0]
         if math.isnan(start):
