@@ -13,8 +13,12 @@
    points per second of *process CPU time* (one thread), which on a shared machine is the per-core
    figure; wall-clock rates are printed too.
    The compiled pass alone (:func:`thermomap.mapping._kernels.map_points_kernel` into output arrays
-   reused across runs) is printed as well: fresh output arrays cost their page faults (~3 ms per 1 M
-   points here), which the API call pays on every run.
+   reused across runs, as a streaming caller would) is printed as well: fresh output arrays cost their
+   page faults (~3 ms per 1 M points here), which the API call pays on every run. Also measured: float32
+   points (what a VLP-16 driver delivers; read as they are, no widened copy); the per-frame texel table
+   (``backends.map_points(texels=...)``: one 64-byte record per reading instead of four pixels and a
+   depth value; its build is timed apart and added back in), in scan order and with the points
+   shuffled; and how long writing the 26 bytes of outputs per point alone takes on this core.
 2. One whole frame (ring mesh, silhouettes, z-buffer, lookup), milliseconds: the simulated room's VLP-16
    scan (0.2° azimuth steps, 28 800 points) and the ROS node's cloud shape (``bench/bench_ros.py``: a
    360° 16-ring scan of 52 632 points, ~10 500 of them in the camera's view).
@@ -46,13 +50,20 @@ from thermomap.camera import PinholeCamera  # noqa: E402
 from thermomap.geometry import Transform  # noqa: E402
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, map_temperatures, scan_depth_image  # noqa: E402
 from thermomap.mapping import _kernels as kernels  # noqa: E402
-from thermomap.mapping.backends import Backend, _camera_vector, _lookup_arguments  # noqa: E402
+from thermomap.mapping.backends import (  # noqa: E402
+    Backend,
+    _camera_vector,
+    _lookup_arguments,
+    map_points,
+    texel_table,
+)
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mapping"))
 from conftest import ParallaxCase, make_case, parallax_scene  # type: ignore[import-not-found]  # noqa: E402
 
 Array = npt.NDArray[np.float64]
+PointsArray = npt.NDArray[np.float64] | npt.NDArray[np.float32]
 GOAL_POINTS_PER_S = 100e6
 
 
@@ -96,7 +107,7 @@ def cpu_rate(fn: Callable[[], Any], n: int, repeat: int = 3) -> tuple[float, flo
     return best_cpu, best_wall, out
 
 
-def _per_point_path(points: Array, case: ParallaxCase, zbuf: Array, backend: Backend) -> Array:
+def _per_point_path(points: PointsArray, case: ParallaxCase, zbuf: Array, backend: Backend) -> Array:
     result = lookup_temperatures(points, case.frame_k, case.camera, case.T_cam_lidar, zbuf, backend=backend)
     return result.temperature_k
 
@@ -115,14 +126,46 @@ def _opencv_baseline(points: Array, case: ParallaxCase) -> Array:
     return out
 
 
-def _kernel_pass_rate(points: Array, case: ParallaxCase, zbuf: Array) -> float:
-    """Points per CPU second of the fused compiled pass alone, into output arrays reused across runs."""
+def _kernel_pass_rate(
+    points: PointsArray, case: ParallaxCase, zbuf: Array, table: Array | None = None
+) -> float:
+    """Points per CPU second of the fused compiled pass alone, into output arrays reused across runs.
+
+    With ``table``: the texel pass (:func:`thermomap.mapping._kernels.map_points_texel_kernel`) reading
+    that per-frame table, built beforehand (its build is timed apart).
+    """
     n = points.shape[0]
     outputs = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n), np.empty(n, bool))
-    arguments = _lookup_arguments(case.frame_k, zbuf, OcclusionConfig())
     model = kernels.MODEL_PINHOLE
     cam = _camera_vector(case.camera, case.T_cam_lidar)
-    rate, _, _ = cpu_rate(partial(kernels.map_points_kernel, model, cam, points, *arguments, *outputs), n)
+    if table is None:
+        arguments = _lookup_arguments(case.frame_k, zbuf, OcclusionConfig())
+        run = partial(kernels.map_points_kernel, model, cam, points, *arguments, *outputs)
+    else:
+        height, width = case.frame_k.shape
+        cfg = OcclusionConfig()
+        noise, rel = float(cfg.tolerance_m(0.0)), cfg.relative_tolerance
+        run = partial(
+            kernels.map_points_texel_kernel, model, cam, points, table, width, height, True, False, noise, rel
+        )
+        run = partial(run, *outputs)
+    run()  # compile this dtype's specialisation (or load it from the cache)
+    rate, _, _ = cpu_rate(run, n, repeat=5)
+    return rate
+
+
+def _texel_build_ms(case: ParallaxCase, zbuf: Array) -> tuple[float, Array]:
+    """Best CPU milliseconds to build the frame's texel table (and the table)."""
+    build = partial(texel_table, case.frame_k, zbuf, OcclusionConfig())
+    table = build()
+    rate, _, table = cpu_rate(build, 1, repeat=5)
+    return 1e3 / rate, table
+
+
+def _write_bandwidth() -> float:
+    """Bytes per CPU second one core writes into a reused 64 MB array (the outputs' floor)."""
+    buf = np.zeros(8_000_000)
+    rate, _, _ = cpu_rate(partial(buf.fill, 1.0), buf.nbytes, repeat=5)
     return rate
 
 
@@ -132,30 +175,65 @@ def part_throughput(case: ParallaxCase) -> None:
     rng = np.random.default_rng(0)
     zbuf = _zbuffer(case, "numpy")
     _per_point_path(case.points_lidar[:1000], case, zbuf, "kernels")  # compile (or load the cache)
+    build_ms, table = _texel_build_ms(case, zbuf)
+    height, width = case.frame_k.shape
     for n in (1_000_000, 10_000_000):
         points = _query_points(case, n, rng)
+        points32 = points.astype(np.float32)
         slow_repeat = 3 if n <= 1_000_000 else 1
         k_cpu, k_wall, temp_kernels = cpu_rate(partial(_per_point_path, points, case, zbuf, "kernels"), n)
+        k32_cpu, _, temp_32 = cpu_rate(partial(_per_point_path, points32, case, zbuf, "kernels"), n)
         np_cpu, np_wall, temp_numpy = cpu_rate(partial(_per_point_path, points, case, zbuf, "numpy"), n, 1)
         cv_cpu, cv_wall, temp_cv = cpu_rate(partial(_opencv_baseline, points, case), n, slow_repeat)
         pass_cpu = _kernel_pass_rate(points, case, zbuf)
+        pass32_cpu = _kernel_pass_rate(points32, case, zbuf)
+        texel_cpu = _kernel_pass_rate(points, case, zbuf, table)
+        texel_with_build = n / (n / texel_cpu + 1e-3 * build_ms)
         agree = np.allclose(temp_kernels, temp_numpy, atol=1e-9, equal_nan=True)
+        texel_out = map_points(points, case.camera, case.T_cam_lidar, case.frame_k, zbuf, None, texels=table)
+        texel_agree = np.array_equal(texel_out[2], temp_kernels, equal_nan=True)
+        widened = _per_point_path(points32.astype(np.float64), case, zbuf, "kernels")
+        narrow_agree = np.array_equal(temp_32, widened, equal_nan=True)
+        del widened
         print(
             f"   {n / 1e6:>4.0f} M points, M points/s (CPU | wall): kernels {k_cpu / 1e6:5.1f} | {k_wall / 1e6:5.1f}, "
             f"NumPy {np_cpu / 1e6:4.1f} | {np_wall / 1e6:4.1f}, cv2.projectPoints + nearest {cv_cpu / 1e6:4.1f} | "
             f"{cv_wall / 1e6:4.1f};  kernels ÷ cv2 {k_cpu / cv_cpu:.1f}×, kernels ÷ NumPy {k_cpu / np_cpu:.1f}×"
         )
         print(
-            f"        compiled pass alone (outputs reused) {pass_cpu / 1e6:5.1f} M points/s CPU, "
-            f"÷ cv2 {pass_cpu / cv_cpu:.1f}×, {100 * pass_cpu / GOAL_POINTS_PER_S:.0f} % of the goal"
+            f"        float32 points (a VLP-16 driver's, no widened copy): kernels {k32_cpu / 1e6:5.1f} M/s CPU, "
+            f"÷ cv2 {k32_cpu / cv_cpu:.1f}×"
+        )
+        for label, rate in (("float64 points", pass_cpu), ("float32 points", pass32_cpu)):
+            print(
+                f"        compiled pass alone, outputs reused (a streaming caller), {label}: "
+                f"{rate / 1e6:5.1f} M/s CPU, ÷ cv2 {rate / cv_cpu:.1f}×, "
+                f"{100 * rate / GOAL_POINTS_PER_S:.0f} % of the goal"
+            )
+        print(
+            f"        texel table ({width}×{height} records of 64 B, built in {build_ms:.1f} ms CPU per frame): "
+            f"pass alone {texel_cpu / 1e6:5.1f} M/s, with the build {texel_with_build / 1e6:5.1f} M/s "
+            f"(direct reads {pass_cpu / 1e6:.1f}); same results as the direct reads: {texel_agree}"
         )
         print(
             f"        mapped {100 * np.isfinite(temp_kernels).mean():.1f} % (cv2, no depth test: "
-            f"{100 * np.isfinite(temp_cv).mean():.1f} %); kernels and NumPy agree to 1e-9 K: {agree}"
+            f"{100 * np.isfinite(temp_cv).mean():.1f} %); kernels and NumPy agree to 1e-9 K: {agree}; "
+            f"float32 points give their float64 values' results: {narrow_agree}"
         )
-        del points
+        if n == 1_000_000:
+            shuffled = points[rng.permutation(n)]
+            direct_shuffled = _kernel_pass_rate(shuffled, case, zbuf)
+            texel_shuffled = _kernel_pass_rate(shuffled, case, zbuf, table)
+            print(
+                f"        points shuffled (random image reads), pass alone: direct {direct_shuffled / 1e6:5.1f}, "
+                f"texel table {texel_shuffled / 1e6:5.1f} M/s CPU"
+            )
+            del shuffled
+        del points, points32
+    floor_ns = 26 / _write_bandwidth() * 1e9
     print(
-        f"   goal {GOAL_POINTS_PER_S / 1e6:.0f} M points/s per core; numba {'on' if kernels.HAVE_NUMBA else 'off'}"
+        f"   goal {GOAL_POINTS_PER_S / 1e6:.0f} M points/s per core; numba {'on' if kernels.HAVE_NUMBA else 'off'}; "
+        f"writing the outputs alone (26 B per point) takes {floor_ns:.1f} ns per point on this core"
     )
 
 
