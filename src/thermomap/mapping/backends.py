@@ -38,6 +38,7 @@ from thermomap.mapping.silhouettes import Silhouettes
 __all__ = [
     "BACKENDS",
     "Backend",
+    "check_outputs",
     "lookup",
     "map_points",
     "project",
@@ -222,6 +223,20 @@ def lookup(
     return temperature, occluded
 
 
+def check_outputs(out: tuple[npt.NDArray[np.generic], ...], n: int) -> None:
+    """Raise ValueError unless ``out`` is :func:`map_points`' four output arrays for ``n`` points."""
+    expected = (((n, 2), np.float64), ((n,), np.int8), ((n,), np.float64), ((n,), np.bool_))
+    if len(out) != len(expected):
+        raise ValueError(f"out must hold 4 arrays (uv, status, temperature_k, occluded), got {len(out)}")
+    names = ("uv", "status", "temperature_k", "occluded")
+    for name, array, (shape, dtype) in zip(names, out, expected, strict=True):
+        if not isinstance(array, np.ndarray) or array.shape != shape or array.dtype != dtype:
+            got = (getattr(array, "shape", None), getattr(array, "dtype", type(array).__name__))
+            raise ValueError(f"out {name} must be a {shape} {np.dtype(dtype)} array, got {got[0]} {got[1]}")
+        if not array.flags.c_contiguous or not array.flags.writeable:
+            raise ValueError(f"out {name} must be C-contiguous and writeable")
+
+
 def texel_table(
     image_k: FloatArray, inv_depth: FloatArray | None, config: OcclusionConfig | None
 ) -> FloatArray:
@@ -271,6 +286,7 @@ def map_points(
     backend: Backend = "auto",
     *,
     texels: bool | FloatArray = False,
+    out: tuple[FloatArray, StatusArray, FloatArray, BoolArray] | None = None,
 ) -> tuple[FloatArray, StatusArray, FloatArray, BoolArray]:
     """:func:`project` then :func:`lookup`, fused into one pass over the points by the kernels.
 
@@ -284,6 +300,10 @@ def map_points(
         ``True``: build the frame's :func:`texel_table` and read one record per point; or a table
         already built for this frame, z-buffer and footprint (a streaming caller's reuse); ``False``:
         read the image and the depth-test image directly. Same results either way; kernels only.
+    out
+        ``(uv, status, temperature_k, occluded)`` arrays to write into and return ((N, 2) float64, (N,)
+        int8, (N,) float64, (N,) bool, C-contiguous), e.g. reused from frame to frame by a streaming
+        caller (fresh arrays cost their page faults on every call); kernels only.
 
     Returns
     -------
@@ -293,13 +313,22 @@ def map_points(
         As :func:`lookup`.
     """
     model = _kernel_model(camera, backend)
+    n = points_lidar.shape[0]
+    if out is not None:
+        check_outputs(out, n)
     if model is None:
         uv, z_cam, status = project(points_lidar, camera, T_cam_lidar, "numpy")
         temperature, occluded = lookup(uv, z_cam, status, image_k, inv_depth, config, "numpy")
-        return uv, status, temperature, occluded
-    n = points_lidar.shape[0]
-    uv, status = np.empty((n, 2)), np.empty(n, dtype=np.int8)
-    temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
+        if out is None:
+            return uv, status, temperature, occluded
+        for target, value in zip(out, (uv, status, temperature, occluded), strict=True):
+            target[...] = value
+        return out
+    if out is None:
+        uv, status = np.empty((n, 2)), np.empty(n, dtype=np.int8)
+        temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
+    else:
+        uv, status, temperature, occluded = out
     cfg = config or OcclusionConfig()
     cam = _camera_vector(camera, T_cam_lidar)
     points = _kernel_points(points_lidar)

@@ -1,4 +1,4 @@
-"""The texel-table path and float32 points give the results of the direct kernels and the NumPy path."""
+"""The per-point fast paths (texel table, float32 points, reused outputs) give the direct kernels' results."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCame
 from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, scan_depth_image
 from thermomap.mapping import _kernels as kernels
-from thermomap.mapping.backends import _camera_vector, map_points, texel_table
+from thermomap.mapping.backends import Backend, _camera_vector, map_points, texel_table
 from thermomap.sim.rig import lens_intrinsics
 
 Array = npt.NDArray[np.float64]
@@ -197,3 +197,29 @@ def test_float32_points_read_as_their_float64_values(rng: np.random.Generator, b
     assert narrow.occluded.sum() > 100 and np.isfinite(narrow.temperature_k).sum() > 1000
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         lookup_temperatures(points32[:, :2], image, camera, T, zbuf)
+
+
+@pytest.mark.parametrize("backend", ["kernels", "numpy"])
+def test_outputs_written_into_reused_arrays(rng: np.random.Generator, backend: Backend) -> None:
+    camera = PinholeCamera(lens_intrinsics("seed"))
+    T = _rig(rng)
+    image, zbuf = _frame(rng, camera.width, camera.height)
+    n = 5000
+    out = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n), np.empty(n, bool))
+    for _ in range(2):  # the second cloud overwrites everything the first one wrote
+        points = _cloud(rng, n)
+        fresh = map_points(points, camera, T, image, zbuf, None, backend)
+        written = map_points(points, camera, T, image, zbuf, None, backend, out=out)
+        assert all(a is b for a, b in zip(written, out, strict=True))
+        _assert_same(written, fresh)
+        assert np.isfinite(fresh[2]).sum() > 200
+    bad: Any = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n, np.float32), np.empty(n, bool))
+    with pytest.raises(
+        ValueError, match=r"out temperature_k must be a \(5000,\) float64 array, got \(5000,\) float32"
+    ):
+        map_points(points, camera, T, image, zbuf, None, backend, out=bad)
+    with pytest.raises(ValueError, match=r"out uv must be a \(4999, 2\) float64 array, got \(5000, 2\)"):
+        map_points(points[1:], camera, T, image, zbuf, None, backend, out=out)
+    strided = (np.empty((n, 4))[:, :2], *out[1:])
+    with pytest.raises(ValueError, match="C-contiguous"):
+        map_points(points, camera, T, image, zbuf, None, backend, out=strided)
