@@ -8,16 +8,22 @@ still runnable, which is how the tests check them against the NumPy path on smal
 :mod:`.raster`), so the two paths agree to rounding.
 
 Layout for speed: points are handled in blocks of :data:`BLOCK` points whose buffers stay in L1 cache.
-Each block is copied from the (N, 3) rows into separate x, y, z buffers, projected by a branch-free
-loop that runs in SIMD lanes (``_project_block``, compiled with the ``_FASTMATH`` flags), its pixels
-written back, its bilinear footprints computed (SIMD again), and then read: four image values and one
-depth-test value per point (:func:`depth_footprint_kernel` precomputes, per frame, the largest of the
-four z-buffer pixels a reading covers), with unsigned indices. The reads are scalar: gathers are slow
-on this hardware and LLVM does not emit them. :func:`map_points_kernel` fuses projection, depth test
-and lookup in one pass over the points for a z-buffer known in advance. Measured on one core
-(``bench/bench_mapping.py``, L1-resident blocks): projection ~4.5 ns per point, copies ~3 ns,
-footprints ~1.3 ns, reads ~9 ns; float32 image reads were measured slower (a conversion per read)
-and are not used.
+Per block, one branch-free loop that runs in SIMD lanes (``_project_block``, compiled with the
+``_FASTMATH`` flags) reads the points straight from their (N, 3) rows (float64, or float32 as a VLP-16
+driver delivers them), projects them, writes pixels, status and depth, and takes each reading's bilinear
+footprint; then a pure gather loop loads the four image values and one depth-test value per point
+(:func:`depth_footprint_kernel` precomputes, per frame, the largest of the four z-buffer pixels a
+reading covers; unsigned indices) and a branch-free loop mixes them and applies the depth test. The
+gather is scalar: gathers are slow on this hardware and LLVM does not emit them. :func:`map_points_kernel`
+does it all in one pass over the points for a z-buffer known in advance. Measured on one core at
+~2.3 GHz (``bench/bench_mapping.py``, L1-resident blocks): projection ~4.4 ns per point (~3.5 ns with
+512-bit vectors, which LLVM does not use on this CPU unless told to, ``NUMBA_CPU_FEATURES`` with
+``-prefer-256-bit``; no gain for the whole pass), footprints ~1 ns, reads ~5.4 ns (~6.4 ns as one
+loop); what is left is memory traffic: 24 bytes in and 26 bytes out per point (writing the outputs alone
+takes ~3.7 ns per point). Tried and not kept as default: float32 image reads (a conversion per read);
+a per-frame texel table (:func:`texel_table_kernel`, :func:`map_points_texel_kernel`: one 64-byte record
+per reading instead of five scattered reads, same results; no faster in scan order, ~30 % slower on
+shuffled points, its 20 MB table against the 5 MB of image and depth image).
 
 Camera parameters travel as one float64 vector (:func:`camera_vector`); point status codes are the
 ``STATUS_*`` constants.
@@ -88,6 +94,27 @@ def _jit_fast(fn: F) -> F:
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)(fn)  # type: ignore[return-value]
 
 
+def _jit_inline(fn: F) -> F:
+    """As :func:`_jit`, inlined into its callers' loops (so that they stay SIMD loops)."""
+    if numba is None:
+        return fn
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value]
+
+
+@_jit_inline
+def _footprint(u: float, v: float, good: bool, width: int, height: int) -> tuple[Any, float, float]:
+    """Top-left pixel index and bilinear weights of pixel (u, v) (as :func:`.sampling.sample_bilinear`).
+
+    Points not inside the image (``good`` false) read pixel (0, 0) and are masked by the lookup. Only
+    rounding-exact operations (floor, clamps, one subtraction), so ``fastmath`` changes nothing here.
+    """
+    u = u if good else 0.0
+    v = v if good else 0.0
+    u0 = min(max(math.floor(u), 0.0), width - 2.0)
+    v0 = min(max(math.floor(v), 0.0), height - 2.0)
+    return np.uint64(v0 * width + u0), min(max(u - u0, 0.0), 1.0), min(max(v - v0, 0.0), 1.0)
+
+
 def camera_vector(
     R: Any,
     t: Any,
@@ -118,11 +145,23 @@ def camera_vector(
 
 @_jit_fast
 def _project_block(
-    model: int, cam: Any, bx: Any, by: Any, bz: Any, m: int, bu: Any, bv: Any, bw: Any, bs: Any
+    model: int,
+    cam: Any,
+    src: Any,
+    m: int,
+    uv: Any,
+    status: Any,
+    z_cam: Any,
+    bidx: Any,
+    bfu: Any,
+    bfv: Any,
 ) -> None:
-    """Project ``m`` points given as x, y, z buffers: pixels ``bu``, ``bv``, depth ``bw``, status ``bs``.
+    """Project ``m`` points and take their bilinear footprints, in one branch-free (SIMD) loop.
 
-    Branch-free per point (a SIMD loop when compiled); ``bu``/``bv`` are NaN unless projected.
+    ``src`` (>= 3m,) the points' x, y, z one after the other (a flattened (m, 3) array, float64 or
+    float32); writes ``uv`` (>= 2m,) u, v one after the other (NaN unless projected), ``status`` (m,),
+    ``z_cam`` (m,) depth (NaN for invalid points), and per point the top-left pixel index ``bidx`` and
+    weights ``bfu``, ``bfv`` of its reading (:func:`_footprint`; meaningful only inside the image).
     """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
         cam[0],
@@ -139,12 +178,13 @@ def _project_block(
     fx, fy, skew, cx, cy = cam[12], cam[13], cam[14], cam[15], cam[16]
     c1, c2, c3, c4, c5 = cam[17], cam[18], cam[19], cam[20], cam[21]
     limit = cam[22]
+    width, height = int(cam[23]), int(cam[24])
     u_hi = cam[23] - 0.5
     v_hi = cam[24] - 0.5
     if model == MODEL_PINHOLE:
         k1, k2, p1, p2, k3 = c1, c2, c3, c4, c5
         for k in range(m):
-            px, py, pz = bx[k], by[k], bz[k]
+            px, py, pz = float(src[3 * k]), float(src[3 * k + 1]), float(src[3 * k + 2])
             finite = (abs(px) < math.inf) & (abs(py) < math.inf) & (abs(pz) < math.inf)
             X = px * r00 + py * r01 + pz * r02 + t0
             Y = px * r10 + py * r11 + pz * r12 + t1
@@ -173,14 +213,17 @@ def _project_block(
             code = code if front else STATUS_BEHIND
             code = code if finite else STATUS_INVALID
             ok = valid & finite
-            bs[k] = code
-            bw[k] = Z if finite else math.nan
-            bu[k] = u if ok else math.nan
-            bv[k] = v if ok else math.nan
+            u = u if ok else math.nan
+            v = v if ok else math.nan
+            status[k] = code
+            z_cam[k] = Z if finite else math.nan
+            uv[2 * k] = u
+            uv[2 * k + 1] = v
+            bidx[k], bfu[k], bfv[k] = _footprint(u, v, code == STATUS_IN_IMAGE, width, height)
     else:
         k1, k2, k3, k4 = c1, c2, c3, c4
         for k in range(m):
-            px, py, pz = bx[k], by[k], bz[k]
+            px, py, pz = float(src[3 * k]), float(src[3 * k + 1]), float(src[3 * k + 2])
             finite = (abs(px) < math.inf) & (abs(py) < math.inf) & (abs(pz) < math.inf)
             X = px * r00 + py * r01 + pz * r02 + t0
             Y = px * r10 + py * r11 + pz * r12 + t1
@@ -201,52 +244,22 @@ def _project_block(
             code = code if front else STATUS_BEHIND
             code = code if finite else STATUS_INVALID
             ok = valid & finite
-            bs[k] = code
-            bw[k] = Z if finite else math.nan
-            bu[k] = u if ok else math.nan
-            bv[k] = v if ok else math.nan
-
-
-@_jit
-def _load_points(points_flat: Any, start: int, m: int, bx: Any, by: Any, bz: Any) -> None:
-    """Copy ``m`` points from row ``start`` of a flattened (N, 3) array into x, y, z buffers."""
-    src = points_flat[3 * start : 3 * (start + m)]
-    for k in range(m):
-        bx[k] = src[3 * k]
-        by[k] = src[3 * k + 1]
-        bz[k] = src[3 * k + 2]
-
-
-@_jit
-def _store_pixels(bu: Any, bv: Any, bs: Any, m: int, start: int, uv_flat: Any, status: Any) -> None:
-    """Copy ``m`` pixels and status codes into row ``start`` of a flattened (N, 2) array and of (N,)."""
-    dst = uv_flat[2 * start : 2 * (start + m)]
-    for k in range(m):
-        dst[2 * k] = bu[k]
-        dst[2 * k + 1] = bv[k]
-    status[start : start + m] = bs[:m]
+            u = u if ok else math.nan
+            v = v if ok else math.nan
+            status[k] = code
+            z_cam[k] = Z if finite else math.nan
+            uv[2 * k] = u
+            uv[2 * k + 1] = v
+            bidx[k], bfu[k], bfv[k] = _footprint(u, v, code == STATUS_IN_IMAGE, width, height)
 
 
 @_jit_fast
 def _footprint_block(
     bu: Any, bv: Any, bs: Any, m: int, width: int, height: int, bidx: Any, bfu: Any, bfv: Any
 ) -> None:
-    """Top-left pixel index and bilinear weights of ``m`` pixels (as :func:`.sampling.sample_bilinear`).
-
-    Branch-free; points not inside the image read pixel (0, 0) and are masked by the lookup. Only
-    rounding-exact operations (floor, clamps, one subtraction), so ``fastmath`` changes nothing here.
-    """
-    u_top = width - 2.0
-    v_top = height - 2.0
+    """:func:`_footprint` of ``m`` pixels ``bu``, ``bv`` with status ``bs`` (a SIMD loop)."""
     for k in range(m):
-        good = bs[k] == STATUS_IN_IMAGE
-        u = bu[k] if good else 0.0
-        v = bv[k] if good else 0.0
-        u0 = min(max(math.floor(u), 0.0), u_top)
-        v0 = min(max(math.floor(v), 0.0), v_top)
-        bidx[k] = np.uint64(v0 * width + u0)
-        bfu[k] = min(max(u - u0, 0.0), 1.0)
-        bfv[k] = min(max(v - v0, 0.0), 1.0)
+        bidx[k], bfu[k], bfv[k] = _footprint(bu[k], bv[k], bs[k] == STATUS_IN_IMAGE, width, height)
 
 
 @_jit
@@ -555,6 +568,13 @@ def depth_footprint_kernel(inv_depth: Any, nearest_footprint: bool, out: Any) ->
 
 
 @_jit
+def _check_image_size(cam: Any, width: int, height: int) -> None:
+    """The footprints index the image by the camera's size (``cam``): the two must agree."""
+    if width != int(cam[23]) or height != int(cam[24]):
+        raise ValueError("the image must have the camera's size")
+
+
+@_jit
 def project_kernel(model: int, cam: Any, points: Any, uv: Any, z_cam: Any, status: Any) -> None:
     """Project (n, 3) LiDAR points: ``uv`` (n, 2, NaN unless projected), ``z_cam`` (n,), ``status`` (n,).
 
@@ -563,15 +583,15 @@ def project_kernel(model: int, cam: Any, points: Any, uv: Any, z_cam: Any, statu
     """
     n = points.shape[0]
     points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
-    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bs = np.empty(BLOCK, dtype=np.int8)
+    bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
+    bidx = np.empty(BLOCK, dtype=np.uint64)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
-        _load_points(points_flat, start, m, bx, by, bz)
-        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
-        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
-        z_cam[start : start + m] = bw[:m]
+        stop = start + m
+        _project_block(
+            model, cam, points_flat[3 * start : 3 * stop], m, uv_flat[2 * start : 2 * stop], status[start:stop],
+            z_cam[start:stop], bidx, bfu, bfv,
+        )  # fmt: skip
 
 
 @_jit
@@ -646,25 +666,22 @@ def map_points_kernel(
 ) -> None:
     """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output).
 
-    Per block of :data:`BLOCK` points, all in L1 cache: copy in, project (SIMD), write the pixels and
-    status, footprints (SIMD), depth test and lookup (scalar reads). ``points`` and ``uv`` C-contiguous.
+    Per block of :data:`BLOCK` points, all in L1 cache: project, write the pixels and status, take the
+    footprints (one SIMD loop), gather the pixels (scalar loads), mix and depth-test (SIMD). ``points``
+    (float64 or float32) and ``uv`` C-contiguous; ``image`` of the camera's size (ValueError otherwise).
     """
     n = points.shape[0]
-    width, height = image.shape[1], image.shape[0]
+    _check_image_size(cam, image.shape[1], image.shape[0])
     points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
-    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
+    bw, bfu, bfv = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bidx = np.empty(BLOCK, dtype=np.uint64)
-    bs = np.empty(BLOCK, dtype=np.int8)
     g = np.empty((5, BLOCK + 8))
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
         stop = start + m
-        _load_points(points_flat, start, m, bx, by, bz)
-        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
-        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
-        _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+        block_uv, bs = uv_flat[2 * start : 2 * stop], status[start:stop]
+        _project_block(model, cam, points_flat[3 * start : 3 * stop], m, block_uv, bs, bw, bidx, bfu, bfv)
+        bu, bv = block_uv[0::2], block_uv[1::2]
         _read_block(
             bidx,
             bfu,
@@ -708,19 +725,18 @@ def map_points_texel_kernel(
     The same results; measured no faster on this hardware (``bench/bench_mapping.py``), so opt-in.
     """
     n = points.shape[0]
+    _check_image_size(cam, width, height)
+    if texels.shape[0] != width * height or texels.shape[1] != TEXEL_SLOTS:
+        raise ValueError("the texel table must have one record per pixel")
     points_flat, uv_flat = points.reshape(points.size), uv.reshape(uv.size)
-    bx, by, bz = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bu, bv, bw = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-    bfu, bfv = np.empty(BLOCK), np.empty(BLOCK)
+    bw, bfu, bfv = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
     bidx = np.empty(BLOCK, dtype=np.uint64)
-    bs = np.empty(BLOCK, dtype=np.int8)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
         stop = start + m
-        _load_points(points_flat, start, m, bx, by, bz)
-        _project_block(model, cam, bx, by, bz, m, bu, bv, bw, bs)
-        _store_pixels(bu, bv, bs, m, start, uv_flat, status)
-        _footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+        block_uv, bs = uv_flat[2 * start : 2 * stop], status[start:stop]
+        _project_block(model, cam, points_flat[3 * start : 3 * stop], m, block_uv, bs, bw, bidx, bfu, bfv)
+        bu, bv = block_uv[0::2], block_uv[1::2]
         _texel_lookup_block(
             bidx,
             bfu,
@@ -963,10 +979,11 @@ def silhouette_fractions_kernel(
     the arc shows no edge; 1/2 when the start is not in the image. Writes ``out`` (S,).
     """
     n_samples = t.shape[0]
-    width, height = image.shape[1], image.shape[0]
-    bx, by, bz = np.empty(n_samples), np.empty(n_samples), np.empty(n_samples)
-    bu, bv, bw = np.empty(n_samples), np.empty(n_samples), np.empty(n_samples)
-    bfu, bfv = np.empty(n_samples), np.empty(n_samples)
+    _check_image_size(cam, image.shape[1], image.shape[0])
+    arc = np.empty(3 * n_samples)  # the arc points' x, y, z one after the other
+    arc_uv = np.empty(2 * n_samples)
+    bu, bv = arc_uv[0::2], arc_uv[1::2]
+    bw, bfu, bfv = np.empty(n_samples), np.empty(n_samples), np.empty(n_samples)
     bidx = np.empty(n_samples, dtype=np.uint64)
     bs = np.empty(n_samples, dtype=np.int8)
     values = np.empty(n_samples)
@@ -983,9 +1000,8 @@ def silhouette_fractions_kernel(
             dy = (1.0 - f) * uy + f * fy
             dz = (1.0 - f) * uz + f * fz
             scale = r_a / math.sqrt(dx * dx + dy * dy + dz * dz)
-            bx[k], by[k], bz[k] = dx * scale, dy * scale, dz * scale
-        _project_block(model, cam, bx, by, bz, n_samples, bu, bv, bw, bs)
-        _footprint_block(bu, bv, bs, n_samples, width, height, bidx, bfu, bfv)
+            arc[3 * k], arc[3 * k + 1], arc[3 * k + 2] = dx * scale, dy * scale, dz * scale
+        _project_block(model, cam, arc, n_samples, arc_uv, bs, bw, bidx, bfu, bfv)
         _read_block(
             bidx, bfu, bfv, bu, bv, bw, bs, n_samples, image, image, False, False, 0.0, 0.0, g, values, hidden
         )
