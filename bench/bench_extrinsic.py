@@ -50,11 +50,12 @@ MC_NOISE = Noise(cam_tilt_rad=float(np.radians(0.3)), cam_offset_m=0.003)
 
 
 def best_of(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
+    """Best CPU time of this process (``time.process_time``: the machine is shared) and the last result."""
     best, out = np.inf, None
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best, out
 
 
@@ -82,7 +83,7 @@ def ours(obs: list[PlaneObservation], **kwargs: Any) -> ExtrinsicResult:
 
 
 def timing() -> None:
-    print("solve time (initial + refinement), best of 3")
+    print("solve CPU time (initial + refinement), best of 3; 'ours default' is the GLS solve")
     print(
         f"  {'set':<16}{'points':>8}{'ours':>10}{'ours default':>14}{'scipy trf':>11}{'ratio':>8}  agreement"
     )
