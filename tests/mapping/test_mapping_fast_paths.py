@@ -223,3 +223,12 @@ def test_outputs_written_into_reused_arrays(rng: np.random.Generator, backend: B
     strided = (np.empty((n, 4))[:, :2], *out[1:])
     with pytest.raises(ValueError, match="C-contiguous"):
         map_points(points, camera, T, image, zbuf, None, backend, out=strided)
+
+
+def test_kernels_refuse_an_image_of_another_size_than_the_camera(rng: np.random.Generator) -> None:
+    """The footprints index the image by the camera's size: a smaller image must not be read past its end."""
+    camera = PinholeCamera(lens_intrinsics("seed"))
+    image, zbuf = _frame(rng, camera.width // 2, camera.height // 2)
+    for texels in (False, True):
+        with pytest.raises(ValueError, match="camera's size"):
+            map_points(_cloud(rng, 100), camera, _rig(rng), image, zbuf, None, "kernels", texels=texels)
