@@ -186,8 +186,8 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
     print(f"{rec_dir}: {len(raw)} frames; scores from frame {start} on, plate pixels")
     runs: list[tuple[str, list[str]]] = [
         ("envelope, markers", []),
-        ("envelope, lidar", ["--registration", "lidar"]),
-        ("envelope, lidar, edge 4 px", ["--registration", "lidar", "--edge-px", "4"]),
+        ("envelope, lidar + ECC", ["--registration", "lidar"]),
+        ("envelope, lidar only", ["--registration", "lidar", "--refine", "none"]),
         ("paper, markers", ["--method", "paper"]),
         ("paper w_fast 0.05, markers", ["--method", "paper", "--w-fast", "0.05"]),
     ]
@@ -214,6 +214,8 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
             note = f"; {len(raw) - len(files)} frame(s) rejected, not scored" if len(files) < len(raw) else ""
             print(f"{name:28s} {_score(corrected, rec, raw, start)}; CLI {cpu:.1f} s CPU{note}")
 
+    _registration_error(rec_dir, rec)
+
     # A reflection that does not move: the middle frame held still, fresh noise per copy.
     k = len(raw) // 2
     rng = np.random.default_rng(0)
@@ -228,6 +230,61 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
         out_k.append(res.corrected_k if res is not None else np.full(f.shape, np.nan))
     corrected = np.stack(out_k).astype(np.float64)
     print(f"static, envelope, markers     {_score(corrected, still, held, min(24, static_frames - 1))}")
+
+
+def _registration_error(rec_dir: Path, rec: dict[str, npt.NDArray[np.generic]]) -> None:
+    """Registration error against the true plate poses, LiDAR only and LiDAR + ECC, and the ECC's cost.
+
+    ``absolute``: image distance between where the used and the true homography put plate points (a
+    grid of 8×10 over the plate); ``relative``: the same against the true image of what the first
+    frame put at that reference point (the error that matters to the removal, which only needs all
+    frames to agree with each other).
+    """
+    from thermomap.cli.reflections import _pose_track
+    from thermomap.io import BagReader, read_calibration
+    from thermomap.reflection import TextureAligner, homography_from_pose
+    from thermomap.targets import load_target
+
+    cv2.setNumThreads(1)
+    calibration = read_calibration(rec_dir / "true_calibration.yml")
+    camera = camera_from_intrinsics(calibration.intrinsics)
+    target = load_target(rec_dir / "target.yml")
+    assert isinstance(target, MarkedPlateTarget)
+    with BagReader(rec_dir / "reflection.bag") as bag:
+        frames = [(f.stamp_ns, f.temperature_k()) for f in bag.images("/camnode/image_raw")]
+        track, m_per_px = _pose_track(bag, "/velodyne_points", target, calibration)
+    w, h = target.plate_size_m
+    gx, gy = np.meshgrid(np.linspace(0, w, 8), np.linspace(0, h, 10))
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+
+    def pixels(H: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        p = grid @ H.T
+        return camera.project(np.column_stack([p[:, :2] / p[:, 2:3], np.ones(len(p))]))[0]
+
+    true_H = [homography_from_pose(T) for T in rec["T_cam_plate_images"]]
+    for name, aligner in (("lidar only", None), ("lidar + ECC", TextureAligner())):
+        pipe = ReflectionPipeline(target, make_remover(), camera=camera, m_per_px=m_per_px, aligner=aligner)
+        absolute, relative, cpu_s = [], [], []
+        first: tuple[int, npt.NDArray[np.float64]] | None = None
+        for k, (stamp_ns, image) in enumerate(frames):
+            T = track.at(stamp_ns)
+            if T is None:
+                continue
+            c0 = time.process_time()
+            res = pipe.process(image, homography_from_pose(T))
+            cpu_s.append(time.process_time() - c0)
+            assert res is not None
+            first = (k, res.H_img_plate) if first is None else first
+            seen = true_H[k] @ np.linalg.inv(true_H[first[0]]) @ first[1]
+            absolute.append(np.linalg.norm(pixels(res.H_img_plate) - pixels(true_H[k]), axis=1).max())
+            relative.append(np.linalg.norm(pixels(res.H_img_plate) - pixels(seen), axis=1).max())
+        a, r = np.array(absolute), np.array(relative[1:])
+        failed = "" if aligner is None else f", {aligner.failures} not refined"
+        print(
+            f"registration {name:12s} absolute {np.median(a):.2f} px median, {a.max():.2f} px max; "
+            f"relative to frame {first[0] if first else 0}: {np.median(r):.2f} px median, {r.max():.2f} px max; "
+            f"pipeline {1e3 * np.mean(cpu_s[1:]):.1f} ms CPU/frame{failed}"
+        )
 
 
 def main() -> None:

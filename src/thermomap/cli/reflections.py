@@ -3,7 +3,9 @@
 INPUT is a bag (the image topic is read) with frames of a ``marked_plate`` target. Registration by
 the plate's markers (default), or with ``--registration lidar`` by the 3D model: the plate's pose from
 each LiDAR scan (``--cloud-topic``) and the LiDAR-camera calibration (``--calibration`` with
-``extrinsicRotTrans``), interpolated to each image's stamp; no markers needed. Writes
+``extrinsicRotTrans``), interpolated to each image's stamp, then refined per frame by aligning the
+plate's own thermal texture to the first frame (``--refine ecc``, default; ``none``: LiDAR only); no
+markers needed. Writes
 ``OUT/corrected/<stamp_ns>.png`` (16-bit, the input's encoding), ``OUT/masks/<stamp_ns>.png``,
 ``OUT/before_after.png`` and, with ``--bag``, ``OUT/corrected.bag`` with the corrected image topic.
 """
@@ -36,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="markers",
         help="markers: find the plate's markers per frame; lidar: plate pose from the clouds (needs --calibration)",
     )
+    parser.add_argument(
+        "--refine",
+        choices=("ecc", "none"),
+        default="ecc",
+        help="--registration lidar: refine by the plate's texture (ecc) or use the LiDAR pose as is (none)",
+    )
     parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
     parser.add_argument(
         "--cloud-topic", default="/velodyne_points", help="cloud topic (--registration lidar)"
@@ -47,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from thermomap.camera import camera_from_intrinsics
     from thermomap.errors import InputError
     from thermomap.io import BagReader, BagWriter, atomic_dir, read_calibration, write_png8
-    from thermomap.reflection import ReflectionPipeline, make_remover
+    from thermomap.reflection import ReflectionPipeline, TextureAligner, make_remover
     from thermomap.targets import MarkedPlateTarget, load_target
 
     if args.out.exists():
@@ -79,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
         if args.registration == "lidar":
             assert calibration is not None and calibration.T_cam_lidar is not None
             track, m_per_px = _pose_track(bag, args.cloud_topic, target, calibration)
-    pipe = ReflectionPipeline(target, remover, camera=camera, m_per_px=m_per_px)
+    aligner = TextureAligner() if track is not None and args.refine == "ecc" else None
+    pipe = ReflectionPipeline(target, remover, camera=camera, m_per_px=m_per_px, aligner=aligner)
     with atomic_dir(args.out) as out, BagReader(args.input) as bag:
         (out / "corrected").mkdir()
         (out / "masks").mkdir()
@@ -97,9 +106,10 @@ def run(args: argparse.Namespace) -> int:
         if picture is not None:
             write_png8(out / "before_after.png", _before_after(*picture))
     why = "markers not found" if track is None else "no plate pose within 150 ms"
+    refined = "" if aligner is None else f"; {aligner.failures} frame(s) not refined by the texture"
     print(
         f"{args.out}: {written} corrected frames, {pipe.rejected} rejected ({why}); "
-        f"warm-up {remover.warmup_frames} frames"
+        f"warm-up {remover.warmup_frames} frames{refined}"
     )
     return 0 if written else 1
 

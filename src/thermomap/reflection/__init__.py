@@ -11,10 +11,12 @@ from thermomap.reflection.pipeline import (
     homography_from_pose,
     make_remover,
 )
+from thermomap.reflection.refine import Alignment, TextureAligner
 from thermomap.reflection.registration import FrameRegistration, PlateView
 from thermomap.reflection.remover import AverageRemover, EnvelopeRemover, RemovalStep
 
 __all__ = [
+    "Alignment",
     "AverageRemover",
     "CorrectedFrame",
     "EnvelopeRemover",
@@ -30,6 +32,7 @@ __all__ = [
     "RemovalScore",
     "RemovalStep",
     "Remover",
+    "TextureAligner",
     "detect_markers",
     "homography_from_pose",
     "make_remover",

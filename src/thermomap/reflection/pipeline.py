@@ -20,6 +20,7 @@ import numpy.typing as npt
 from thermomap.camera import CameraModel
 from thermomap.reflection._kernels import back_warp, mask_tiles
 from thermomap.reflection.markers import MarkerNotFoundError, MarkerTracker, check_image_k
+from thermomap.reflection.refine import Alignment, TextureAligner
 from thermomap.reflection.registration import FrameRegistration, PlateView, check_homography
 from thermomap.reflection.remover import AverageRemover, EnvelopeRemover, RemovalStep
 from thermomap.targets import MarkedPlateTarget
@@ -136,6 +137,14 @@ class ReflectionPipeline:
         without it the frames are treated as distortion-free.
     m_per_px
         Reference view pixel size on the plate, metres; ``None``: the plate's scale in the first frame.
+    aligner
+        Refines homographies given to :meth:`process` (e.g. by the 3D model) by the plate's own
+        texture (:class:`~thermomap.reflection.refine.TextureAligner`); marker registration never uses it.
+
+    Attributes
+    ----------
+    alignment
+        The aligner's result for the last frame (None without an aligner or with markers).
     """
 
     def __init__(
@@ -145,8 +154,11 @@ class ReflectionPipeline:
         *,
         camera: CameraModel | None = None,
         m_per_px: float | None = None,
+        aligner: TextureAligner | None = None,
     ) -> None:
         self.target = target
+        self.aligner = aligner
+        self.alignment: Alignment | None = None
         self.remover: Remover = remover if remover is not None else make_remover()
         self.camera = camera
         self.m_per_px = m_per_px
@@ -192,6 +204,7 @@ class ReflectionPipeline:
             Optional registration from elsewhere (e.g. :func:`homography_from_pose` of the plate pose
             in a 3D model): plate metres to image coordinates (normalised when there is a camera).
             The markers are not needed then, but the first frame must then come with ``m_per_px``.
+            With an ``aligner`` it is refined first (the result's ``H_img_plate`` is the refined one).
         """
         image = check_image_k(image_k)
         if H_img_plate is None:
@@ -208,6 +221,12 @@ class ReflectionPipeline:
             H_px = H
         reg = self._registration(image.shape, H_px)
         ref, _valid = reg.to_reference(image, H)
+        if H_img_plate is not None and self.aligner is not None:
+            self.alignment = self.aligner.align(ref)
+            if self.alignment.ok and self.alignment.shift_px > 0:
+                A = reg.view.A_plate_ref
+                H = check_homography(H @ A @ self.alignment.W_ref @ np.linalg.inv(A))
+                ref, _valid = reg.to_reference(image, H)
         step = self.remover.update(ref)
         self.frames += 1
         return self._back(image, reg, H, step)
