@@ -84,6 +84,67 @@ def test_stream_rejects_bad_frames_and_settings() -> None:
         ReflectionStream(None, RemovalParams(window=1))
 
 
+def test_warm_up_leaves_a_static_stream_as_new() -> None:
+    frames, _discs = _frames(np.random.default_rng(7), 8)
+    warmed, fresh = (
+        ReflectionStream(None, RemovalParams(window=4)),
+        ReflectionStream(None, RemovalParams(window=4)),
+    )
+    assert warmed.warm_up(80, 64) > 0
+    assert (warmed.frames, warmed.remover.frames) == (0, 0)  # type: ignore[attr-defined]
+    for frame in frames:
+        a, b = warmed.process(frame), fresh.process(frame)
+        assert a is not None and b is not None
+        np.testing.assert_array_equal(a.corrected.image, b.corrected.image)
+        np.testing.assert_array_equal(a.mask.image, b.mask.image)
+
+
+def _plate_frames(rng: np.random.Generator, n: int) -> list[ThermalFrame]:
+    """A marked plate (painted parts 315 K on 296 K) drifting right, 640x480 32FC1 with 30 mK noise."""
+    import cv2
+
+    from thermomap.sim.scenarios.surfaces import marked_plate
+
+    target = marked_plate()
+    s = 0.002
+    w, h = target.plate_size_m
+    gx, gy = np.meshgrid(np.arange(0, w, s) + s / 2, np.arange(0, h, s) + s / 2)
+    painted = target.painted_mask(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+    raster = np.where(painted, 315.0, 296.0).astype(np.float32)
+    out = []
+    for k in range(n):
+        H = np.array([[400.0, 10.0, 180.0 + 3.0 * k], [5.0, 390.0, 100.0], [0, 0, 1]]) @ np.array(
+            [[s, 0, s / 2], [0, s, s / 2], [0, 0, 1]]
+        )
+        img = cv2.warpPerspective(raster, H, (640, 480), flags=cv2.INTER_LINEAR, borderValue=295.0)
+        img = img + rng.normal(0, 0.03, img.shape) + 20.0 * ((np.arange(640) - 250 - 12 * k) ** 2 < 100)
+        out.append(ThermalFrame(img.astype(np.float32), "32FC1", 1_000 + k, "thermal_camera"))
+    return out
+
+
+def test_warm_up_runs_the_marker_path_and_leaves_the_stream_as_new(caplog: pytest.LogCaptureFixture) -> None:
+    from thermomap.sim.scenarios.surfaces import marked_plate
+
+    frames = _plate_frames(np.random.default_rng(3), 5)
+    params = RemovalParams(window=3)
+    warmed, fresh = ReflectionStream(marked_plate(), params), ReflectionStream(marked_plate(), params)
+    with caplog.at_level("DEBUG", logger="thermomap.ros.removal"):
+        warmed.warm_up()
+    assert "3 of 3 synthetic frames registered" in caplog.text  # markers found, then tracked
+    assert warmed.pipeline is not None and fresh.pipeline is not None
+    assert (warmed.frames, warmed.rejected, warmed.pipeline.tracker.full_searches) == (0, 0, 0)
+    assert warmed.pipeline.registration is None
+    masked = 0
+    for frame in frames:
+        a, b = warmed.process(frame), fresh.process(frame)
+        assert a is not None and b is not None
+        np.testing.assert_array_equal(a.corrected_k, b.corrected_k)
+        np.testing.assert_array_equal(a.mask.image, b.mask.image)
+        masked += int((b.mask.image > 0).sum())
+    assert masked > 1000  # the warm bar was found and replaced: the comparison covers the fill
+    assert fresh.pipeline.frames == 5 and warmed.pipeline.tracker.full_searches == 1
+
+
 def _wait_idle(worker: Worker[int]) -> None:
     deadline = time.monotonic() + 5.0
     while not worker.idle() and time.monotonic() < deadline:

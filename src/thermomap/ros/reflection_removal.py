@@ -24,7 +24,9 @@ only queues the message. Parameters (private, ``~name``) and their defaults:
                                                        full the oldest is dropped (counted, logged)
 =====================  ==============================  ===========================================
 
-Frames whose markers are not all found are not published (counted in the shutdown summary), as
+Before subscribing, the node runs :meth:`ReflectionStream.warm_up` (throwaway remover and marker
+pipeline on synthetic frames: the numba kernels compile then, not on the first image; the time is
+logged). Frames whose markers are not all found are not published (counted in the shutdown summary), as
 ``thermomap reflections`` skips them.
 """
 
@@ -93,6 +95,8 @@ class ReflectionRemovalNode:
         self.ros = ros
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.stream = stream_from_params(ros)
+        # Compile the kernels now, not on the first image (seconds on a cold numba cache).
+        rospy.loginfo("reflection_removal: warmed up in %.1f s", self.stream.warm_up())
         self.kelvin_per_count = float(param(ros, "kelvin_per_count", 0.01))
         self.pub_corrected = rospy.Publisher(
             str(param(ros, "corrected_topic", "/camnode/image_corrected")), msgs.Image, queue_size=5

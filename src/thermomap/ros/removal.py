@@ -19,6 +19,7 @@ the remover replaced the pixel.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,6 +164,7 @@ class ReflectionStream:
         self.params = params or RemovalParams()
         self.remover = self.params.make_remover()
         self.target = target
+        self.camera = camera
         self.pipeline = (
             ReflectionPipeline(target, self.remover, camera=camera) if target is not None else None
         )
@@ -177,6 +179,38 @@ class ReflectionStream:
     def warmup_frames(self) -> int:
         """Frames the remover needs before its background is settled."""
         return int(self.remover.warmup_frames)
+
+    def warm_up(self, width: int | None = None, height: int | None = None) -> float:
+        """Run throwaway copies of the remover (and the marker pipeline) on synthetic frames.
+
+        Compiles the numba kernels (removal, back-warp, marker search and tracking) before the first
+        real frame, which would otherwise wait seconds for them on a cold cache. The stream's own
+        remover, pipeline and counters are not touched.
+
+        Parameters
+        ----------
+        width, height
+            Frame size, pixels; default the camera's, else 640×480 (the kernels do not depend on it).
+
+        Returns
+        -------
+        float
+            Seconds it took (wall clock).
+        """
+        start = time.perf_counter()
+        if width is None or height is None:
+            width, height = (640, 480) if self.camera is None else (self.camera.width, self.camera.height)
+        frames = _warm_up_frames(self.target, int(width), int(height))
+        remover = self.params.make_remover()
+        if self.target is None:
+            for image_k in frames:
+                remover.update(image_k)
+        else:
+            pipeline = ReflectionPipeline(self.target, remover, camera=self.camera)
+            for image_k in frames:
+                pipeline.process(image_k)  # markers not found: None (logged), not raised
+            logger.debug("warm-up: %d of %d synthetic frames registered", pipeline.frames, len(frames))
+        return time.perf_counter() - start
 
     def process(self, frame: ThermalFrame) -> RemovedFrame | None:
         """Correct the next frame; ``None`` when it is rejected (its markers are not all found).
@@ -212,3 +246,29 @@ class ReflectionStream:
             mask.astype(np.uint8) * np.uint8(255), "mono8", frame.stamp_ns, frame.frame_id
         )
         return RemovedFrame(encode_like(frame, corrected_k), mask_frame, np.asarray(corrected_k, np.float32))
+
+
+def _warm_up_frames(
+    target: MarkedPlateTarget | None, width: int, height: int
+) -> list[npt.NDArray[np.float32]]:
+    """Three (height, width) kelvin frames: a 300 K scene, then with a 20 K warm disc moving across.
+
+    With a target, the scene is the plate (its painted parts 20 K warmer, or colder for cold markers)
+    drawn upright over the middle of the frame, so that its markers are found, then tracked.
+    """
+    v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+    scene = np.full((height, width), 300.0, dtype=np.float32)
+    if target is not None:
+        w_m, h_m = target.plate_size_m
+        scale_px = 0.7 * min(width / w_m, height / h_m)
+        x_m = (u - width / 2) / scale_px + w_m / 2
+        y_m = (v - height / 2) / scale_px + h_m / 2
+        on = (x_m >= 0) & (x_m <= w_m) & (y_m >= 0) & (y_m <= h_m)
+        painted = np.zeros(scene.shape, dtype=bool)
+        painted[on] = target.painted_mask(np.column_stack([x_m[on], y_m[on]]))
+        scene += np.where(painted, 20.0 if target.polarity == "hot" else -20.0, 0.0).astype(np.float32)
+    frames = [scene]
+    for k in (1, 2):
+        disc = (u - width * (0.4 + 0.1 * k)) ** 2 + (v - height / 2) ** 2 < (0.05 * height) ** 2
+        frames.append(scene + np.float32(20.0) * disc.astype(np.float32))
+    return frames
