@@ -156,12 +156,14 @@ class TextureAligner:
         self._template: ImageF | None = None
         self._template_valid: npt.NDArray[np.bool_] | None = None
         self.clip_k = float("nan")
+        self._offset_k = 0.0
         self.frames = 0
         self.failures = 0
 
     @property
     def template_k(self) -> ImageF | None:
-        """(rows, cols) float32 clipped template, kelvin (its invalid pixels hold the median), or None."""
+        """(rows, cols) float32 clipped template, kelvin relative to its median (which also fills its
+        invalid pixels), or None."""
         return self._template
 
     def _prepare(self, image: ImageF) -> tuple[ImageF, npt.NDArray[np.bool_]]:
@@ -172,8 +174,10 @@ class TextureAligner:
         fill = float(np.median(image[inner]))
         if not np.isfinite(self.clip_k):
             self.clip_k = texture_clip_k(image[inner], self.clip_margin_k)
-        out = np.minimum(np.where(valid, image, fill), np.float32(self.clip_k)).astype(np.float32)
-        return out, inner
+            self._offset_k = fill
+        # Relative to a fixed offset: ECC's float32 sums on ~300 K values lose the 20 K texture.
+        out = np.minimum(np.where(valid, image, fill), self.clip_k) - self._offset_k
+        return np.asarray(out, dtype=np.float32), inner
 
     def _unexplained(self, a: ImageF, b: ImageF, radius_px: int) -> npt.NDArray[np.bool_]:
         kernel = np.ones((2 * radius_px + 1, 2 * radius_px + 1), dtype=np.uint8)
