@@ -1,6 +1,6 @@
 """The per-point path behind one seam: NumPy (always there) or compiled loops (with numba).
 
-Three operations do per-point or per-pixel work and have two implementations:
+Five operations do per-point or per-pixel work and have two implementations:
 
 - ``project``: LiDAR points → camera depth, pixel and status (:data:`thermomap.mapping._kernels`
   status codes: invalid, behind the camera, beyond the valid field of view, outside the image, inside);
@@ -9,7 +9,8 @@ Three operations do per-point or per-pixel work and have two implementations:
 - ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance (float32
   points, as a VLP-16 driver delivers them, are read as they are; ``texels=True`` reads one
   per-frame :func:`texel_table` record per point instead of four image pixels and a depth value:
-  the same results, measured no faster here, see ``bench/bench_mapping.py``);
+  the same results, measured no faster here, see ``bench/bench_mapping.py``; ``out=`` writes into
+  arrays a streaming caller reuses from frame to frame);
 - ``silhouette_fractions``: where each silhouette's surface ends along its arc, read from the image.
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
