@@ -131,7 +131,9 @@ def test_reflections_registered_by_lidar(recording: Path, tmp_path: Path) -> Non
     inside = true_mask[late] & plate[late]
     raw_rms = np.sqrt(np.mean((raw[late][inside] - clean[late][inside]) ** 2))
     corrected_rms = np.sqrt(np.mean((frames[late][inside] - clean[late][inside]) ** 2))
-    # Registration by the rings is good to a few pixels, not the markers' 0.1 px: a weaker bound.
+    # With 8 frames there are only 2 scans for 8 images: the interpolated LiDAR poses are off by up to
+    # 50 px, beyond what the texture refinement (ECC) accepts (25 px), so those frames keep the LiDAR
+    # registration: a weaker bound here. The 48-frame numbers (99 %, 0.04 K) are in docs/reflection.md.
     assert corrected_rms < 0.5 * raw_rms
     untouched = ~masks
     assert np.abs(frames[untouched] - raw[untouched]).max() <= 0.006

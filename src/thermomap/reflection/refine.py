@@ -128,7 +128,7 @@ class TextureAligner:
         self,
         *,
         search_px: int = 10,
-        iterations: tuple[int, ...] = (5, 5),
+        iterations: tuple[int, ...] = (3, 3),
         residual_k: float = 1.0,
         clip_margin_k: float = 0.5,
         max_shift_px: float = 25.0,
