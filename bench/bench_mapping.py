@@ -22,7 +22,7 @@
 2. One whole frame (ring mesh, silhouettes, z-buffer, lookup), milliseconds: the simulated room's VLP-16
    scan (0.2° azimuth steps, 28 800 points) and the ROS node's cloud shape (``bench/bench_ros.py``: a
    360° 16-ring scan of 52 632 points, ~10 500 of them in the camera's view).
-3. The issue's numbers on the simulated room (``tests/mapping/conftest.py``), with and without the
+3. The issue's numbers on the simulated room (``tests/mapping/mapping_cases.py``), with and without the
    occlusion handling, over three rig draws.
 
 Thread pools are limited to one thread before NumPy loads (numba's loops here are serial anyway).
@@ -60,7 +60,7 @@ from thermomap.mapping.backends import (  # noqa: E402
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mapping"))
-from conftest import ParallaxCase, make_case, parallax_scene  # type: ignore[import-not-found]  # noqa: E402
+from mapping_cases import ParallaxCase, make_case, parallax_scene  # type: ignore[import-not-found]  # noqa: E402
 
 Array = npt.NDArray[np.float64]
 PointsArray = npt.NDArray[np.float64] | npt.NDArray[np.float32]

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from conftest import make_case, parallax_scene, small_camera
+from mapping_cases import make_case, parallax_scene, small_camera
 
 from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import map_temperatures

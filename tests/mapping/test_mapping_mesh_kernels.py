@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import ParallaxCase
+from mapping_cases import ParallaxCase
 
 from thermomap.mapping import OcclusionConfig, RangeImage
 from thermomap.mapping import _kernels as kernels

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 import pytest
-from conftest import BLACK, small_camera
+from mapping_cases import BLACK, small_camera
 
 from thermomap.camera import CameraModel, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from conftest import ParallaxCase
+from mapping_cases import ParallaxCase
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.errors import InputError

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ParallaxCase, make_case, parallax_scene
+from mapping_cases import ParallaxCase, make_case, parallax_scene
 
 from thermomap.camera import PinholeCamera
 from thermomap.mapping import OcclusionConfig, map_temperatures

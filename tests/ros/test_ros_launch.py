@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from conftest import Master, Processes, roslaunch, wait_for
+from ros_procs import Master, Processes, roslaunch, wait_for
 
 from thermomap.ros import ros_available
 from thermomap.ros._rospy import ros_package_path

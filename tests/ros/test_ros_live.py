@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import ros_fixtures as fx
-from conftest import Master, Processes, roslaunch, wait_for
+from ros_procs import Master, Processes, roslaunch, wait_for
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.io.bags import BagReader
