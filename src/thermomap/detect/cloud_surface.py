@@ -19,7 +19,14 @@ from thermomap.detect.cloud_patches import Patch, PatchIndex
 from thermomap.detect.cloud_scan import ScanLines
 from thermomap.geometry import Plane, fit_plane_ransac
 
-__all__ = ["Surface", "along_rays", "continuation_count", "extend_surface", "patch_surface", "surface_on_plane"]
+__all__ = [
+    "Surface",
+    "along_rays",
+    "continuation_count",
+    "extend_surface",
+    "patch_surface",
+    "surface_on_plane",
+]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
