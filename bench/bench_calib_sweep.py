@@ -163,8 +163,12 @@ def components(folder: Path) -> tuple[Outcome, Outcome]:
             pts = pair.points_lidar[j]
             rays = pts / np.linalg.norm(pts, axis=1, keepdims=True)
             on_plane = rays * (d_l / (rays @ n_l))[:, None]
-            sig = {"sigma_cam_m": _sigma(pair.sigma_cam_m, j), "sigma_cam_rad": _sigma(pair.sigma_cam_rad, j)}
-            true_cam.append(PlaneObservation(n_c, d_c, pts, pair_id=pair.pair_id, plane_id=j, **sig))
+            s_m, s_rad = _sigma(pair.sigma_cam_m, j), _sigma(pair.sigma_cam_rad, j)
+            true_cam.append(
+                PlaneObservation(
+                    n_c, d_c, pts, pair_id=pair.pair_id, plane_id=j, sigma_cam_m=s_m, sigma_cam_rad=s_rad
+                )
+            )
             true_lidar.append(
                 PlaneObservation(
                     pair.normals_cam[j],
@@ -172,7 +176,8 @@ def components(folder: Path) -> tuple[Outcome, Outcome]:
                     on_plane,
                     pair_id=pair.pair_id,
                     plane_id=j,
-                    **sig,
+                    sigma_cam_m=s_m,
+                    sigma_cam_rad=s_rad,
                 )
             )
     out = []
@@ -193,7 +198,8 @@ def _truth(folder: Path) -> Transform:
 
 
 def _rms(values: list[Array]) -> Array:
-    return np.sqrt(np.mean(np.square(np.array(values)), axis=0))
+    out: Array = np.sqrt(np.mean(np.square(np.array(values)), axis=0))
+    return out
 
 
 def _report(name: str, outcomes: list[Outcome]) -> None:
