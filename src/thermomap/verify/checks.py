@@ -288,8 +288,11 @@ def _residuals(planes: PosePlanes, T: Transform) -> tuple[float, float]:
 
 
 def _solve(pairs: Sequence[PosePlanes]) -> Transform | None:
+    # Equal plane weights, not the calibration's uncertainty weighting: with a gross outlier among the
+    # pairs, the camera-plane noise level the weighted solve estimates from the residuals grows and
+    # spreads the outlier over the other pairs, which is what these checks must not do.
     try:
-        return calibrate_pairs(pairs).T_cam_lidar
+        return calibrate_pairs(pairs, weighting="planes", extra_camera_noise=False).T_cam_lidar
     except (CalibrationError, ValueError) as err:
         logger.info("provisional calibration of %d pairs failed: %s", len(pairs), err)
         return None
