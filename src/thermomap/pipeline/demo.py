@@ -25,9 +25,11 @@ from thermomap.sim.scenarios import (
     CalibrationOptions,
     IntrinsicsOptions,
     SceneOptions,
+    SurfaceOptions,
     simulate_calibration,
     simulate_intrinsics,
     simulate_scene,
+    simulate_surfaces,
 )
 
 __all__ = ["DemoRow", "run_demo"]
@@ -182,4 +184,101 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         "map (true calibration, naive projection)",
         mapping(scene_dir / "true_calibration.yml", False, "map_naive"),
     )
+
+    # 4. Reflection removal on a heated marked plate seen from a moving camera, a hot can mirrored in it.
+    refl_dir = out_dir / "sim_reflection"
+
+    def reflections() -> str:
+        from thermomap.io.bags import BagReader
+        from thermomap.io.images import read_image
+        from thermomap.reflection.metrics import score_removal
+
+        write_recording(
+            simulate_surfaces("reflection", SurfaceOptions(frames=_REFLECTION_FRAMES), seed), refl_dir
+        )
+        out = out_dir / "reflections"
+        bag = refl_dir / "reflection.bag"
+        cli(
+            "reflections",
+            str(bag),
+            "--target",
+            str(refl_dir / "target.yml"),
+            "--calibration",
+            str(calibration_yml),
+            "--out",
+            str(out),
+        )
+        files = sorted((out / "corrected").glob("*.png"), key=lambda f: int(f.stem))
+        corrected = np.stack([read_image(f).temperature_k() for f in files])
+        with BagReader(bag) as reader:
+            raw = np.stack([f.temperature_k() for f in reader.images()])
+        truth = np.load(refl_dir / "ground_truth.npz")
+        late = slice(_REFLECTION_WARM_UP, None)
+        plate = np.isin(truth["material_id_images"][late], _PLATE_MATERIAL_IDS)
+        score = score_removal(
+            corrected[late],
+            raw[late],
+            truth["clean_k_images"][late],
+            truth["reflection_mask_images"][late],
+            plate,
+        )
+        return (
+            f"{100 * score.reduction:.1f} % less RMS error inside the reflections ({score.raw_inside_k:.1f} K -> "
+            f"{score.corrected_inside_k:.2f} K), {score.added_outside_k:.3f} K added outside "
+            f"(frames {_REFLECTION_WARM_UP}-{len(files) - 1})"
+        )
+
+    stage("reflections (marked plate)", reflections)
+
+    # 5. Emissivity: bare metal and tape on a heated plate seen from 0 to 70 degrees.
+    emis_dir = out_dir / "sim_emissivity"
+
+    def emissivity() -> str:
+        import yaml
+        from scipy.ndimage import binary_erosion
+
+        from thermomap.emissivity import DIELECTRIC, METAL
+        from thermomap.io.images import read_image
+
+        options = SurfaceOptions(frames=_EMISSIVITY_FRAMES)
+        write_recording(simulate_surfaces("emissivity", options, seed), emis_dir)
+        out = out_dir / "emissivity"
+        cli(
+            "emissivity",
+            str(emis_dir / "emissivity.bag"),
+            "--target",
+            str(emis_dir / "target.yml"),
+            "--calibration",
+            str(calibration_yml),
+            "--contact-sigma-k",
+            "1",
+            "--out",
+            str(out),
+        )
+        truth = np.load(emis_dir / "ground_truth.npz")
+        info = yaml.safe_load((out / "summary.yml").read_text())
+        ref = int(np.flatnonzero(truth["image_stamps_ns"] == info["frames"]["reference_stamp_ns"])[0])
+        material = truth["material_id_images"][ref]
+        metal = binary_erosion(material == _ID_ALUMINIUM, iterations=_EMISSIVITY_BORDER_PX)
+        tape = binary_erosion(material == _ID_TAPE, iterations=_EMISSIVITY_BORDER_PX)
+        labels = np.load(out / "materials.npy")
+        corrected = read_image(out / "corrected_k.tiff").image
+        scored = metal | tape
+        right = np.mean(labels[scored] == np.where(metal, METAL, DIELECTRIC)[scored])
+        metal_ok = np.mean(np.abs(corrected[metal] - options.plate_temperature_k) <= 2.0)
+        tape_ok = np.mean(np.abs(corrected[tape] - options.tape_temperature_k) <= 0.5)
+        raw_metal = info["classes"]["metal"]["apparent_k"]["median"]
+        return (
+            f"{100 * right:.1f} % of plate pixels classified right; metal within 2 K: {100 * metal_ok:.1f} % "
+            f"(raw median {raw_metal:.1f} K for {options.plate_temperature_k:.0f} K), tape within 0.5 K: "
+            f"{100 * tape_ok:.1f} % ({_EMISSIVITY_BORDER_PX} px from borders)"
+        )
+
+    stage("emissivity (metal + tape)", emissivity)
     return report
+
+
+_REFLECTION_FRAMES, _REFLECTION_WARM_UP = 48, 16
+_PLATE_MATERIAL_IDS = (1, 4)  # the simulator's duct tape and bare aluminium
+_ID_TAPE, _ID_ALUMINIUM = _PLATE_MATERIAL_IDS
+_EMISSIVITY_FRAMES, _EMISSIVITY_BORDER_PX = 20, 3
