@@ -91,3 +91,30 @@ def test_launch_file_brings_the_node_up(name: str, master: Master, procs: Proces
         f"{name} did not unregister",
         tmp_path / f"{name}.log",
     )
+
+
+@pytest.mark.parametrize(
+    ("module", "argument", "expected"),
+    [
+        ("thermal_mapping", "_calibration:={folder}/missing.yml", "missing.yml"),
+        ("reflection_removal", "_target:={folder}/missing.yml", "missing.yml"),
+    ],
+)
+def test_a_node_with_a_bad_file_exits_2_with_one_line(
+    master: Master, procs: Processes, tmp_path: Path, module: str, argument: str, expected: str
+) -> None:
+    """Bad input at start-up: one line naming the file on stderr, exit code 2, no traceback."""
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-m", f"thermomap.ros.{module}", argument.format(folder=tmp_path)],
+        env=procs.env,
+        cwd=tmp_path,
+        capture_output=True,
+        timeout=60,
+        check=False,
+    )
+    err = run.stderr.decode(errors="replace").strip().splitlines()
+    assert run.returncode == 2, err
+    assert len(err) == 1 and err[0].startswith(f"{module}: error:") and expected in err[0], err

@@ -3,21 +3,24 @@
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
+from thermomap.errors import ThermomapError
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import stamp_ns_of
 from thermomap.ros.sync import ApproximatePairer, Pair
 
-__all__ = ["Ros", "SyncedInputs", "Worker", "param"]
+__all__ = ["Ros", "SyncedInputs", "Worker", "param", "start_node"]
 
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
+N = TypeVar("N")
 
 # Bigger than one VLP-16 cloud (~30k points x 22 bytes): rospy's default buffer adds latency.
 _BUFF_SIZE = 1 << 24
@@ -30,6 +33,18 @@ class Ros:
         self.rospy: Any = import_ros("rospy")
         self.sensor_msgs: Any = import_ros("sensor_msgs.msg")
         self.get_message_class: Callable[[str], Any] = import_ros("genpy.message").get_message_class
+
+
+def start_node(name: str, make: Callable[[Ros], N], argv: Sequence[str] | None) -> tuple[Ros, N] | None:
+    """``rospy.init_node(name)`` and the node built by ``make``; ``None`` after one line on stderr when ROS,
+    a file or a setting is unusable (the node's ``main`` then exits 2)."""
+    try:
+        ros = Ros()
+        ros.rospy.init_node(name, argv=list(sys.argv if argv is None else argv))
+        return ros, make(ros)
+    except (ThermomapError, ValueError) as err:
+        print(f"{name}: error: {err}", file=sys.stderr)
+        return None
 
 
 def param(ros: Ros, name: str, default: Any) -> Any:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from thermomap.errors import ThermomapError
-from thermomap.ros._node import Ros, SyncedInputs, param
+from thermomap.ros._node import Ros, SyncedInputs, param, start_node
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import cloud_from_genpy, image_from_genpy
 from thermomap.ros.record import PairRecorder
@@ -93,13 +93,10 @@ class DataAcquisitionNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Start the node and spin until shutdown; 2 when ROS is unusable."""
-    try:
-        ros = Ros()
-        ros.rospy.init_node("data_acquisition", argv=list(sys.argv if argv is None else argv))
-        node = DataAcquisitionNode(ros)
-    except (ThermomapError, ValueError) as err:
-        print(f"data_acquisition: error: {err}", file=sys.stderr)
+    started = start_node("data_acquisition", DataAcquisitionNode, argv)
+    if started is None:
         return 2
+    ros, node = started
     if bool(param(ros, "keyboard", True)) and sys.stdin.isatty():
         ros.rospy.loginfo("data_acquisition: press 1 + Enter to take a pair, 2 + Enter to save the buffer")
         threading.Thread(target=node.read_keys, daemon=True).start()

@@ -35,7 +35,7 @@ import numpy as np
 
 from thermomap.errors import ThermomapError
 from thermomap.io.calibration_file import read_calibration
-from thermomap.ros._node import Ros, SyncedInputs, param
+from thermomap.ros._node import Ros, SyncedInputs, param, start_node
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_from_genpy
 from thermomap.ros.pipeline import MappingParams, MappingPipeline
 from thermomap.ros.sync import Pair
@@ -248,13 +248,10 @@ class ThermalMappingNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Start the node and spin until shutdown; 2 when ROS or the calibration is unusable."""
-    try:
-        ros = Ros()
-        ros.rospy.init_node("thermal_mapping", argv=list(sys.argv if argv is None else argv))
-        node = ThermalMappingNode(ros)
-    except (ThermomapError, ValueError) as err:
-        print(f"thermal_mapping: error: {err}", file=sys.stderr)
+    started = start_node("thermal_mapping", ThermalMappingNode, argv)
+    if started is None:
         return 2
+    ros, node = started
     ros.rospy.on_shutdown(lambda: ros.rospy.loginfo(node.summary()))
     ros.rospy.spin()
     return 0
