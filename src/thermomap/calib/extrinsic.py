@@ -32,6 +32,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.calib._lm import damped_step
 from thermomap.calib.gls import RayGeometry, ray_geometry, solve_gls, unit_rays_3n
 from thermomap.calib.initial import initial_from_planes, initial_from_trihedron
 from thermomap.calib.uncertainty import (
@@ -40,7 +41,6 @@ from thermomap.calib.uncertainty import (
     translation_covariance,
     two_level_covariance,
 )
-from thermomap.errors import CalibrationError
 from thermomap.geometry import Plane, Transform
 from thermomap.geometry.checks import check_array, check_points
 
@@ -837,15 +837,10 @@ def _levenberg_marquardt(
             g = Jw @ r
             need_linearisation = False
         iterations += 1
-        diag = np.diag(H)
-        damping = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1e-300))
-        try:
-            delta = -np.linalg.solve(H + np.diag(damping), g)
-        except np.linalg.LinAlgError:
+        delta = damped_step(H, g, lam, "extrinsic refinement")
+        if delta is None:
             lam *= 10.0
             continue
-        if not np.all(np.isfinite(delta)):
-            raise CalibrationError("extrinsic refinement produced a non-finite step")
         T_new = Transform.exp(delta) @ T
         q_new = stacked.transformed_3n(T_new)
         r_new = stacked.residuals_3n(q_new)

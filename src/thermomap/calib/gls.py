@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.calib._lm import damped_step
 from thermomap.calib.uncertainty import NoiseModel, _affine_maps, gls_influence
-from thermomap.errors import CalibrationError
 from thermomap.geometry import Transform
 
 __all__ = ["MIN_INCIDENCE_COSINE", "RayGeometry", "ray_geometry", "solve_gls"]
@@ -200,15 +200,10 @@ def solve_gls(
     while iterations < max_iterations:
         iterations += 1
         H, g = lin.hessian, lin.gradient
-        diag = np.diag(H)
-        damping = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1e-300))
-        try:
-            delta = -np.linalg.solve(H + np.diag(damping), g)
-        except np.linalg.LinAlgError:
+        delta = damped_step(H, g, lam, "extrinsic GLS refinement")
+        if delta is None:
             lam *= 10.0
             continue
-        if not np.all(np.isfinite(delta)):
-            raise CalibrationError("extrinsic GLS refinement produced a non-finite step")
         T_new = Transform.exp(delta) @ T
         geo_new = geometry(T_new)
         trial = _linearise(geo_new, rw, plane_normals_cam, centroids, starts, noise)
