@@ -8,14 +8,14 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 from thermomap.errors import ThermomapError
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import stamp_ns_of
 from thermomap.ros.sync import ApproximatePairer, Pair
 
-__all__ = ["Ros", "SyncedInputs", "Worker", "param", "start_node"]
+__all__ = ["Ros", "SyncedInputs", "Worker", "param", "spin_node", "start_node"]
 
 logger = logging.getLogger(__name__)
 
@@ -45,6 +45,24 @@ def start_node(name: str, make: Callable[[Ros], N], argv: Sequence[str] | None) 
     except (ThermomapError, ValueError) as err:
         print(f"{name}: error: {err}", file=sys.stderr)
         return None
+
+
+class _Summarised(Protocol):
+    def summary(self) -> str: ...
+
+
+def spin_node(name: str, make: Callable[[Ros], _Summarised], argv: Sequence[str] | None) -> int:
+    """Start the node (:func:`start_node`), spin until shutdown and log its ``summary()`` then.
+
+    Returns 0, or 2 when the node could not start.
+    """
+    started = start_node(name, make, argv)
+    if started is None:
+        return 2
+    ros, node = started
+    ros.rospy.on_shutdown(lambda: ros.rospy.loginfo(node.summary()))
+    ros.rospy.spin()
+    return 0
 
 
 def param(ros: Ros, name: str, default: Any) -> Any:

@@ -43,7 +43,7 @@ import numpy as np
 from thermomap.camera import camera_from_intrinsics
 from thermomap.errors import InputError, ThermomapError
 from thermomap.io.calibration_file import read_calibration
-from thermomap.ros._node import Ros, Worker, param, start_node
+from thermomap.ros._node import Ros, Worker, param, spin_node
 from thermomap.ros.convert import image_from_genpy, image_to_genpy
 from thermomap.ros.removal import ReflectionStream, RemovalParams
 from thermomap.targets import MarkedPlateTarget, load_target
@@ -159,13 +159,7 @@ class ReflectionRemovalNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Start the node and spin until shutdown; 2 when ROS, the target or the settings are unusable."""
-    started = start_node("reflection_removal", ReflectionRemovalNode, argv)
-    if started is None:
-        return 2
-    ros, node = started
-    ros.rospy.on_shutdown(lambda: ros.rospy.loginfo(node.summary()))
-    ros.rospy.spin()
-    return 0
+    return spin_node("reflection_removal", ReflectionRemovalNode, argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -35,7 +35,7 @@ import numpy as np
 
 from thermomap.errors import ThermomapError
 from thermomap.io.calibration_file import read_calibration
-from thermomap.ros._node import Ros, SyncedInputs, param, start_node
+from thermomap.ros._node import Ros, SyncedInputs, param, spin_node
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_from_genpy
 from thermomap.ros.pipeline import MappingParams, MappingPipeline
 from thermomap.ros.sync import Pair
@@ -248,13 +248,7 @@ class ThermalMappingNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Start the node and spin until shutdown; 2 when ROS or the calibration is unusable."""
-    started = start_node("thermal_mapping", ThermalMappingNode, argv)
-    if started is None:
-        return 2
-    ros, node = started
-    ros.rospy.on_shutdown(lambda: ros.rospy.loginfo(node.summary()))
-    ros.rospy.spin()
-    return 0
+    return spin_node("thermal_mapping", ThermalMappingNode, argv)
 
 
 if __name__ == "__main__":  # pragma: no cover
