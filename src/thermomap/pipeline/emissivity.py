@@ -29,6 +29,7 @@ from thermomap.emissivity import (
     correct_emissivity,
     fit_per_pixel,
     output_arrays,
+    plate_plane,
     plate_points,
     reference_pixels_in_frames,
     resample_to_reference,
@@ -424,11 +425,6 @@ def _interpolate(a: Plane, b: Plane, alpha: float) -> Plane:
     return Plane(normal, (1 - alpha) * a.distance + alpha * b.distance)
 
 
-def _marker_plane(T_cam_plate: FloatArray) -> Plane:
-    normal = T_cam_plate[:3, 2]
-    return Plane(normal, float(normal @ T_cam_plate[:3, 3]))
-
-
 def _pick_plates(
     candidates: Sequence[tuple[int, Sequence[Plane]]],
     image_stamps_ns: npt.NDArray[np.int64],
@@ -440,7 +436,7 @@ def _pick_plates(
     for stamp, options in sorted(candidates, key=lambda c: c[0]):
         if not options:
             continue
-        ref = _marker_plane(poses[int(np.argmin(np.abs(image_stamps_ns - stamp)))])
+        ref = plate_plane(poses[int(np.argmin(np.abs(image_stamps_ns - stamp)))])
         scores = [(p.angle_to(ref), abs(p.distance - ref.distance)) for p in options]
         best = int(np.argmin([a / _AGREE_ANGLE_RAD + d / _AGREE_DISTANCE_M for a, d in scores]))
         angle, gap = scores[best]
