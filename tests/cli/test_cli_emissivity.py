@@ -116,11 +116,12 @@ def test_viewing_angles_from_the_lidar(recording: Path, tmp_path: Path) -> None:
     args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
     args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
     assert main([*args, "--contact-sigma-k", "1", "--angles-from", "lidar"]) == 0
-    angles = yaml.safe_load((out / "summary.yml").read_text())["viewing_angles"]
+    info = yaml.safe_load((out / "summary.yml").read_text())
+    angles = info["viewing_angles"]
     assert angles["source"] == "lidar"
     assert angles["plate_planes"] == angles["clouds"] >= 3
     assert angles["median_abs_difference_to_markers_deg"] < 0.5
-    used = yaml.safe_load((out / "summary.yml").read_text())["frames"]["used"]
+    used = info["frames"]["used"]
     assert used + angles["frames_without"] == 12 and used >= 8
 
 
