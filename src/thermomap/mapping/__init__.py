@@ -11,6 +11,7 @@ from thermomap.mapping.project import (
     MappingResult,
     PointTemperatures,
     lookup_temperatures,
+    lookup_temperatures_lean,
     map_temperatures,
     scan_depth_image,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "colorize",
     "find_silhouettes",
     "lookup_temperatures",
+    "lookup_temperatures_lean",
     "map_temperatures",
     "observation_weights",
     "sample_bilinear",

@@ -39,6 +39,12 @@ import numpy as np
 
 __all__ = [
     "HAVE_NUMBA",
+    "LEAN_BEHIND",
+    "LEAN_INVALID",
+    "LEAN_NO_DATA",
+    "LEAN_OCCLUDED",
+    "LEAN_OK",
+    "LEAN_OUTSIDE",
     "STATUS_BEHIND",
     "STATUS_INVALID",
     "STATUS_IN_IMAGE",
@@ -47,6 +53,7 @@ __all__ = [
     "camera_vector",
     "lookup_kernel",
     "map_points_kernel",
+    "map_points_lean_kernel",
     "map_points_texel_kernel",
     "project_kernel",
     "rasterize_kernel",
@@ -756,6 +763,257 @@ def map_points_texel_kernel(
             temperature[start:stop],
             occluded[start:stop],
         )
+
+
+# lean path (:func:`map_points_lean_kernel`): one uint8 code per point instead of status + occluded flag
+LEAN_OK = 0  # shown: the temperature is finite
+LEAN_OUTSIDE = 1  # in front, but beyond the valid field of view or outside the image
+LEAN_BEHIND = 2  # z <= 0 in the camera frame
+LEAN_OCCLUDED = 3  # inside the image, hidden behind the z-buffer by more than the tolerance
+LEAN_INVALID = 4  # non-finite coordinates (or beyond the float32 range)
+LEAN_NO_DATA = 5  # shown, but a pixel of non-zero weight is NaN
+LEAN_BLOCK = 512  # points per block: the lean block buffers (~20 B per point) plus the gather rows stay in L1
+
+
+@_jit_fast
+def _lean_project_block(
+    cam: Any,
+    points: Any,
+    m: int,
+    width: int,
+    height: int,
+    nearest_footprint: bool,
+    bidx: Any,
+    didx: Any,
+    bfu: Any,
+    bfv: Any,
+    bz: Any,
+    bcode: Any,
+) -> None:
+    """Pinhole projection of ``m`` points in float32 arithmetic (8 lanes), one branch-free loop.
+
+    ``cam`` (25,) float32 :func:`camera_vector`; ``points`` (3, >= m) float32 x, y, z columns
+    (:func:`_lean_planar_block`). Writes per point the top-left pixel index
+    ``bidx`` (int32) and weights ``bfu``, ``bfv`` of its bilinear reading, the index ``didx`` of its
+    depth-test value (the reading's own for the bilinear footprint, the rounded pixel for the nearest),
+    its depth ``bz`` and its code ``bcode`` (:data:`LEAN_OK` for inside the image, else why not).
+    The expressions of :func:`_project_block` in float32; every constant is a float32 variable so
+    that nothing widens to float64.
+    """
+    f32 = np.float32
+    xs, ys, zs = points[0], points[1], points[2]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7], cam[8],
+    )  # fmt: skip
+    t0, t1, t2 = cam[9], cam[10], cam[11]
+    fx, fy, skew, cx, cy = cam[12], cam[13], cam[14], cam[15], cam[16]
+    k1, k2, p1, p2, k3 = cam[17], cam[18], cam[19], cam[20], cam[21]
+    limit = cam[22]
+    zero, one, half, inf = f32(0.0), f32(1.0), f32(0.5), f32(math.inf)
+    two_k2, three_k3 = f32(2.0) * k2, f32(3.0) * k3
+    two_p1, two_p2, six_p1, six_p2 = f32(2.0) * p1, f32(2.0) * p2, f32(6.0) * p1, f32(6.0) * p2
+    two = f32(2.0)
+    u_hi, v_hi = cam[23] - half, cam[24] - half
+    u_max, v_max = cam[23] - two, cam[24] - two  # the top-left pixel's largest column and row
+    u_last, v_last = cam[23] - one, cam[24] - one
+    row = np.int32(width)
+    ok, outside, behind, invalid = (
+        np.uint8(LEAN_OK),
+        np.uint8(LEAN_OUTSIDE),
+        np.uint8(LEAN_BEHIND),
+        np.uint8(LEAN_INVALID),
+    )
+    for k in range(m):
+        px, py, pz = xs[k], ys[k], zs[k]
+        finite = (abs(px) < inf) & (abs(py) < inf) & (abs(pz) < inf)
+        X = px * r00 + py * r01 + pz * r02 + t0
+        Y = px * r10 + py * r11 + pz * r12 + t1
+        Z = px * r20 + py * r21 + pz * r22 + t2
+        inv_z = one / Z
+        x = X * inv_z
+        y = Y * inv_z
+        xx = x * x
+        yy = y * y
+        xy = x * y
+        s = xx + yy
+        radial = one + s * (k1 + s * (k2 + s * k3))
+        dradial = k1 + s * (two_k2 + s * three_k3)
+        xd = x * radial + two_p1 * xy + p2 * (s + two * xx)
+        yd = y * radial + p1 * (s + two * yy) + two_p2 * xy
+        j00 = radial + two * xx * dradial + two_p1 * y + six_p2 * x
+        j01 = two * xy * dradial + two_p1 * x + two_p2 * y
+        j11 = radial + two * yy * dradial + six_p1 * y + two_p2 * x
+        u = fx * xd + skew * yd + cx
+        v = fy * yd + cy
+        front = zero < Z
+        valid = front & (s < limit) & (j00 * j11 - j01 * j01 > zero)
+        inside = valid & finite & (u >= -half) & (u < u_hi) & (v >= -half) & (v < v_hi)
+        code = ok if inside else outside
+        code = code if front else behind
+        code = code if finite else invalid
+        u = u if inside else zero
+        v = v if inside else zero
+        u0 = min(max(np.floor(u), zero), u_max)
+        v0 = min(max(np.floor(v), zero), v_max)
+        i = np.int32(v0) * row + np.int32(u0)
+        bidx[k] = i
+        bfu[k] = min(max(u - u0, zero), one)
+        bfv[k] = min(max(v - v0, zero), one)
+        if nearest_footprint:
+            didx[k] = np.int32(min(max(np.rint(v), zero), v_last)) * row + np.int32(
+                min(max(np.rint(u), zero), u_last)
+            )
+        else:
+            didx[k] = i
+        bz[k] = Z
+        bcode[k] = code
+
+
+@_jit
+def _lean_planar_block(src: Any, m: int, out: Any) -> None:
+    """The rows of ``m`` points (``src`` (>= 3m,) x, y, z one after the other) as float32 columns ``out[0:3, :m]``.
+
+    Reading the (m, 3) rows inside the projection loop makes LLVM deinterleave them with 512-bit
+    permutes on this CPU (AVX-512 target), which made that loop ~2× slower; this copy into L1 costs
+    ~1.4 ns per point and lets the projection read three unit-stride float32 columns.
+    """
+    xs, ys, zs = out[0], out[1], out[2]
+    for k in range(m):
+        xs[k] = np.float32(src[3 * k])
+        ys[k] = np.float32(src[3 * k + 1])
+        zs[k] = np.float32(src[3 * k + 2])
+
+
+@_jit
+def _lean_gather_block(
+    bidx: Any, didx: Any, m: int, img: Any, width: int, zb: Any, use_depth: bool, g: Any
+) -> None:
+    """The four float32 pixels of each reading and its float32 depth-test value into ``g`` (5, >= m)."""
+    row = np.uint64(width)
+    one = np.uint64(1)
+    g0, g1, g2, g3, g4 = g[0], g[1], g[2], g[3], g[4]
+    for k in range(m):
+        i = np.uint64(bidx[k])
+        g0[k] = img[i]
+        g1[k] = img[i + one]
+        g2[k] = img[i + row]
+        g3[k] = img[i + row + one]
+    if use_depth:
+        for k in range(m):
+            g4[k] = zb[np.uint64(didx[k])]
+
+
+@_jit_fast
+def _lean_mix_block(
+    g: Any,
+    bfu: Any,
+    bfv: Any,
+    bz: Any,
+    bcode: Any,
+    m: int,
+    use_depth: bool,
+    noise_m: Any,
+    relative_tolerance: Any,
+    temperature: Any,
+    code_out: Any,
+) -> bool:
+    """Bilinear mix (float32) and depth test of gathered readings, branch-free; writes the outputs.
+
+    Returns whether a shown reading came out NaN (for :func:`_lean_nan_fix_block`).
+    """
+    g0, g1, g2, g3, g4 = g[0], g[1], g[2], g[3], g[4]
+    one = np.float32(1.0)
+    nan = np.float32(math.nan)
+    ok, occluded = np.uint8(LEAN_OK), np.uint8(LEAN_OCCLUDED)
+    any_nan = False  # a flag, not a count: numba widens integer sums to int64, halving the vector width
+    for k in range(m):
+        fu = bfu[k]
+        fv = bfv[k]
+        top = g0[k] * (one - fu) + g1[k] * fu
+        bottom = g2[k] * (one - fu) + g3[k] * fu
+        value = top * (one - fv) + bottom * fv
+        z = bz[k]
+        code = bcode[k]
+        hidden = use_depth & (code == ok) & (g4[k] * (z - (noise_m + relative_tolerance * z)) > one)
+        code = occluded if hidden else code
+        shown = code == ok
+        any_nan |= shown & (value != value)
+        code_out[k] = code
+        temperature[k] = value if shown else nan
+    return any_nan
+
+
+@_jit
+def _lean_nan_fix_block(g: Any, bfu: Any, bfv: Any, m: int, temperature: Any, code_out: Any) -> None:
+    """Shown readings that came out NaN: the pixels of non-zero weight only; still NaN: :data:`LEAN_NO_DATA`."""
+    g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
+    zero, one = np.float32(0.0), np.float32(1.0)
+    for k in range(m):
+        if code_out[k] != LEAN_OK or not math.isnan(temperature[k]):
+            continue
+        fu = bfu[k]
+        fv = bfv[k]
+        value = zero
+        if (one - fu) * (one - fv) > zero:
+            value += g0[k] * ((one - fu) * (one - fv))
+        if fu * (one - fv) > zero:
+            value += g1[k] * (fu * (one - fv))
+        if (one - fu) * fv > zero:
+            value += g2[k] * ((one - fu) * fv)
+        if fu * fv > zero:
+            value += g3[k] * (fu * fv)
+        temperature[k] = value
+        if math.isnan(value):
+            code_out[k] = LEAN_NO_DATA
+
+
+@_jit
+def map_points_lean_kernel(
+    cam: Any,
+    points: Any,
+    image: Any,
+    depth_px: Any,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    temperature: Any,
+    code: Any,
+) -> None:
+    """The lean per-point pass (pinhole model): float32 arithmetic, float32 reads, 5 bytes out per point.
+
+    ``cam`` (25,) float32 :func:`camera_vector` of a pinhole camera; ``points`` (n, 3) C-contiguous,
+    float32 (read as they are) or float64 (rounded to float32 on load); ``image`` (H, W) float32 kelvin
+    and ``depth_px`` (H, W) float32 (:func:`depth_footprint_kernel` of the z-buffer; any (2, 2) array
+    without a depth test), both of the camera's size. Writes ``temperature`` (n,) float32 kelvin (NaN
+    unless shown) and ``code`` (n,) uint8 (``LEAN_*``). Per block of :data:`LEAN_BLOCK` points: one
+    SIMD projection loop, one gather loop, one SIMD mix loop writing the outputs.
+    """
+    n = points.shape[0]
+    _check_image_size(cam, image.shape[1], image.shape[0])
+    width, height = image.shape[1], image.shape[0]
+    points_flat = points.reshape(points.size)
+    img = image.reshape(image.size)
+    zb = depth_px.reshape(depth_px.size)
+    noise = np.float32(noise_m)
+    rel = np.float32(relative_tolerance)
+    bidx = np.empty(LEAN_BLOCK, dtype=np.int32)
+    didx = np.empty(LEAN_BLOCK, dtype=np.int32)
+    bfu = np.empty(LEAN_BLOCK, dtype=np.float32)
+    bfv = np.empty(LEAN_BLOCK, dtype=np.float32)
+    bz = np.empty(LEAN_BLOCK, dtype=np.float32)
+    bcode = np.empty(LEAN_BLOCK, dtype=np.uint8)
+    g = np.empty((5, LEAN_BLOCK + 16), dtype=np.float32)  # rows not a page multiple apart
+    planar = np.empty((3, LEAN_BLOCK + 16), dtype=np.float32)
+    for start in range(0, n, LEAN_BLOCK):
+        m = min(LEAN_BLOCK, n - start)
+        stop = start + m
+        _lean_planar_block(points_flat[3 * start : 3 * stop], m, planar)
+        _lean_project_block(cam, planar, m, width, height, nearest_footprint, bidx, didx, bfu, bfv, bz, bcode)
+        _lean_gather_block(bidx, didx, m, img, width, zb, use_depth, g)
+        t_block, c_block = temperature[start:stop], code[start:stop]
+        if _lean_mix_block(g, bfu, bfv, bz, bcode, m, use_depth, noise, rel, t_block, c_block):
+            _lean_nan_fix_block(g, bfu, bfv, m, t_block, c_block)
 
 
 @_jit

@@ -13,6 +13,13 @@ Five operations do per-point or per-pixel work and have two implementations:
   arrays a streaming caller reuses from frame to frame);
 - ``silhouette_fractions``: where each silhouette's surface ends along its arc, read from the image.
 
+The lean path (:func:`map_points_lean`, with :func:`lean_frame`) is ``map_points`` for a caller that
+wants only each point's temperature and why it has none: float32 arithmetic and reads (one float32 copy
+of the image and of the depth-test image per frame), 5 bytes out per point (float32 kelvin, a uint8
+code, :data:`LEAN_CODES`) instead of 26; ~1.7–2× the rate of ``map_points`` (``bench/bench_mapping.py``),
+within ~1e-3 K of it. Pinhole cameras run the lean kernel; other cameras (fisheye) and the NumPy
+backend take the float64 path and round its results (same codes).
+
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
 the vectorised NumPy code; ``"kernels"`` runs the loops of :mod:`thermomap.mapping._kernels`, compiled by
 numba when it is installed (plain Python otherwise: correct, but only usable on small inputs — the tests
@@ -22,6 +29,7 @@ NumPy. ``"auto"`` picks ``"kernels"`` when numba is installed.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -38,10 +46,15 @@ from thermomap.mapping.silhouettes import Silhouettes
 
 __all__ = [
     "BACKENDS",
+    "LEAN_CODES",
     "Backend",
+    "LeanFrame",
     "check_outputs",
+    "lean_codes",
+    "lean_frame",
     "lookup",
     "map_points",
+    "map_points_lean",
     "project",
     "rasterize",
     "resolve_backend",
@@ -54,6 +67,8 @@ PointsArray = npt.NDArray[np.float64] | npt.NDArray[np.float32]
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 StatusArray = npt.NDArray[np.int8]
+Float32Array = npt.NDArray[np.float32]
+CodeArray = npt.NDArray[np.uint8]
 Backend = Literal["auto", "numpy", "kernels"]
 BACKENDS: tuple[Backend, ...] = ("auto", "numpy", "kernels")
 
@@ -322,8 +337,7 @@ def map_points(
         temperature, occluded = lookup(uv, z_cam, status, image_k, inv_depth, config, "numpy")
         if out is None:
             return uv, status, temperature, occluded
-        for target, value in zip(out, (uv, status, temperature, occluded), strict=True):
-            target[...] = value
+        out[0][...], out[1][...], out[2][...], out[3][...] = uv, status, temperature, occluded
         return out
     if out is None:
         uv, status = np.empty((n, 2)), np.empty(n, dtype=np.int8)
@@ -363,6 +377,176 @@ def map_points(
         occluded,
     )
     return uv, status, temperature, occluded
+
+
+LEAN_CODES: dict[str, int] = {
+    "ok": kernels.LEAN_OK,
+    "outside": kernels.LEAN_OUTSIDE,
+    "behind": kernels.LEAN_BEHIND,
+    "occluded": kernels.LEAN_OCCLUDED,
+    "invalid": kernels.LEAN_INVALID,
+    "no_data": kernels.LEAN_NO_DATA,
+}
+"""The lean path's per-point codes: ``ok`` (the temperature is finite), ``outside`` (beyond the valid field
+of view or outside the image), ``behind`` (z <= 0), ``occluded``, ``invalid`` (non-finite coordinates, or
+beyond the float32 range), ``no_data`` (a pixel of non-zero weight is NaN)."""
+_LEAN_MAX_PIXELS = 2**31 - 1  # the lean kernel indexes pixels with int32
+
+
+@dataclass(frozen=True)
+class LeanFrame:
+    """One frame's inputs of :func:`map_points_lean`, built once per frame by :func:`lean_frame`.
+
+    Attributes
+    ----------
+    image_k
+        (H, W) float64 kelvin, as given (the fallback path reads it).
+    inv_depth
+        (H, W) inverse-depth z-buffer, 1/metres, as given, or ``None`` for no depth test.
+    config
+        The depth test's tolerance and footprint.
+    image_f32
+        (H, W) float32 copy of ``image_k``.
+    depth_f32
+        (H, W) float32 depth-test values (the largest of the four z-buffer pixels of each bilinear
+        reading, or the z-buffer itself for the nearest footprint); (2, 2) zeros without a depth test.
+    """
+
+    image_k: FloatArray
+    inv_depth: FloatArray | None
+    config: OcclusionConfig
+    image_f32: Float32Array
+    depth_f32: Float32Array
+
+
+def lean_frame(
+    image_k: FloatArray, inv_depth: FloatArray | None, config: OcclusionConfig | None
+) -> LeanFrame:
+    """The per-frame float32 copies :func:`map_points_lean` reads (~1–2 ms CPU for 640×480).
+
+    Parameters
+    ----------
+    image_k
+        (H, W) kelvin.
+    inv_depth
+        (H, W) inverse-depth z-buffer, 1/metres, or ``None`` for no depth test.
+    config
+        The depth test's tolerance and footprint (default :class:`OcclusionConfig`).
+    """
+    cfg = config or OcclusionConfig()
+    image = np.ascontiguousarray(image_k, dtype=np.float64)
+    if image.ndim != 2:
+        raise ValueError(f"image_k must be (H, W), got shape {image.shape}")
+    if inv_depth is None:
+        depth = np.zeros((2, 2), dtype=np.float32)
+        zbuf = None
+    else:
+        zbuf = np.ascontiguousarray(inv_depth, dtype=np.float64)
+        if zbuf.shape != image.shape:
+            raise ValueError(f"inv_depth must have the image's shape {image.shape}, got {zbuf.shape}")
+        depth = np.empty(zbuf.shape, dtype=np.float32)
+        kernels.depth_footprint_kernel(zbuf, cfg.footprint == "nearest", depth)
+    return LeanFrame(image, zbuf, cfg, image.astype(np.float32), depth)
+
+
+def lean_codes(status: StatusArray, occluded: BoolArray, temperature_k: FloatArray) -> CodeArray:
+    """The :data:`LEAN_CODES` of :func:`map_points`' outputs (what the lean path reports for them).
+
+    Parameters
+    ----------
+    status, occluded, temperature_k
+        (N,) as returned by :func:`map_points`.
+
+    Returns
+    -------
+    (N,) uint8 codes.
+    """
+    code = np.full(status.shape, kernels.LEAN_OUTSIDE, dtype=np.uint8)
+    code[status == kernels.STATUS_INVALID] = kernels.LEAN_INVALID
+    code[status == kernels.STATUS_BEHIND] = kernels.LEAN_BEHIND
+    inside = status == kernels.STATUS_IN_IMAGE
+    code[inside & occluded] = kernels.LEAN_OCCLUDED
+    code[inside & ~occluded & np.isnan(temperature_k)] = kernels.LEAN_NO_DATA
+    code[inside & ~occluded & ~np.isnan(temperature_k)] = kernels.LEAN_OK
+    return code
+
+
+def _check_lean_outputs(out: tuple[Float32Array, CodeArray], n: int) -> None:
+    """Raise ValueError unless ``out`` is :func:`map_points_lean`' two output arrays for ``n`` points."""
+    if len(out) != 2:
+        raise ValueError(f"out must hold 2 arrays (temperature_k, code), got {len(out)}")
+    for name, array, dtype in zip(("temperature_k", "code"), out, (np.float32, np.uint8), strict=True):
+        if not isinstance(array, np.ndarray) or array.shape != (n,) or array.dtype != dtype:
+            got = (getattr(array, "shape", None), getattr(array, "dtype", type(array).__name__))
+            raise ValueError(f"out {name} must be a ({n},) {np.dtype(dtype)} array, got {got[0]} {got[1]}")
+        if not array.flags.c_contiguous or not array.flags.writeable:
+            raise ValueError(f"out {name} must be C-contiguous and writeable")
+
+
+def map_points_lean(
+    points_lidar: PointsArray,
+    camera: CameraModel,
+    T_cam_lidar: Transform,
+    frame: LeanFrame,
+    backend: Backend = "auto",
+    *,
+    out: tuple[Float32Array, CodeArray] | None = None,
+) -> tuple[Float32Array, CodeArray]:
+    """Each point's temperature and why it has none, in one lean pass (float32; see the module notes).
+
+    The projection, depth test and bilinear lookup of :func:`map_points` in float32 arithmetic on float32
+    copies of the frame: results within ~1e-3 K of the float64 path; a point within float32 rounding of
+    the image border or of the depth-test tolerance may get the other code (measured: at most 2 in 10⁶
+    points on the room and on random clouds; tested < 1e-4 of the points).
+
+    Parameters
+    ----------
+    points_lidar
+        (N, 3) float32 (read as they are) or float64 (rounded to float32) points, metres.
+    camera, T_cam_lidar, backend
+        As :func:`map_points`; a :class:`PinholeCamera` with the kernels runs the lean kernel, anything
+        else the float64 path (:func:`map_points`) with its results rounded to float32.
+    frame
+        :func:`lean_frame` of the image, z-buffer and depth test (built once per frame).
+    out
+        ``(temperature_k, code)`` arrays to write into and return ((N,) float32, (N,) uint8,
+        C-contiguous), e.g. reused from frame to frame.
+
+    Returns
+    -------
+    temperature_k
+        (N,) float32 kelvin, NaN exactly where the code is not ``ok``.
+    code
+        (N,) uint8 :data:`LEAN_CODES`.
+    """
+    if points_lidar.ndim != 2 or points_lidar.shape[1] != 3:
+        raise ValueError(f"points_lidar must be (N, 3), got shape {points_lidar.shape}")
+    n = points_lidar.shape[0]
+    if out is not None:
+        _check_lean_outputs(out, n)
+    temperature, code = out if out is not None else (np.empty(n, np.float32), np.empty(n, np.uint8))
+    model = _kernel_model(camera, backend)
+    if model == kernels.MODEL_PINHOLE and frame.image_k.size <= _LEAN_MAX_PIXELS:
+        cfg = frame.config
+        kernels.map_points_lean_kernel(
+            _camera_vector(camera, T_cam_lidar).astype(np.float32),
+            _kernel_points(points_lidar),
+            frame.image_f32,
+            frame.depth_f32,
+            frame.inv_depth is not None,
+            cfg.footprint == "nearest",
+            float(cfg.tolerance_m(0.0)),
+            cfg.relative_tolerance,
+            temperature,
+            code,
+        )
+        return temperature, code
+    _, status, wide, occluded = map_points(
+        points_lidar, camera, T_cam_lidar, frame.image_k, frame.inv_depth, frame.config, backend
+    )
+    temperature[...] = wide
+    code[...] = lean_codes(status, occluded, wide)
+    return temperature, code
 
 
 def silhouette_fractions(

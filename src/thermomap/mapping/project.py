@@ -29,8 +29,10 @@ from thermomap.mapping._kernels import (
 )
 from thermomap.mapping.backends import (
     Backend,
+    lean_frame,
     lookup,
     map_points,
+    map_points_lean,
     project,
     rasterize,
     resolve_backend,
@@ -51,6 +53,7 @@ __all__ = [
     "MappingResult",
     "PointTemperatures",
     "lookup_temperatures",
+    "lookup_temperatures_lean",
     "map_temperatures",
     "scan_depth_image",
 ]
@@ -318,6 +321,44 @@ def lookup_temperatures(
     T = _as_transform(T_cam_lidar)
     uv, status, temperature, occluded = map_points(P, camera, T, image, zbuf, occlusion, backend)
     return PointTemperatures(temperature, uv, status == STATUS_IN_IMAGE, occluded)
+
+
+def lookup_temperatures_lean(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    T_cam_lidar: Transform | npt.ArrayLike,
+    inv_depth: npt.ArrayLike | None = None,
+    *,
+    occlusion: OcclusionConfig | None = None,
+    backend: Backend = "auto",
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    """:func:`lookup_temperatures` for a caller that needs only the temperatures and why some are missing.
+
+    The lean path (:func:`thermomap.mapping.backends.map_points_lean`): float32 arithmetic on float32
+    copies of the frame, 5 bytes out per point; within ~1e-3 K of :func:`lookup_temperatures`, and
+    ~1.7–2× its rate. A streaming caller that maps several clouds against one frame builds
+    :func:`~thermomap.mapping.backends.lean_frame` once and calls ``map_points_lean`` directly.
+
+    Parameters
+    ----------
+    points_lidar, frame_kelvin, camera, T_cam_lidar, inv_depth, occlusion, backend
+        As :func:`lookup_temperatures` (float32 points are read as they are).
+
+    Returns
+    -------
+    temperature_k
+        (N,) float32 kelvin, NaN exactly where the code is not ``LEAN_CODES["ok"]``.
+    code
+        (N,) uint8 :data:`thermomap.mapping.backends.LEAN_CODES` (ok, outside, behind, occluded,
+        invalid, no_data).
+    """
+    P = _check_points_keep_float32(points_lidar)
+    width, height = _image_size(camera)
+    image = check_frame_kelvin(frame_kelvin, width, height)
+    zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
+    frame = lean_frame(image, zbuf, occlusion)
+    return map_points_lean(P, camera, _as_transform(T_cam_lidar), frame, backend)
 
 
 def _check_points_keep_float32(
