@@ -19,6 +19,11 @@
    (``backends.map_points(texels=...)``: one 64-byte record per reading instead of four pixels and a
    depth value; its build is timed apart and added back in), in scan order and with the points
    shuffled; and how long writing the 26 bytes of outputs per point alone takes on this core.
+   The lean path (``backends.map_points_lean``: float32 arithmetic and reads, float32 kelvin + uint8 code
+   out, 5 bytes per point) is timed the same way: its pass alone into reused outputs, the per-frame
+   float32 copies (``backends.lean_frame``) timed apart and then amortised over the N points, and the
+   API call ``lookup_temperatures_lean`` (fresh outputs, frame copies included); with its distance to
+   the float64 path in the same run and its cost per stage (cumulative, on the 1 M points).
 2. One whole frame (ring mesh, silhouettes, z-buffer, lookup), milliseconds: the simulated room's VLP-16
    scan (0.2° azimuth steps, 28 800 points) and the ROS node's cloud shape (``bench/bench_ros.py``: a
    360° 16-ring scan of 52 632 points, ~10 500 of them in the camera's view).
@@ -48,13 +53,24 @@ import numpy.typing as npt  # noqa: E402
 
 from thermomap.camera import PinholeCamera  # noqa: E402
 from thermomap.geometry import Transform  # noqa: E402
-from thermomap.mapping import OcclusionConfig, lookup_temperatures, map_temperatures, scan_depth_image  # noqa: E402
+from thermomap.mapping import (  # noqa: E402
+    OcclusionConfig,
+    lookup_temperatures,
+    lookup_temperatures_lean,
+    map_temperatures,
+    scan_depth_image,
+)
 from thermomap.mapping import _kernels as kernels  # noqa: E402
 from thermomap.mapping.backends import (  # noqa: E402
+    LEAN_CODES,
     Backend,
+    LeanFrame,
     _camera_vector,
     _lookup_arguments,
+    lean_codes,
+    lean_frame,
     map_points,
+    map_points_lean,
     texel_table,
 )
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
@@ -154,6 +170,71 @@ def _kernel_pass_rate(
     return rate
 
 
+def _lean_pass_rate(points: PointsArray, case: ParallaxCase, frame: LeanFrame) -> float:
+    """Points per CPU second of the lean pass alone (frame copies built beforehand), into reused outputs."""
+    n = points.shape[0]
+    out = (np.empty(n, np.float32), np.empty(n, np.uint8))
+    run = partial(map_points_lean, points, case.camera, case.T_cam_lidar, frame, out=out)
+    run()
+    rate, _, _ = cpu_rate(run, n, repeat=7)
+    return rate
+
+
+def _lean_frame_ms(case: ParallaxCase, zbuf: Array) -> tuple[float, LeanFrame]:
+    """Best CPU milliseconds to build the frame's float32 copies (image, depth-test values), and them."""
+    build = partial(lean_frame, case.frame_k, zbuf, None)
+    build()
+    rate, _, frame = cpu_rate(build, 1, repeat=7)
+    return 1e3 / rate, frame
+
+
+def _lean_stage_ns(points: PointsArray, case: ParallaxCase, frame: LeanFrame) -> list[float] | None:
+    """CPU ns per point of the lean pass cut after each stage (planar copy, projection, gather, mix + write)."""
+    if not kernels.HAVE_NUMBA:
+        return None
+    import numba
+
+    block = kernels.LEAN_BLOCK
+
+    @numba.njit(cache=False)
+    def upto(
+        stage: int, cam: Any, pts: Any, img2: Any, zb2: Any, noise: Any, rel: Any, t: Any, c: Any
+    ) -> None:
+        n = pts.shape[0]
+        width, height = img2.shape[1], img2.shape[0]
+        flat, img, zb = pts.reshape(pts.size), img2.reshape(img2.size), zb2.reshape(zb2.size)
+        bidx, didx = np.empty(block, np.int32), np.empty(block, np.int32)
+        bfu, bfv = np.empty(block, np.float32), np.empty(block, np.float32)
+        bz, bcode = np.empty(block, np.float32), np.empty(block, np.uint8)
+        g, planar = np.empty((5, block + 16), np.float32), np.empty((3, block + 16), np.float32)
+        for start in range(0, n, block):
+            m = min(block, n - start)
+            kernels._lean_planar_block(flat[3 * start : 3 * (start + m)], m, planar)
+            if stage >= 1:
+                kernels._lean_project_block(
+                    cam, planar, m, width, height, False, bidx, didx, bfu, bfv, bz, bcode
+                )
+            if stage >= 2:
+                kernels._lean_gather_block(bidx, didx, m, img, width, zb, True, g)
+            if stage >= 3:
+                kernels._lean_mix_block(
+                    g, bfu, bfv, bz, bcode, m, True, noise, rel, t[start : start + m], c[start : start + m]
+                )
+
+    n = points.shape[0]
+    cam = _camera_vector(case.camera, case.T_cam_lidar).astype(np.float32)
+    cfg = OcclusionConfig()
+    noise, rel = np.float32(cfg.tolerance_m(0.0)), np.float32(cfg.relative_tolerance)
+    out = (np.empty(n, np.float32), np.empty(n, np.uint8))
+    ns = []
+    for stage in range(4):
+        run = partial(upto, stage, cam, points, frame.image_f32, frame.depth_f32, noise, rel, *out)
+        run()
+        rate, _, _ = cpu_rate(run, n, repeat=7)
+        ns.append(1e9 / rate)
+    return ns
+
+
 def _texel_build_ms(case: ParallaxCase, zbuf: Array) -> tuple[float, Array]:
     """Best CPU milliseconds to build the frame's texel table (and the table)."""
     build = partial(texel_table, case.frame_k, zbuf, OcclusionConfig())
@@ -176,6 +257,7 @@ def part_throughput(case: ParallaxCase) -> None:
     zbuf = _zbuffer(case, "numpy")
     _per_point_path(case.points_lidar[:1000], case, zbuf, "kernels")  # compile (or load the cache)
     build_ms, table = _texel_build_ms(case, zbuf)
+    lean_ms, frame = _lean_frame_ms(case, zbuf)
     height, width = case.frame_k.shape
     for n in (1_000_000, 10_000_000):
         points = _query_points(case, n, rng)
@@ -220,7 +302,41 @@ def part_throughput(case: ParallaxCase) -> None:
             f"{100 * np.isfinite(temp_cv).mean():.1f} %); kernels and NumPy agree to 1e-9 K: {agree}; "
             f"float32 points give their float64 values' results: {narrow_agree}"
         )
+        lean_cpu = _lean_pass_rate(points, case, frame)
+        lean32_cpu = _lean_pass_rate(points32, case, frame)
+        api32_cpu, _, lean_api = cpu_rate(
+            partial(lookup_temperatures_lean, points32, case.frame_k, case.camera, case.T_cam_lidar, zbuf),
+            n,
+            5,
+        )
+        for label, rate in (("float64 points", lean_cpu), ("float32 points", lean32_cpu)):
+            amortised = n / (n / rate + 1e-3 * lean_ms)
+            print(
+                f"        lean pass (float32, 5 B out), outputs reused, {label}: {rate / 1e6:5.1f} M/s CPU, "
+                f"÷ cv2 {rate / cv_cpu:.1f}×, {100 * rate / GOAL_POINTS_PER_S:.0f} % of the goal, "
+                f"÷ compiled pass {rate / (pass_cpu if label.startswith('float64') else pass32_cpu):.2f}×; "
+                f"with the frame copies ({lean_ms:.2f} ms CPU per frame) {amortised / 1e6:5.1f} M/s"
+            )
+        wide = map_points(points32, case.camera, case.T_cam_lidar, case.frame_k, zbuf, None)
+        both = (lean_api[1] == LEAN_CODES["ok"]) & np.isfinite(wide[2])
+        lean_diff = np.max(np.abs(lean_api[0][both] - wide[2][both]), initial=0.0)
+        differing = int(np.count_nonzero(lean_api[1] != lean_codes(wide[1], wide[3], wide[2])))
+        print(
+            f"        lookup_temperatures_lean (fresh outputs, frame copies included), float32 points: "
+            f"{api32_cpu / 1e6:5.1f} M/s CPU, ÷ cv2 {api32_cpu / cv_cpu:.1f}×; from the float64 path: "
+            f"max {lean_diff:.1e} K, {differing} codes differ"
+        )
+        del wide, lean_api
         if n == 1_000_000:
+            for label, P in (("float64", points), ("float32", points32)):
+                stage_ns = _lean_stage_ns(P, case, frame)
+                if stage_ns is not None:
+                    steps = np.diff([0.0, *stage_ns])
+                    print(
+                        f"        lean stages, {label} points, ns per point: planar copy {steps[0]:.2f}, "
+                        f"projection {steps[1]:.2f}, gather {steps[2]:.2f}, mix + write {steps[3]:.2f} "
+                        f"(total {stage_ns[3]:.2f})"
+                    )
             shuffled = points[rng.permutation(n)]
             direct_shuffled = _kernel_pass_rate(shuffled, case, zbuf)
             texel_shuffled = _kernel_pass_rate(shuffled, case, zbuf, table)
