@@ -226,13 +226,17 @@ def _lean_stage_ns(points: PointsArray, case: ParallaxCase, frame: LeanFrame) ->
     cfg = OcclusionConfig()
     noise, rel = np.float32(cfg.tolerance_m(0.0)), np.float32(cfg.relative_tolerance)
     out = (np.empty(n, np.float32), np.empty(n, np.uint8))
-    ns = []
-    for stage in range(4):
-        run = partial(upto, stage, cam, points, frame.image_f32, frame.depth_f32, noise, rel, *out)
-        run()
-        rate, _, _ = cpu_rate(run, n, repeat=7)
-        ns.append(1e9 / rate)
-    return ns
+    runs = [
+        partial(upto, stage, cam, points, frame.image_f32, frame.depth_f32, noise, rel, *out)
+        for stage in range(4)
+    ]
+    best = [np.inf] * 4
+    for _ in range(9):  # rounds interleaved, best of each: the machine's load drifts between stages otherwise
+        for stage, run in enumerate(runs):
+            cpu = time.process_time()
+            run()
+            best[stage] = min(best[stage], time.process_time() - cpu)
+    return [1e9 * seconds / n for seconds in best]
 
 
 def _texel_build_ms(case: ParallaxCase, zbuf: Array) -> tuple[float, Array]:

@@ -25,6 +25,15 @@ a per-frame texel table (:func:`texel_table_kernel`, :func:`map_points_texel_ker
 per reading instead of five scattered reads, same results; no faster in scan order, ~30 % slower on
 shuffled points, its 20 MB table against the 5 MB of image and depth image).
 
+The lean pass (:func:`map_points_lean_kernel`, pinhole model) drops what a temperature-mapping caller
+does not need: per block of :data:`LEAN_BLOCK` points, a copy of the points into three float32 columns
+(reading the (m, 3) rows inside the projection loop makes LLVM deinterleave them with 512-bit permutes on
+this AVX-512 CPU, which ran that loop at ~6 ns per point instead of ~2.3), the projection in float32
+arithmetic (8 lanes, ``<8 x float>``), a gather of four float32 pixels and one float32 depth-test value
+(int32 indices), and a branch-free mix writing 4 bytes of float32 kelvin and a uint8 ``LEAN_*`` code per
+point. Measured per point (``bench/bench_mapping.py``, 1 M points): copy ~0.6–0.9 ns, projection ~2.3 ns,
+gather ~2.3 ns, mix and writes ~0.3–0.5 ns.
+
 Camera parameters travel as one float64 vector (:func:`camera_vector`); point status codes are the
 ``STATUS_*`` constants.
 """
