@@ -183,7 +183,7 @@ class RingOffsets:
     std_m
         (L,) their standard deviations, metres (marginal, extrinsic included); NaN where not estimated.
     counts
-        (L,) number of points of every ring used.
+        (L,) number of points of every ring on the targets (the gauge's weights ``n_k``).
     estimated
         (L,) whether the ring's offset was estimated (enough points).
     gauge_degree
@@ -404,7 +404,7 @@ def solve_with_ring_offsets(
     gauge_degree
         Degree of the elevation trend the offsets are kept free of (1: common offset and linear trend).
     min_points
-        Rings with fewer inlier points are not estimated (offset 0).
+        Rings with fewer points on the targets are not estimated (offset 0).
     max_iterations
         Most offset steps.
     tol_m
@@ -449,7 +449,7 @@ def solve_with_ring_offsets(
     ordered = list(baseline.problem.observations)
     ordered_rings = [key_to_ring[(o.pair_id, o.plane_id)] for o in ordered]
     stacked_rings = np.concatenate(ordered_rings)
-    counts = np.bincount(stacked_rings[baseline.inliers], minlength=table.size).astype(np.intp)
+    counts = np.bincount(stacked_rings, minlength=table.size).astype(np.intp)
     estimated = counts >= min_points
     if int(estimated.sum()) <= gauge_degree + 1:
         raise InputError(
@@ -487,7 +487,6 @@ def solve_with_ring_offsets(
     L = np.linalg.cholesky(H_zz)
     kept = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, profiled).T))
     std = np.sqrt(np.maximum(np.einsum("lk,kj,lj->l", B, cov_z, B), 0.0))
-    counts = np.bincount(stacked_rings[result.inliers], minlength=table.size).astype(np.intp)
     ring_offsets = RingOffsets(
         table, offsets, np.where(estimated, std, np.nan), counts, estimated, gauge_degree
     )

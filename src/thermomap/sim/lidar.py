@@ -10,7 +10,7 @@ Frames: the LiDAR frame is REP-103 (``x`` forward, ``y`` left, ``z`` up). Azimut
 time ``t`` after the scan start looks along azimuth ``2π·rotation_hz·t``.
 
 Each return is the exact distance to the nearest surface plus white Gaussian range noise along the
-ray; rays that hit nothing, or whose measured range is outside ``[min_range_m, max_range_m]``, give
+ray (plus, if given, a constant range offset per laser, as real lasers have up to a few cm); rays that hit nothing, or whose measured range is outside ``[min_range_m, max_range_m]``, give
 no point. ``intensity`` is the calibrated reflectivity a VLP-16 reports for diffuse targets,
 ``100 · ρ · cos θ`` (``ρ`` the material's Lambertian reflectance at 905 nm, ``θ`` the incidence
 angle); beam divergence, multiple returns and specular glints are not modelled.
@@ -101,6 +101,9 @@ class VLP16:
         Revolutions per second.
     firing_interval_s
         Time between two consecutive lasers of a column.
+    range_offsets_m
+        Constant range offset of every laser, firing order (laser id 0 first), metres, added to every
+        measured range (measured = true + offset + noise); empty (default): none.
     """
 
     elevations_deg: tuple[float, ...] = VLP16_ELEVATIONS_DEG
@@ -110,12 +113,20 @@ class VLP16:
     min_range_m: float = 0.4
     rotation_hz: float = 10.0
     firing_interval_s: float = VLP16_FIRING_INTERVAL_S
+    range_offsets_m: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         elevations = tuple(float(e) for e in self.elevations_deg)
         if not elevations or not all(-90.0 < e < 90.0 for e in elevations):
             raise ValueError(f"elevations_deg must be angles in (-90, 90), got {self.elevations_deg!r}")
         object.__setattr__(self, "elevations_deg", elevations)
+        offsets = tuple(float(o) for o in self.range_offsets_m)
+        if offsets and (len(offsets) != len(elevations) or not all(math.isfinite(o) for o in offsets)):
+            raise ValueError(
+                f"range_offsets_m must hold {len(elevations)} finite values (one per laser) or none, "
+                f"got {self.range_offsets_m!r}"
+            )
+        object.__setattr__(self, "range_offsets_m", offsets)
         n_az = 360.0 / self.azimuth_step_deg if self.azimuth_step_deg > 0 else math.nan
         if not (math.isfinite(n_az) and abs(n_az - round(n_az)) < 1e-9):
             raise ValueError(f"azimuth_step_deg must divide 360°, got {self.azimuth_step_deg}")
@@ -215,6 +226,8 @@ class VLP16:
             rng.normal(0.0, self.range_noise_m, range_m.shape) if rng is not None else np.zeros(range_m.shape)
         )
         measured = range_m + noise
+        if self.range_offsets_m:
+            measured = measured + np.asarray(self.range_offsets_m)[laser.ravel()]
         keep = hits.hit & (measured >= self.min_range_m) & (measured <= self.max_range_m)
         cos_incidence = np.clip(-np.einsum("ij,ij->i", d_world[keep], hits.normal[keep]), 0.0, 1.0)
         reflectivity = np.array([m.lidar_reflectivity for m in scene.materials])[hits.material_id[keep]]
