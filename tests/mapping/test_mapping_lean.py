@@ -14,6 +14,7 @@ from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import (
     LEAN_CODES,
     Backend,
+    _camera_vector,
     lean_codes,
     lean_frame,
     map_points,
@@ -226,3 +227,24 @@ def test_lean_codes_of_the_float64_outcomes() -> None:
     np.testing.assert_array_equal(
         lean_codes(status, occluded, temperature), [LEAN_CODES[n] for n in expected]
     )
+
+
+def test_lean_kernel_as_plain_python_agrees_with_its_compiled_form(rng: np.random.Generator) -> None:
+    """What runs without numba: the same block loop, uncompiled (a small camera, several blocks)."""
+    K = np.array([[60.0, 0.0, 40.5], [0.0, 61.0, 29.5], [0.0, 0.0, 1.0]])
+    camera = PinholeCamera(Intrinsics("pinhole", K, np.array([-0.1, 0.02, 0.001, -0.001, 0.0]), 80, 60))
+    points, T = _cloud(rng, 2 * kernels.LEAN_BLOCK + 77), _rig(rng)
+    image, zbuf = _frame(rng, 80, 60)
+    n = points.shape[0]
+    for config in CONFIGS:
+        frame = lean_frame(image, zbuf, config)
+        compiled = map_points_lean(points, camera, T, frame)
+        plain = (np.empty(n, np.float32), np.empty(n, np.uint8))
+        kernel = getattr(kernels.map_points_lean_kernel, "py_func", kernels.map_points_lean_kernel)
+        kernel(
+            _camera_vector(camera, T).astype(np.float32), points, frame.image_f32, frame.depth_f32, True,
+            config.footprint == "nearest", float(config.tolerance_m(0.0)), config.relative_tolerance, *plain,
+        )  # fmt: skip
+        np.testing.assert_array_equal(plain[0], compiled[0])
+        np.testing.assert_array_equal(plain[1], compiled[1])
+        assert np.count_nonzero(compiled[1] == OK) > 100  # 173 (bilinear) and 350 (nearest) of 1101
