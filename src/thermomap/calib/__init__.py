@@ -1,5 +1,5 @@
 """Calibration: camera intrinsics (OpenCV, view selection) and LiDAR→camera extrinsics (initial guess,
-robust refinement, uncertainty, degeneracy)."""
+robust refinement, uncertainty, degeneracy, per-laser range offsets)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,13 @@ from thermomap.calib.intrinsic import (
     calibrate_intrinsics,
     calibrate_sequence,
     reprojection_residuals,
+)
+from thermomap.calib.ring_offsets import (
+    VLP16_RING_ELEVATIONS_DEG,
+    RingOffsets,
+    RingOffsetSolution,
+    rings_from_elevation,
+    solve_with_ring_offsets,
 )
 from thermomap.calib.uncertainty import (
     LeaveOneOut,
@@ -39,6 +46,7 @@ from thermomap.calib.views import (
 )
 
 __all__ = [
+    "VLP16_RING_ELEVATIONS_DEG",
     "CollectOptions",
     "ExtrinsicProblem",
     "ExtrinsicResult",
@@ -47,6 +55,8 @@ __all__ = [
     "NoiseModel",
     "Observability",
     "PlaneObservation",
+    "RingOffsetSolution",
+    "RingOffsets",
     "SelectOptions",
     "SequenceCalibration",
     "ViewCandidate",
@@ -63,8 +73,10 @@ __all__ = [
     "point_to_plane_residuals",
     "refine_extrinsic",
     "reprojection_residuals",
+    "rings_from_elevation",
     "select_views",
     "solve_translation",
+    "solve_with_ring_offsets",
     "translation_covariance",
     "two_level_covariance",
 ]

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.calib.extrinsic import ExtrinsicResult, PlaneObservation
+from thermomap.calib.ring_offsets import RingOffsetSolution, solve_with_ring_offsets
 from thermomap.calib.uncertainty import LeaveOneOut, leave_one_out
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, rpy_from_rotation
@@ -57,6 +58,9 @@ class PosePlanes:
     normals_lidar, distances_lidar_m
         (G, 3) and (G,) the planes in the LiDAR frame as the segmentation fitted them, or None (then they
         are fitted from ``points_lidar``). Used by the initial guess only.
+    rings
+        G arrays of (K,) laser ring indices of the points (the clouds' ``ring`` field), or None (then the
+        ring offsets find them from the points' elevations).
     """
 
     pair_id: str
@@ -67,6 +71,7 @@ class PosePlanes:
     sigma_cam_rad: FloatArray | None = None
     normals_lidar: FloatArray | None = None
     distances_lidar_m: FloatArray | None = None
+    rings: tuple[npt.NDArray[np.intp], ...] | None = None
 
     def __post_init__(self) -> None:
         normals = np.asarray(self.normals_cam, dtype=np.float64)
@@ -101,6 +106,14 @@ class PosePlanes:
             object.__setattr__(
                 self, "distances_lidar_m", check_array(self.distances_lidar_m, (g,), "distances_lidar_m")
             )
+        if self.rings is not None:
+            if len(self.rings) != g:
+                raise ValueError(f"rings must hold {g} arrays (one per plane), got {len(self.rings)}")
+            rings = tuple(np.asarray(r) for r in self.rings)
+            for j, (r, p) in enumerate(zip(rings, self.points_lidar, strict=True)):
+                if r.shape != (p.shape[0],) or r.dtype.kind not in "iu":
+                    raise ValueError(f"rings[{j}] must be ({p.shape[0]},) integers, got {r.shape} {r.dtype}")
+            object.__setattr__(self, "rings", tuple(r.astype(np.intp) for r in rings))
 
     @property
     def num_planes(self) -> int:
@@ -160,12 +173,16 @@ class DatasetCalibration:
         The pairs used.
     per_pair_rms_m
         Point-to-plane RMS of every pair's inliers at the solution, metres.
+    ring_offsets
+        The per-laser range offsets estimated with the extrinsic, if asked for (then ``result`` is the
+        joint solution, on the corrected points).
     """
 
     result: ExtrinsicResult
     loo: LeaveOneOut | None
     pair_ids: tuple[str, ...]
     per_pair_rms_m: dict[str, float]
+    ring_offsets: RingOffsetSolution | None = None
 
     @property
     def T_cam_lidar(self) -> Transform:
@@ -199,6 +216,8 @@ class DatasetCalibration:
                 lines.append(
                     f"  indispensable pairs (degenerate without them): {', '.join(loo.degenerate_pairs)}"
                 )
+        if self.ring_offsets is not None:
+            lines.extend(self.ring_offsets.summary_lines())
         return lines
 
 
@@ -208,6 +227,7 @@ def calibrate_pairs(
     with_leave_one_out: bool = False,
     use_camera_sigmas: bool = False,
     initial: Transform | None = None,
+    ring_offsets: bool = False,
     **refine_kwargs: Any,
 ) -> DatasetCalibration:
     """Calibrate from a dataset's pairs.
@@ -226,11 +246,18 @@ def calibrate_pairs(
         spread of leave-one-out solutions) and LiDAR errors shared by a plane's points.
     initial
         Starting transform (default: the closed-form initial guess).
+    ring_offsets
+        Also estimate one range offset per laser ring, jointly with the extrinsic
+        (:func:`~thermomap.calib.ring_offsets.solve_with_ring_offsets`: no common offset and no linear
+        trend in elevation, those stay in the extrinsic). The rings are the pairs' ``rings`` when every
+        pair has them, else found from the points' elevations. Leave-one-out then keeps the offsets fixed.
     **refine_kwargs
         Passed to :meth:`ExtrinsicResult.from_estimate` (``loss``, ``loss_scale_m``, ...).
 
     Raises
     ------
+    InputError
+        With ``ring_offsets``: points off every VLP-16 elevation, or too few rings with enough points.
     CalibrationError
         Too few pairs for the target type.
     DegenerateError
@@ -253,7 +280,14 @@ def calibrate_pairs(
         )
     observations = [o for p in pairs for o in p.observations()]
     refine_kwargs.setdefault("extra_camera_noise", not use_camera_sigmas)
-    result = ExtrinsicResult.from_estimate(observations, initial, **refine_kwargs)
+    solution = None
+    if ring_offsets:
+        have_rings = all(p.rings is not None for p in pairs)
+        rings = [r for p in pairs for r in (p.rings or ())] if have_rings else None
+        solution = solve_with_ring_offsets(observations, rings, initial, **refine_kwargs)
+        result = solution.result
+    else:
+        result = ExtrinsicResult.from_estimate(observations, initial, **refine_kwargs)
     loo = None
     if with_leave_one_out and len(pairs) >= 2:
         loo = leave_one_out(result.problem, result, **refine_kwargs)
@@ -261,7 +295,7 @@ def calibrate_pairs(
     for (pid, _), rms in zip(result.plane_keys, result.per_plane_rms_m.tolist(), strict=True):
         per_pair.setdefault(pid, []).append(rms)
     per_pair_rms = {pid: float(np.sqrt(np.mean(np.square(v)))) for pid, v in per_pair.items()}
-    return DatasetCalibration(result, loo, tuple(ids), per_pair_rms)
+    return DatasetCalibration(result, loo, tuple(ids), per_pair_rms, solution)
 
 
 def errors_to(T_cam_lidar: Transform, T_true: Transform) -> tuple[float, float]:

@@ -15,8 +15,19 @@ Both are OpenCV FileStorage YAML (see :mod:`thermomap.io.opencv_yaml`) with the 
 and the optional extra keys ``imageSize`` (``[width, height]`` pixels), ``distortionModel``
 (``pinhole`` or ``fisheye``; missing means ``pinhole``), ``rms`` (reprojection RMS, pixels),
 ``translationUnit`` (``m`` or ``mm``) and ``extrinsicCovariance`` (6×6, parameters ordered
-``(ωx, ωy, ωz, tx, ty, tz)``: rotation vector in rad, translation in ``translationUnit``).
-Any other key is kept in :attr:`CalibrationFile.extra`.
+``(ωx, ωy, ωz, tx, ty, tz)``: rotation vector in rad, translation in ``translationUnit``), and
+``lidarRingRangeOffsets`` (optional; :class:`RingRangeOffsets`), a map of equal-length lists, ring order
+(ring 0 the lowest beam)::
+
+    lidarRingRangeOffsets:
+       elevationsDeg: [ -15., -13., ... ]   # the rings' elevations, degrees
+       offsetsM: [ 0., 5.3e-03, ... ]       # measured − true range, metres (0 where not estimated)
+       stdM: [ .Nan, 6.9e-04, ... ]         # their standard deviations, metres (.Nan: not estimated)
+       points: [ 0, 235, ... ]              # points of every ring the estimate used
+       gauge: "..."                         # what the offsets leave to the extrinsic
+
+The corrected point is ``p − o_ring p / |p|`` (the calibration's ``extrinsicRotTrans`` applies to
+corrected points). Any other key is kept in :attr:`CalibrationFile.extra`.
 
 Reading repairs, with a WARNING (logged and kept in :attr:`CalibrationFile.warnings`), what
 the seed's own example needs: a translation with no ``translationUnit`` whose norm exceeds
@@ -42,7 +53,14 @@ from thermomap.camera.intrinsics import CameraModelName, Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.opencv_yaml import read_opencv_yaml, write_opencv_yaml
 
-__all__ = ["CalibrationFile", "read_calibration", "read_intrinsics", "write_calibration", "write_intrinsics"]
+__all__ = [
+    "CalibrationFile",
+    "RingRangeOffsets",
+    "read_calibration",
+    "read_intrinsics",
+    "write_calibration",
+    "write_intrinsics",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -56,6 +74,7 @@ KNOWN_KEYS = (
     "rms",
     "translationUnit",
     "extrinsicCovariance",
+    "lidarRingRangeOffsets",
 )
 _MM_GUESS_NORM = 5.0
 _UNIT_TO_M = {"m": 1.0, "mm": 1e-3}
@@ -72,6 +91,58 @@ def _check_matrix(value: object, shape: tuple[int, int], name: str) -> npt.NDArr
         raise ValueError(f"{name} must be finite")
     array.setflags(write=False)
     return array
+
+
+@dataclass(frozen=True, eq=False)
+class RingRangeOffsets:
+    """The LiDAR's per-ring range offsets stored with the extrinsic (``lidarRingRangeOffsets``).
+
+    Attributes
+    ----------
+    elevations_deg
+        (L,) elevation of every ring, degrees, ring order (ring 0 the lowest beam).
+    offsets_m
+        (L,) range offset of every ring (measured − true range), metres; 0 where not estimated.
+    std_m
+        (L,) their standard deviations, metres; NaN where not estimated.
+    points
+        (L,) number of points of every ring the estimate used.
+    gauge
+        What the offsets leave to the extrinsic, one line (e.g. no common offset, no linear trend).
+    """
+
+    elevations_deg: npt.NDArray[np.float64]
+    offsets_m: npt.NDArray[np.float64]
+    std_m: npt.NDArray[np.float64]
+    points: npt.NDArray[np.int64]
+    gauge: str = ""
+
+    def __post_init__(self) -> None:
+        el = np.array(self.elevations_deg, dtype=np.float64)
+        if el.ndim != 1 or el.size == 0 or not np.isfinite(el).all():
+            raise ValueError(f"elevations_deg must be finite with shape (L,), got shape {el.shape}")
+        for name, dtype in (("offsets_m", np.float64), ("std_m", np.float64), ("points", np.int64)):
+            value = np.array(getattr(self, name), dtype=dtype)
+            if value.shape != el.shape:
+                raise ValueError(f"{name} must have shape {el.shape} (one per ring), got {value.shape}")
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if not np.isfinite(self.offsets_m).all():
+            raise ValueError("offsets_m must be finite")
+        el.setflags(write=False)
+        object.__setattr__(self, "elevations_deg", el)
+
+    def corrected(self, points_lidar: npt.ArrayLike, rings: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(N, 3) points ``p − o_ring p / |p|`` for (N, 3) measured points and their (N,) rings, metres."""
+        points = np.asarray(points_lidar, dtype=np.float64)
+        ring = np.asarray(rings, dtype=np.intp)
+        if points.ndim != 2 or points.shape[1] != 3 or ring.shape != (points.shape[0],):
+            raise ValueError(f"need (N, 3) points and (N,) rings, got {points.shape} and {ring.shape}")
+        norm = np.linalg.norm(points, axis=1, keepdims=True)
+        out: npt.NDArray[np.float64] = points - self.offsets_m[ring][:, None] * points / np.where(
+            norm > 0, norm, 1.0
+        )
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +167,8 @@ class CalibrationFile:
         Every other top-level key of the file, as :func:`read_opencv_yaml` returns it.
     warnings
         What reading repaired (unit guessed, rotation re-orthonormalised), one line each.
+    ring_offsets
+        The LiDAR's per-ring range offsets estimated with the extrinsic (``lidarRingRangeOffsets``), if any.
     """
 
     intrinsics: Intrinsics
@@ -105,6 +178,7 @@ class CalibrationFile:
     covariance: npt.NDArray[np.float64] | None = None
     extra: dict[str, object] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    ring_offsets: RingRangeOffsets | None = None
 
     def __post_init__(self) -> None:
         if self.T_cam_lidar is not None:
@@ -262,6 +336,37 @@ def _parse_rms(entries: Mapping[str, object], path: str | os.PathLike[str]) -> f
     return float(rms)
 
 
+_RING_KEY = "lidarRingRangeOffsets"
+
+
+def _parse_ring_offsets(
+    entries: Mapping[str, object], path: str | os.PathLike[str]
+) -> RingRangeOffsets | None:
+    if _RING_KEY not in entries:
+        return None
+    value = entries[_RING_KEY]
+    if not isinstance(value, dict):
+        raise InputError(f"{_RING_KEY} must be a map, got {type(value).__name__}", path)
+    lists: dict[str, npt.NDArray[Any]] = {}
+    for key in ("elevationsDeg", "offsetsM", "stdM", "points"):
+        item = value.get(key)
+        array = np.asarray(item) if isinstance(item, list) else np.zeros(0)
+        if item is None or not isinstance(item, list) or array.ndim != 1 or array.dtype.kind not in "iuf":
+            raise InputError(f"{_RING_KEY}.{key} must be a list of numbers, got {item!r}", path)
+        lists[key] = array
+    gauge = value.get("gauge", "")
+    if not isinstance(gauge, str):
+        raise InputError(f"{_RING_KEY}.gauge must be a string, got {gauge!r}", path)
+    if lists["points"].dtype.kind not in "iu":
+        raise InputError(f"{_RING_KEY}.points must be integers", path)
+    try:
+        return RingRangeOffsets(
+            lists["elevationsDeg"], lists["offsetsM"], lists["stdM"], lists["points"], gauge
+        )
+    except ValueError as err:
+        raise InputError(f"{_RING_KEY}: {err}", path) from err
+
+
 def read_intrinsics(path: str | os.PathLike[str], *, allow_missing_dist: bool = False) -> Intrinsics:
     """Read the camera intrinsics of ``thermal_intrinsics.yml`` (or of a ``calibration_file.yml``).
 
@@ -306,6 +411,7 @@ def read_calibration(path: str | os.PathLike[str]) -> CalibrationFile:
         date=_parse_date(entries, path),
         rms=_parse_rms(entries, path),
         covariance=covariance,
+        ring_offsets=_parse_ring_offsets(entries, path),
         extra=extra,
         warnings=tuple(warnings),
     )
@@ -330,6 +436,15 @@ def _entries(calib: CalibrationFile) -> dict[str, Any]:
         entries["translationUnit"] = "m"
     if calib.covariance is not None:
         entries["extrinsicCovariance"] = np.asarray(calib.covariance, dtype=np.float64)
+    if calib.ring_offsets is not None:
+        rings = calib.ring_offsets
+        entries[_RING_KEY] = {
+            "elevationsDeg": [float(v) for v in rings.elevations_deg],
+            "offsetsM": [float(v) for v in rings.offsets_m],
+            "stdM": [float(v) for v in rings.std_m],
+            "points": [int(v) for v in rings.points],
+            "gauge": rings.gauge,
+        }
     entries.update(calib.extra)
     return entries
 
