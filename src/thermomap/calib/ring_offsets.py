@@ -226,7 +226,8 @@ class RingOffsets:
         )
 
     def summary_lines(self) -> list[str]:
-        """One line per ring (elevation, offset ± σ in mm, points) and the gauge."""
+        """One line per ring (elevation, offset ± σ in mm, points) and the gauge; σ counts the points as
+        independent (the extrinsic's uncertainty included)."""
         lines = [f"ring range offsets ({self.gauge_text()}):"]
         for k in range(self.num_rings):
             if self.estimated[k]:
@@ -303,7 +304,7 @@ class RingOffsetSolution:
         state = "converged" if self.converged else "NOT converged"
         return [
             *self.offsets.summary_lines(),
-            f"  point-to-plane RMS {1000 * self.rms_before_m:.2f} mm without ring offsets, "
+            f"point-to-plane RMS {1000 * self.rms_before_m:.2f} mm without ring offsets, "
             f"{1000 * self.rms_after_m:.2f} mm with; {state} after {self.iterations} offset steps; the least "
             f"determined offset direction keeps {100 * float(self.information_kept.min()):.1f} % of its "
             "information with the extrinsic free",
@@ -443,19 +444,19 @@ def solve_with_ring_offsets(
             if ring.size and (ring.min() < 0 or ring.max() >= table.size):
                 raise ValueError(f"rings[{j}] must lie in [0, {table.size}), got {ring.min()} … {ring.max()}")
             ring_list.append(ring.astype(np.intp))
-    # The problem's point order: planes sorted by pair and plane id.
-    key_to_ring = {(o.pair_id, o.plane_id): r for o, r in zip(obs, ring_list, strict=True)}
-    baseline = ExtrinsicResult.from_estimate(obs, initial, **refine_kwargs)
-    ordered = list(baseline.problem.observations)
-    ordered_rings = [key_to_ring[(o.pair_id, o.plane_id)] for o in ordered]
-    stacked_rings = np.concatenate(ordered_rings)
-    counts = np.bincount(stacked_rings, minlength=table.size).astype(np.intp)
+    counts = np.bincount(np.concatenate(ring_list), minlength=table.size).astype(np.intp)
     estimated = counts >= min_points
     if int(estimated.sum()) <= gauge_degree + 1:
         raise InputError(
             f"only {int(estimated.sum())} laser rings have >= {min_points} points on the targets; "
             f"ring offsets need more than {gauge_degree + 1} (points per ring: {counts.tolist()})"
         )
+    # The problem's point order: planes sorted by pair and plane id.
+    key_to_ring = {(o.pair_id, o.plane_id): r for o, r in zip(obs, ring_list, strict=True)}
+    baseline = ExtrinsicResult.from_estimate(obs, initial, **refine_kwargs)
+    ordered = list(baseline.problem.observations)
+    ordered_rings = [key_to_ring[(o.pair_id, o.plane_id)] for o in ordered]
+    stacked_rings = np.concatenate(ordered_rings)
     if not estimated.all():
         logger.info(
             "rings %s have fewer than %d points: offsets left at 0", np.flatnonzero(~estimated), min_points

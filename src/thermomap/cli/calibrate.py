@@ -4,6 +4,12 @@ Writes ``calibration_file.yml`` (contract format), a ROS launch snippet beside i
 (``<name>.launch``: ``static_transform_publisher`` with the pose of the camera in the LiDAR frame) and
 PNG overlays of LiDAR points over a few pairs' images (``<name>_overlay_<pair>.png``). A degenerate set
 of poses is refused (exit 1) with the weak direction named.
+
+``--ring-offsets`` also estimates one range offset per VLP-16 laser ring with the extrinsic
+(:mod:`thermomap.calib.ring_offsets`; no common offset and no linear trend in elevation, those stay in
+the extrinsic), prints them and writes them as ``lidarRingRangeOffsets``; the extrinsic then applies to
+the corrected points. Points off every laser elevation, or too few rings with enough points, are refused
+(exit 2).
 """
 
 from __future__ import annotations
@@ -35,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "common camera-plane error estimated from the residuals on top, which also covers intrinsic errors)",
     )
     parser.add_argument(
+        "--ring-offsets",
+        action="store_true",
+        help="also estimate one range offset per LiDAR laser ring with the extrinsic (VLP-16; rings from the "
+        "points' elevations) and store them in the calibration file",
+    )
+    parser.add_argument(
         "--parent-frame", default=None, help="LiDAR frame id (default: the recording's, or velodyne)"
     )
     parser.add_argument(
@@ -58,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from thermomap.calib.dataset_solve import StaticTransform, calibrate_pairs, covariance_rotvec_translation
     from thermomap.errors import InputError
     from thermomap.io.atomic import atomic_write_text
-    from thermomap.io.calibration_file import CalibrationFile, write_calibration
+    from thermomap.io.calibration_file import CalibrationFile, RingRangeOffsets, write_calibration
     from thermomap.report.overlay import overlay_points, write_overlay
 
     if args.overlays < 0:
@@ -82,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         [p.planes for p in pairs],
         with_leave_one_out=args.leave_one_out,
         use_camera_sigmas=args.camera_sigmas,
+        ring_offsets=args.ring_offsets,
     )
     result = calibration.result
     source = dataset.manifest.get("source") or {}
@@ -100,6 +113,14 @@ def run(args: argparse.Namespace) -> int:
     if calibration.loo is not None:
         extra["leaveOneOutStdRotationDeg"] = [float(v) for v in calibration.loo.std_rotation_deg]
         extra["leaveOneOutStdTranslationM"] = [float(v) for v in calibration.loo.std_translation_m]
+    rings = None
+    if calibration.ring_offsets is not None:
+        solved = calibration.ring_offsets
+        offsets = solved.offsets
+        rings = RingRangeOffsets(
+            offsets.elevations_deg, offsets.offsets_m, offsets.std_m, offsets.counts, offsets.gauge_text()
+        )
+        extra["pointToPlaneRmsWithoutRingOffsetsM"] = solved.rms_before_m
     write_calibration(
         args.out,
         CalibrationFile(
@@ -107,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
             T_cam_lidar=result.T_cam_lidar.matrix,
             covariance=covariance_rotvec_translation(result),
             extra=extra,
+            ring_offsets=rings,
         ),
     )
     tf = StaticTransform.from_calibration(result.T_cam_lidar, parent, child)
