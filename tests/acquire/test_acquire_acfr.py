@@ -110,3 +110,31 @@ def test_calibration_agrees_with_the_authors(dataset: Path, tmp_path: Path) -> N
     assert float(str(calib.extra["pointToPlaneRmsM"])) <= 0.0135
     assert "fisheye" in out.read_text() and "rosrun tf2_ros" in stdout
     assert len(read_dataset(dataset).pairs) >= 18
+
+
+def test_ring_offsets_bring_the_rms_under_13_mm(dataset: Path, tmp_path: Path) -> None:
+    """Per-laser range offsets estimated with the extrinsic (``--ring-offsets``). Measured: RMS 13.10 →
+    11.56 mm, offsets from −12.6 to +20.6 mm (rings 1–13; rings 0, 14, 15 have 0, 16 and 0 points and are
+    left at 0), 0.41° and (2, 8, 33) mm from the authors (0.36° and 30 mm without offsets). The issue asks
+    ≤ 13 mm; the rotation and translation stay within the bounds of the calibration without offsets."""
+    assert DATA is not None
+    out = tmp_path / "calibration_file.yml"
+    stdout = _cli(["calibrate", str(dataset), "--out", str(out), "--overlays", "0", "--ring-offsets"])
+    calib = read_calibration(out)
+    assert calib.T_cam_lidar is not None and calib.ring_offsets is not None
+    rings = calib.ring_offsets
+    authors = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    T_lidar_cam = Transform(rotation_from_rpy(*authors[:, :3].mean(axis=0)), authors[:, 3:].mean(axis=0))
+    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
+    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
+    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    rms_m = float(str(calib.extra["pointToPlaneRmsM"]))
+    print(f"acfr ring offsets: {rotation_deg:.3f} deg, {1000 * camera_position_error} mm, rms {rms_m}")
+    assert rms_m <= 0.0120
+    assert float(str(calib.extra["pointToPlaneRmsWithoutRingOffsetsM"])) > rms_m + 0.001
+    assert rotation_deg < 0.5
+    assert np.linalg.norm(camera_position_error) < 0.035
+    # Within the VLP-16's ±3 cm; the rings the board never crosses are left at 0, and said so.
+    assert np.abs(rings.offsets_m).max() < 0.03
+    assert np.isnan(rings.std_m[[0, 15]]).all() and np.all(rings.offsets_m[[0, 15]] == 0.0)
+    assert "not estimated (too few points)" in stdout and "mm without ring offsets" in stdout
