@@ -133,7 +133,7 @@ def test_float32_points_give_their_float64_values_results(rng: np.random.Generat
 
 
 def test_known_codes_and_a_uniform_image() -> None:
-    """Points straight ahead read a uniform 300 K image; behind, off to the side and non-finite get their codes."""
+    """Points ahead read a uniform 300 K image; behind, off to the side and non-finite get their codes."""
     camera = PinholeCamera(
         Intrinsics("pinhole", np.array([[400.0, 0, 320], [0, 400, 240], [0, 0, 1]]), np.zeros(5), 640, 480)
     )

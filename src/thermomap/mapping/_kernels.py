@@ -880,7 +880,7 @@ def _lean_project_block(
 
 @_jit
 def _lean_planar_block(src: Any, m: int, out: Any) -> None:
-    """The rows of ``m`` points (``src`` (>= 3m,) x, y, z one after the other) as float32 columns ``out[0:3, :m]``.
+    """``m`` points' rows (``src`` (>= 3m,): x, y, z one after the other) as float32 columns ``out[:, :m]``.
 
     Reading the (m, 3) rows inside the projection loop makes LLVM deinterleave them with 512-bit
     permutes on this CPU (AVX-512 target), which made that loop ~2× slower; this copy into L1 costs
@@ -954,7 +954,7 @@ def _lean_mix_block(
 
 @_jit
 def _lean_nan_fix_block(g: Any, bfu: Any, bfv: Any, m: int, temperature: Any, code_out: Any) -> None:
-    """Shown readings that came out NaN: the pixels of non-zero weight only; still NaN: :data:`LEAN_NO_DATA`."""
+    """Shown readings that came out NaN: the pixels of non-zero weight only (still NaN: no data)."""
     g0, g1, g2, g3 = g[0], g[1], g[2], g[3]
     zero, one = np.float32(0.0), np.float32(1.0)
     for k in range(m):

@@ -16,9 +16,9 @@ Five operations do per-point or per-pixel work and have two implementations:
 The lean path (:func:`map_points_lean`, with :func:`lean_frame`) is ``map_points`` for a caller that
 wants only each point's temperature and why it has none: float32 arithmetic and reads (one float32 copy
 of the image and of the depth-test image per frame), 5 bytes out per point (float32 kelvin, a uint8
-code, :data:`LEAN_CODES`) instead of 26; ~1.7–2× the rate of ``map_points`` (``bench/bench_mapping.py``),
-within ~1e-3 K of it. Pinhole cameras run the lean kernel; other cameras (fisheye) and the NumPy
-backend take the float64 path and round its results (same codes).
+code, :data:`LEAN_CODES`) instead of 26; 1.5–2.8× the rate of ``map_points`` in the same run
+(``bench/bench_mapping.py``), within ~1e-3 K of it. Pinhole cameras run the lean kernel; other cameras
+(fisheye) and the NumPy backend take the float64 path and round its results (same codes).
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
 the vectorised NumPy code; ``"kernels"`` runs the loops of :mod:`thermomap.mapping._kernels`, compiled by
