@@ -217,13 +217,18 @@ class RingOffsets:
         return int(self.elevations_deg.shape[0])
 
     def gauge_text(self) -> str:
-        terms = ["common offset", "linear", "quadratic", "cubic"][: self.gauge_degree + 1]
-        if not terms:
+        """The gauge in words, one line."""
+        d = self.gauge_degree
+        if d < 0:
             return "no gauge constraint"
+        if d == 0:
+            return "gauge: no common offset over the points, left in the extrinsic"
+        if d > 3:
+            return f"gauge: no polynomial trend of degree <= {d} in elevation over the points, left in the extrinsic"
+        terms = ["linear", "quadratic", "cubic"][:d]
         text = " and no ".join([", no ".join(terms[:-1]), terms[-1]] if len(terms) > 1 else terms)
-        return f"gauge: no {text} trend in elevation over the points, left in the extrinsic".replace(
-            "common offset trend", "common offset"
-        )
+        sep = " and no " if d == 1 else ", no "
+        return f"gauge: no common offset{sep}{text} trend in elevation over the points, left in the extrinsic"
 
     def summary_lines(self) -> list[str]:
         """One line per ring (elevation, offset ± σ in mm, points) and the gauge; σ counts the points as
