@@ -32,12 +32,14 @@ __all__ = [
     "MatchTolerance",
     "PlatePoints",
     "match_candidates",
+    "scan_rings",
     "search_cloud",
 ]
 
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
+RingArray = npt.NDArray[np.uint16]
 PlatePoints = Literal["inliers", "inner"]
 
 # Fewer inner points than this and a plate keeps all its inliers instead.
@@ -65,6 +67,9 @@ class CloudCandidate:
         The segmentation's score (higher is better).
     notes
         The segmentation's doubts (uncertain face order, nearly parallel planes).
+    rings
+        Per plane, the (K,) ``ring`` field of the scan at ``indices`` (uint16 laser numbers), or None when
+        the scan has no ``ring`` field.
     """
 
     kind: Literal["plate", "trihedron"]
@@ -74,6 +79,7 @@ class CloudCandidate:
     centre_m: FloatArray
     score: float
     notes: tuple[str, ...] = ()
+    rings: tuple[RingArray, ...] | None = None
 
     @property
     def num_points(self) -> int:
@@ -103,29 +109,60 @@ class CloudSearch:
         return bool(self.candidates)
 
 
-def _plate_candidate(seg: PlateSegment, plate_points: PlatePoints) -> CloudCandidate:
+def scan_rings(cloud: PointCloud) -> RingArray | None:
+    """The scan's (N,) ``ring`` field as uint16 laser numbers, or None when it has none or it does not fit.
+
+    The segmentation already refuses a ``ring`` field that is not (N,) whole numbers >= 0; numbers above
+    65535 (no such LiDAR) are logged and dropped, as is a field of another length.
+    """
+    field = cloud.fields.get("ring")
+    if field is None:
+        return None
+    ring = np.asarray(field)
+    n = len(cloud)
+    if ring.shape != (n,) or not np.issubdtype(ring.dtype, np.number):
+        logger.warning(
+            "ignoring the scan's ring field: expected (%d,) numbers, got %s %s", n, ring.shape, ring.dtype
+        )
+        return None
+    if ring.size and not (np.all(ring == np.round(ring)) and ring.min() >= 0 and ring.max() <= 65535):
+        logger.warning("ignoring the scan's ring field: not laser numbers in [0, 65535]")
+        return None
+    return ring.astype(np.uint16)
+
+
+def _take_rings(
+    rings: RingArray | None, indices: tuple[npt.NDArray[np.intp], ...]
+) -> tuple[RingArray, ...] | None:
+    return None if rings is None else tuple(rings[i] for i in indices)
+
+
+def _plate_candidate(seg: PlateSegment, plate_points: PlatePoints, rings: RingArray | None) -> CloudCandidate:
     inner = plate_points == "inner" and seg.inner_points.shape[0] >= _MIN_INNER_POINTS
     points = seg.inner_points if inner else seg.inlier_points
-    indices = seg.inner_indices if inner else seg.indices
+    indices = (np.asarray(seg.inner_indices if inner else seg.indices),)
     return CloudCandidate(
         "plate",
         (seg.plane,),
         (np.asarray(points),),
-        (np.asarray(indices),),
+        indices,
         np.asarray(seg.centre_m),
         seg.score,
+        rings=_take_rings(rings, indices),
     )
 
 
-def _trihedron_candidate(seg: TrihedronSegment) -> CloudCandidate:
+def _trihedron_candidate(seg: TrihedronSegment, rings: RingArray | None) -> CloudCandidate:
+    indices = tuple(np.asarray(i) for i in seg.face_indices)
     return CloudCandidate(
         "trihedron",
         tuple(seg.planes),
         tuple(np.asarray(p) for p in seg.face_points),
-        tuple(np.asarray(i) for i in seg.face_indices),
+        indices,
         np.asarray(seg.corner_m),
         seg.score,
         tuple(seg.ambiguities),
+        _take_rings(rings, indices),
     )
 
 
@@ -165,6 +202,7 @@ def search_cloud(
     Returns
     -------
     CloudSearch
+        Each candidate carries the scan's ``ring`` of its points when the scan has that field.
         Plates: every candidate of :func:`~thermomap.detect.cloud_planes.find_plates`. Trihedra: the one
         of :func:`~thermomap.detect.cloud_trihedron.segment_trihedron`, or the rivals it found ambiguous.
 
@@ -179,7 +217,8 @@ def search_cloud(
         raise ValueError(f"plate_points must be 'inliers' or 'inner', got {plate_points!r}")
     if isinstance(target, PlateTarget):
         search = find_plates(cloud, target.plate_size_m, rng=rng, max_range_m=max_range_m)
-        found = tuple(_plate_candidate(c, plate_points) for c in search.candidates[:max_candidates])
+        rings = scan_rings(cloud)
+        found = tuple(_plate_candidate(c, plate_points, rings) for c in search.candidates[:max_candidates])
         return CloudSearch(found, "" if found else f"no plate-sized surface ({search.summary()})")
     if isinstance(target, TrihedronTarget):
         try:
@@ -188,10 +227,11 @@ def search_cloud(
             )
         except AmbiguousTargetError as err:
             rivals = [c for c in err.candidates if isinstance(c, TrihedronSegment)]
-            return CloudSearch(tuple(_trihedron_candidate(c) for c in rivals[:max_candidates]))
+            rings = scan_rings(cloud)
+            return CloudSearch(tuple(_trihedron_candidate(c, rings) for c in rivals[:max_candidates]))
         if seg is None:
             return CloudSearch((), "no three orthogonal target faces meeting in a concave corner")
-        return CloudSearch((_trihedron_candidate(seg),))
+        return CloudSearch((_trihedron_candidate(seg, scan_rings(cloud)),))
     raise ValueError(f"acquisition needs a plate or trihedron target, got {type(target).__name__}")
 
 
@@ -285,4 +325,5 @@ def permute(candidate: CloudCandidate, permutation: Sequence[int]) -> CloudCandi
         candidate.centre_m,
         candidate.score,
         candidate.notes,
+        None if candidate.rings is None else tuple(candidate.rings[k] for k in order),
     )

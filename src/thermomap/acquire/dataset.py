@@ -6,7 +6,7 @@ Layout (file formats in ``docs/acquisition.md``)::
       dataset.yml                      manifest: source, target, intrinsics, options, every pair's status
       target.yml                       the target (contract format)
       thermal_intrinsics.yml           the camera (contract format)
-      pointclouds/<id>_plane<j>.pcd    LiDAR points on plane j (x y z scan), binary PCD
+      pointclouds/<id>_plane<j>.pcd    LiDAR points on plane j (x y z scan [ring]), binary PCD
       pointclouds/<id>_scan.pcd        the whole reference scan of the pair, for checks and overlays
       pattern_points/<id>.yml          image points, object points, camera-frame plane equations
       raw_images/<id>.png              one frame as received (16-bit PNG for mono16)
@@ -230,11 +230,13 @@ def write_dataset(
 def _write_pose(tmp: Path, pose: PosePair, scan: PointCloud | None) -> dict[str, Any]:
     pid = pose.pair_id
     planes = []
+    rings = pose.point_ring
     for j, (points, scan_index) in enumerate(zip(pose.points_lidar, pose.point_scan, strict=True)):
         name = f"pointclouds/{pid}_plane{j}.pcd"
-        write_cloud(
-            tmp / name, PointCloud(points, {"scan": scan_index.astype(np.uint32)}), xyz_dtype="float64"
-        )
+        fields: dict[str, npt.NDArray[Any]] = {"scan": scan_index.astype(np.uint32)}
+        if rings is not None:
+            fields["ring"] = rings[j].astype(np.uint16)
+        write_cloud(tmp / name, PointCloud(points, fields), xyz_dtype="float64")
         planes.append({"plane": j, "file": name, "points": int(points.shape[0])})
     pattern_name = f"pattern_points/{pid}.yml"
     (tmp / pattern_name).write_text(_dump(_pattern_dict(pose)), encoding="utf-8")
@@ -445,6 +447,19 @@ def read_dataset(path: str | os.PathLike[str]) -> Dataset:
     return Dataset(root, target, intrinsics, pairs, manifest)
 
 
+def _plane_rings(cloud: PointCloud, path: Path) -> npt.NDArray[np.intp] | None:
+    """A plane cloud's (K,) ``ring`` field as laser numbers, or None when it has none (older datasets)."""
+    field = cloud.fields.get("ring")
+    if field is None:
+        return None
+    ring = np.asarray(field)
+    if ring.shape != (len(cloud),) or not np.issubdtype(ring.dtype, np.number):
+        raise InputError(f"ring field must be ({len(cloud)},) numbers, got {ring.shape} {ring.dtype}", path)
+    if ring.size and not (np.all(np.isfinite(ring)) and np.all(ring == np.round(ring)) and ring.min() >= 0):
+        raise InputError("ring field must hold laser numbers (whole numbers >= 0)", path)
+    return ring.astype(np.intp)
+
+
 def _read_pair(root: Path, entry: Any, manifest_path: Path) -> DatasetPair:
     pid = str(_get(entry, "id", manifest_path, (str, int)))
     pattern_path = _file(root, entry.get("pattern_points"), f"pair {pid} pattern points")
@@ -462,15 +477,24 @@ def _read_pair(root: Path, entry: Any, manifest_path: Path) -> DatasetPair:
             f"pair {pid}: {len(plane_files)} point clouds for {len(normals)} camera planes", manifest_path
         )
     points = []
+    rings: list[npt.NDArray[np.intp] | None] = []
     for item in sorted(plane_files, key=lambda p: int(p.get("plane", 0))):
         cloud_path = _file(root, item.get("file"), f"pair {pid} plane points")
         cloud = read_cloud(cloud_path)
         if len(cloud) < 3:
             raise InputError(f"pair {pid}: fewer than 3 points on the plane", cloud_path)
         points.append(cloud.points)
+        rings.append(_plane_rings(cloud, cloud_path))
+    have_rings = all(r is not None for r in rings)
     try:
         planes = PosePlanes(
-            pid, np.array(normals), np.array(distances), tuple(points), np.array(sig_m), np.array(sig_r)
+            pid,
+            np.array(normals),
+            np.array(distances),
+            tuple(points),
+            np.array(sig_m),
+            np.array(sig_r),
+            rings=tuple(r for r in rings if r is not None) if have_rings else None,
         )
     except ValueError as err:
         raise InputError(f"pair {pid}: {err}", pattern_path) from err

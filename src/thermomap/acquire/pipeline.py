@@ -213,6 +213,9 @@ class PosePair:
         For camera face ``k``, the index of the LiDAR plane (in the segmentation's order) matched to it.
     face_margin_deg
         Margin of the trihedron face correspondence, degrees (inf for a plate).
+    point_ring
+        Per plane, the (K,) ``ring`` (uint16 laser number) of each point in its scan, in the order of
+        ``points_lidar``; None unless every scan of the pair has a ``ring`` field.
     """
 
     pair_id: str
@@ -229,6 +232,7 @@ class PosePair:
     agreement: Agreement
     face_permutation: tuple[int, ...]
     face_margin_deg: float = math.inf
+    point_ring: tuple[npt.NDArray[np.uint16], ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -585,6 +589,7 @@ def _snapshot_pairs(
                 agreement=agreement,
                 face_permutation=perm,
                 face_margin_deg=margin,
+                point_ring=None if cand.rings is None else tuple(cand.rings[j] for j in perm),
             )
         )
     return out
@@ -907,6 +912,7 @@ def _make_pair(
         )
         for j in perm
     )
+    point_ring = _member_rings([track.candidates[k] for k in members], perm)
     for s in member_scans:
         s.pair_id = pair_id
     return PosePair(
@@ -924,4 +930,16 @@ def _make_pair(
         agreement=agreement,
         face_permutation=perm,
         face_margin_deg=margin,
+        point_ring=point_ring,
     )
+
+
+def _member_rings(
+    candidates: Sequence[CloudCandidate], perm: Sequence[int]
+) -> tuple[npt.NDArray[np.uint16], ...] | None:
+    """Per plane ``perm[j]``, the rings of the candidates' points concatenated like their points; None
+    unless every candidate has them."""
+    rings = [c.rings for c in candidates]
+    if any(r is None for r in rings):
+        return None
+    return tuple(np.concatenate([r[j] for r in rings if r is not None]) for j in perm)
