@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy.spatial import cKDTree
 
 from thermomap.acquire.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
@@ -85,6 +86,19 @@ def test_the_board_is_found_in_the_whole_scans(dataset: Path) -> None:
         ours = read_cloud(dataset / entry["planes"][0]["file"]).points
         assert np.linalg.norm(ours.mean(axis=0) - theirs.mean(axis=0)) < 0.1, entry["id"]
         assert entry["images"] == 1 and entry["mean_image"] is None  # snapshots: nothing to average
+
+
+def test_snapshot_pairs_keep_the_scans_ring_field(dataset: Path) -> None:
+    """Every board point carries the ``ring`` of the same point in the whole scan it was taken from."""
+    assert DATA is not None
+    for pair in read_dataset(dataset).pairs:
+        assert pair.planes.rings is not None, pair.pair_id
+        (rings,) = pair.planes.rings
+        scan = read_cloud(DATA / "pcd" / f"{pair.pair_id}_full.pcd")
+        distance, index = cKDTree(scan.points).query(pair.planes.points_lidar[0])
+        assert distance.max() < 1e-9, pair.pair_id
+        np.testing.assert_array_equal(rings, np.asarray(scan.fields["ring"])[index])
+        assert np.unique(rings).size >= 3
 
 
 def test_calibration_agrees_with_the_authors(dataset: Path, tmp_path: Path) -> None:
