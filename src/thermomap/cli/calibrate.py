@@ -8,14 +8,15 @@ of poses is refused (exit 1) with the weak direction named.
 ``--ring-offsets`` also estimates one range offset per VLP-16 laser ring with the extrinsic
 (:mod:`thermomap.calib.ring_offsets`; no common offset and no linear trend in elevation, those stay in
 the extrinsic), prints them and writes them as ``lidarRingRangeOffsets``; the extrinsic then applies to
-the corrected points. Points off every laser elevation, or too few rings with enough points, are refused
-(exit 2).
+the corrected points, and the overlays show those. Points off every laser elevation, or too few rings with
+enough points, are refused (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 __all__ = ["add_arguments", "run"]
 
@@ -64,6 +65,8 @@ def _spread(count: int, n: int) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import logging
+
     import numpy as np
 
     from thermomap.acquire.dataset import read_dataset
@@ -71,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from thermomap.errors import InputError
     from thermomap.io.atomic import atomic_write_text
     from thermomap.io.calibration_file import CalibrationFile, RingRangeOffsets, write_calibration
+    from thermomap.pipeline.lidar_corrections import ring_offset_corrector
     from thermomap.report.overlay import overlay_points, write_overlay
+    from thermomap.types import PointCloud
 
     if args.overlays < 0:
         raise InputError(f"--overlays must be >= 0, got {args.overlays}")
@@ -135,13 +140,26 @@ def run(args: argparse.Namespace) -> int:
     launch = args.out.with_suffix(".launch")
     atomic_write_text(launch, tf.launch_xml())
     overlays = []
+    # The extrinsic holds for ring-offset-corrected points: the overlays show those.
+    correct = ring_offset_corrector(rings if args.overlays else None)
     for k in _spread(len(pairs), args.overlays):
         pair = pairs[k]
         scan = pair.read_scan()
-        points = scan.points if scan is not None else np.vstack(pair.planes.points_lidar)
+        if scan is None:
+            ring_fields: dict[str, Any] = {}
+            if pair.planes.rings is not None:
+                ring_fields["ring"] = np.concatenate(pair.planes.rings)
+            scan = PointCloud(np.vstack(pair.planes.points_lidar), ring_fields)
         image = pair.read_image()
         if image.width != dataset.intrinsics.width or image.height != dataset.intrinsics.height:
             continue
+        try:
+            points = correct(scan, pair.scan or dataset.root).points
+        except InputError as err:  # the file is written already; an overlay is no reason to fail
+            logging.getLogger(__name__).warning(
+                "overlay of pair %s without ring offsets: %s", pair.pair_id, err
+            )
+            points = scan.points
         picture = overlay_points(image.image, points, result.T_cam_lidar, dataset.intrinsics)
         path = args.out.with_name(f"{args.out.stem}_overlay_{pair.pair_id}.png")
         write_overlay(path, picture)

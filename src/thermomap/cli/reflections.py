@@ -3,7 +3,8 @@
 INPUT is a bag (the image topic is read) with frames of a ``marked_plate`` target. Registration by
 the plate's markers (default), or with ``--registration lidar`` by the 3D model: the plate's pose from
 each LiDAR scan (``--cloud-topic``) and the LiDAR-camera calibration (``--calibration`` with
-``extrinsicRotTrans``), interpolated to each image's stamp, then refined per frame by aligning the
+``extrinsicRotTrans``; scans corrected for its per-laser range offsets when it has them), interpolated to
+each image's stamp, then refined per frame by aligning the
 plate's own thermal texture to the first frame (``--refine ecc``, default; ``none``: LiDAR only); no
 markers needed. Writes
 ``OUT/corrected/<stamp_ns>.png`` (16-bit, the input's encoding), ``OUT/masks/<stamp_ns>.png``,
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         m_per_px = None
         if args.registration == "lidar":
             assert calibration is not None and calibration.T_cam_lidar is not None
-            track, m_per_px = _pose_track(bag, args.cloud_topic, target, calibration)
+            track, m_per_px = _pose_track(bag, args.cloud_topic, target, calibration, args)
     aligner = TextureAligner() if track is not None and args.refine == "ecc" else None
     pipe = ReflectionPipeline(target, remover, camera=camera, m_per_px=m_per_px, aligner=aligner)
     with atomic_dir(args.out) as out, BagReader(args.input) as bag:
@@ -114,18 +115,23 @@ def run(args: argparse.Namespace) -> int:
     return 0 if written else 1
 
 
-def _pose_track(bag: Any, topic: str, target: Any, calibration: Any) -> tuple[Any, float]:
-    """Plate poses from every scan of ``topic``, and the reference pixel size of the first."""
+def _pose_track(
+    bag: Any, topic: str, target: Any, calibration: Any, args: argparse.Namespace
+) -> tuple[Any, float]:
+    """Plate poses from every scan of ``topic`` (corrected for the calibration's ring offsets, if it has
+    any: its extrinsic holds for corrected points), and the reference pixel size of the first."""
     import numpy as np
 
     from thermomap.errors import InputError
+    from thermomap.pipeline.lidar_corrections import ring_offset_corrector
     from thermomap.reflection import PoseTrack, plate_pose_from_cloud, reference_m_per_px
 
+    correct = ring_offset_corrector(calibration.ring_offsets, args.calibration)
     rng = np.random.default_rng(0)
     track = PoseTrack()
     first = None
     for cloud in bag.clouds(topic):
-        pose = plate_pose_from_cloud(cloud, target, calibration.T_cam_lidar, rng=rng)
+        pose = plate_pose_from_cloud(correct(cloud, args.input), target, calibration.T_cam_lidar, rng=rng)
         if pose is not None:
             track.add(pose)
             first = pose if first is None or pose.stamp_ns < first.stamp_ns else first

@@ -41,8 +41,9 @@ from thermomap.errors import CalibrationError, InputError
 from thermomap.geometry import Plane, Transform
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagReader
-from thermomap.io.calibration_file import read_calibration
+from thermomap.io.calibration_file import RingRangeOffsets, read_calibration
 from thermomap.io.images import write_image, write_png8
+from thermomap.pipeline.lidar_corrections import ring_offset_corrector
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.targets import MarkedPlateTarget, load_target
 from thermomap.types import PointCloud, ThermalFrame
@@ -341,7 +342,13 @@ def emissivity_from_frames(
 
 
 def lidar_plate_candidates(
-    clouds: Iterable[PointCloud], target: MarkedPlateTarget, T_cam_lidar: npt.ArrayLike, *, seed: int = 0
+    clouds: Iterable[PointCloud],
+    target: MarkedPlateTarget,
+    T_cam_lidar: npt.ArrayLike,
+    *,
+    seed: int = 0,
+    ring_offsets: RingRangeOffsets | None = None,
+    source: str | Path | None = None,
 ) -> list[tuple[int, tuple[Plane, ...]]]:
     """Plate-sized planes of every scan, in the camera frame.
 
@@ -355,6 +362,11 @@ def lidar_plate_candidates(
         (4, 4) LiDAR to camera optical frame (``calibration_file.yml``).
     seed
         Seed of the plane search's RANSAC (the same seed gives the same planes).
+    ring_offsets
+        The calibration's per-laser range offsets; each scan is corrected for them before the search
+        (:mod:`thermomap.pipeline.lidar_corrections`), since ``T_cam_lidar`` holds for corrected points.
+    source
+        Where the clouds come from (named in errors).
 
     Returns
     -------
@@ -362,10 +374,11 @@ def lidar_plate_candidates(
         ``(stamp_ns, planes)`` per scan; ``planes`` is empty where no plate-like surface was found.
     """
     T = Transform.from_matrix(np.asarray(T_cam_lidar, dtype=np.float64))
+    correct = ring_offset_corrector(ring_offsets)
     rng = np.random.default_rng(seed)
     out: list[tuple[int, tuple[Plane, ...]]] = []
     for cloud in clouds:
-        search = find_plates(cloud, target.plate_size_m, rng=rng)
+        search = find_plates(correct(cloud, source), target.plate_size_m, rng=rng)
         out.append((cloud.stamp_ns, tuple(c.plane.transformed(T) for c in search.candidates)))
     return out
 
@@ -520,7 +533,11 @@ def run_emissivity(
                     "viewing angles from the LiDAR need an extrinsic calibration", calibration_path
                 )
             candidates = lidar_plate_candidates(
-                bag.clouds(options.cloud_topic), target, calibration.T_cam_lidar
+                bag.clouds(options.cloud_topic),
+                target,
+                calibration.T_cam_lidar,
+                ring_offsets=calibration.ring_offsets,
+                source=source,
             )
         frames = _radiometric(bag.images(options.image_topic))
         run = emissivity_from_frames(frames, camera, target, options, candidates)

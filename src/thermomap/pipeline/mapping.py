@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,7 @@ from thermomap.io.clouds import write_cloud
 from thermomap.mapping import COUNT_KEYS, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
+from thermomap.pipeline.lidar_corrections import RingOffsetCorrector, ring_offset_corrector
 from thermomap.pipeline.sources import PoseTrack, SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.types import PointCloud
 
@@ -54,6 +55,7 @@ class MapRunResult:
     range_k: tuple[float, float] | None = None
     fused_voxels: int = 0
     pictures: list[Path] = field(default_factory=list)
+    ring_offsets_applied: int = 0  # rings of the calibration whose range offset was applied to the points
 
 
 def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseTrack:
@@ -82,6 +84,11 @@ def map_recording(
         OUT/fused_map.ply                            x y z temperature count spread (--fuse)
         OUT/overlay.png, OUT/cloud_view.png          pictures of the first pair and of the mapped clouds
         OUT/summary.yml
+
+    When the calibration carries per-laser range offsets (``lidarRingRangeOffsets``), every cloud is
+    corrected once as it comes in (:mod:`thermomap.pipeline.lidar_corrections`): the temperatures are
+    looked up, and the clouds and the fused map written, at the corrected points (the points the
+    extrinsic was estimated for); ``summary.yml`` says how many rings carried an offset.
     """
     calib = read_calibration(calibration)
     if calib.T_cam_lidar is None:
@@ -92,7 +99,10 @@ def map_recording(
     if intr.width <= 0 or intr.height <= 0:
         log.warning("%s has no imageSize; taking it from the first image", calibration)
     T = Transform.from_matrix(calib.T_cam_lidar)
+    correct = ring_offset_corrector(calib.ring_offsets, calibration)
     result = MapRunResult(out_dir)
+    if isinstance(correct, RingOffsetCorrector):
+        result.ring_offsets_applied = correct.num_applied
     totals = dict.fromkeys(COUNT_KEYS, 0)
     fused = VoxelMap(voxel_m=options.voxel_m) if options.fuse else None
     track: PoseTrack | None = None
@@ -135,6 +145,7 @@ def map_recording(
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
+                pair = replace(pair, cloud=correct(pair.cloud, source))
                 if not pair.frame.is_radiometric:
                     raise InputError(
                         f"image encoding {pair.frame.encoding!r} carries no temperature (mono16 or 32FC1 needed)",
@@ -234,6 +245,7 @@ def map_recording(
                     "counts": totals,
                     "colour_range_k": list(range_k) if range_k else None,
                     "fused_voxels": result.fused_voxels,
+                    "ring_offsets_applied": result.ring_offsets_applied,
                 },
                 sort_keys=False,
             )
