@@ -84,6 +84,7 @@ def test_map_says_it_applies_the_ring_offsets(tmp_path: Path, rng: np.random.Gen
     )
     assert run.returncode == 0, run.stderr
     assert "frames mapped" in run.stdout
+    assert "range offsets of the calibration applied on 15 rings" in run.stdout
     said = [line for line in run.stderr.splitlines() if "per-laser range offsets" in line]
     assert len(said) == 1 and "15 of 16 rings" in said[0] and str(calib) in said[0], run.stderr
     assert yaml.safe_load((out / "summary.yml").read_text())["ring_offsets_applied"] == 15

@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = result.range_k or (float("nan"), float("nan"))
     print(f"{result.out_dir}: {result.frames} frames mapped, colour range {lo:.2f}-{hi:.2f} K")
     print("  points: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+    if result.ring_offsets_applied:
+        print(f"  per-laser range offsets of the calibration applied on {result.ring_offsets_applied} rings")
     if options.fuse:
         print(
             f"  fused map: {result.fused_voxels} voxels of {options.voxel_m:g} m -> {result.out_dir / 'fused_map.ply'}"
