@@ -15,7 +15,7 @@ import numpy.typing as npt
 from scipy.ndimage import maximum_filter, minimum_filter
 
 from thermomap.camera import CameraModel, Intrinsics, PinholeCamera
-from thermomap.geometry import Transform
+from thermomap.geometry import Transform, so3_exp
 from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.materials import Material
@@ -128,3 +128,26 @@ def small_camera() -> PinholeCamera:
     """A 320×240 camera with mild distortion (fast renders for multi-frame tests)."""
     K = np.array([[400.0, 0.0, 161.0], [0.0, 401.0, 118.5], [0.0, 0.0, 1.0]])
     return PinholeCamera(Intrinsics("pinhole", K, np.array([-0.08, 0.12, 0.0005, -0.0004, 0.0]), 320, 240))
+
+
+R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def random_rig(rng: np.random.Generator) -> Transform:
+    """A LiDAR→camera transform near the standard mount (camera looking along the LiDAR's +x), ~3° off."""
+    return Transform(
+        so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, np.array([0.02, 0.1, -0.03])
+    )
+
+
+def random_cloud(rng: np.random.Generator, n: int, inf_rows: int = 0) -> npt.NDArray[np.float64]:
+    """(n, 3) points: two thirds in front of the camera (+x of the LiDAR, within ~35°), the rest all around;
+    4 rows NaN and ``inf_rows`` rows with an infinite y."""
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.5, 10.0, size=(n, 1))
+    front = 2 * n // 3
+    points[:front] = np.column_stack([np.ones(front), rng.uniform(-0.7, 0.7, (front, 2))])
+    points[:front] *= rng.uniform(1.0, 10.0, (front, 1))
+    points[rng.choice(n, 4, replace=False)] = np.nan
+    if inf_rows:
+        points[rng.choice(n, inf_rows, replace=False), 1] = np.inf
+    return points

@@ -8,39 +8,21 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase
+from mapping_cases import ParallaxCase, random_cloud, random_rig
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
-from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, scan_depth_image
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import Backend, _camera_vector, map_points, texel_table
 from thermomap.sim.rig import lens_intrinsics
 
 Array = npt.NDArray[np.float64]
-R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 CONFIGS = (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1))
 
 
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(7)
-
-
-def _rig(rng: np.random.Generator) -> Transform:
-    return Transform(
-        so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, np.array([0.02, 0.1, -0.03])
-    )
-
-
-def _cloud(rng: np.random.Generator, n: int) -> Array:
-    """Two thirds in front of the camera (+x of the LiDAR, within ~35°), the rest all around; a few invalid."""
-    points = rng.normal(size=(n, 3)) * rng.uniform(0.5, 10.0, size=(n, 1))
-    front = 2 * n // 3
-    points[:front] = np.column_stack([np.ones(front), rng.uniform(-0.7, 0.7, (front, 2))])
-    points[:front] *= rng.uniform(1.0, 10.0, (front, 1))
-    points[rng.choice(n, 4, replace=False)] = np.nan
-    return points
 
 
 def _frame(rng: np.random.Generator, width: int, height: int) -> tuple[Array, Array]:
@@ -64,8 +46,8 @@ def test_texel_path_equals_the_direct_kernel_and_numpy(rng: np.random.Generator,
         if lens == "seed"
         else FisheyeCamera(lens_intrinsics("fisheye"))
     )
-    T = _rig(rng)
-    points = _cloud(rng, 40_000)
+    T = random_rig(rng)
+    points = random_cloud(rng, 40_000)
     image, zbuf = _frame(rng, camera.width, camera.height)
     for config in CONFIGS:
         for depth in (zbuf, None):
@@ -106,7 +88,16 @@ def test_texel_records_hold_the_four_pixels_and_the_depth_values(rng: np.random.
             assert not records[..., 5:].any()
     with pytest.raises(ValueError, match=r"texels must have shape \(54, 8\)"):
         camera = PinholeCamera(Intrinsics("pinhole", np.diag([5.0, 5.0, 1.0]), np.zeros(5), width, height))
-        map_points(_cloud(rng, 10), camera, _rig(rng), image, zbuf, None, "kernels", texels=np.zeros((10, 8)))
+        map_points(
+            random_cloud(rng, 10),
+            camera,
+            random_rig(rng),
+            image,
+            zbuf,
+            None,
+            "kernels",
+            texels=np.zeros((10, 8)),
+        )
 
 
 def test_nearest_depth_pixel_on_ties_and_image_edges(rng: np.random.Generator) -> None:
@@ -145,8 +136,8 @@ def _plain(fn: Callable[..., Any]) -> Callable[..., Any]:
 def test_texel_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.random.Generator) -> None:
     K = np.array([[60.0, 0.0, 40.5], [0.0, 61.0, 29.5], [0.0, 0.0, 1.0]])
     camera = PinholeCamera(Intrinsics("pinhole", K, np.array([-0.1, 0.02, 0.001, -0.001, 0.0]), 80, 60))
-    T = _rig(rng)
-    points = _cloud(rng, 2500)  # more than two blocks
+    T = random_rig(rng)
+    points = random_cloud(rng, 2500)  # more than two blocks
     image, zbuf = _frame(rng, 80, 60)
     for config in CONFIGS:
         table = texel_table(image, zbuf, config)
@@ -184,8 +175,8 @@ def test_texel_path_on_the_simulated_room(parallax_case: ParallaxCase) -> None:
 @pytest.mark.parametrize("backend", ["kernels", "numpy"])
 def test_float32_points_read_as_their_float64_values(rng: np.random.Generator, backend: str) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
-    T = _rig(rng)
-    points32 = _cloud(rng, 20_000).astype(np.float32)
+    T = random_rig(rng)
+    points32 = random_cloud(rng, 20_000).astype(np.float32)
     image, zbuf = _frame(rng, camera.width, camera.height)
     narrow = lookup_temperatures(points32, image, camera, T, zbuf, backend=backend)  # type: ignore[arg-type]
     wide = lookup_temperatures(points32.astype(np.float64), image, camera, T, zbuf, backend=backend)  # type: ignore[arg-type]
@@ -202,12 +193,12 @@ def test_float32_points_read_as_their_float64_values(rng: np.random.Generator, b
 @pytest.mark.parametrize("backend", ["kernels", "numpy"])
 def test_outputs_written_into_reused_arrays(rng: np.random.Generator, backend: Backend) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
-    T = _rig(rng)
+    T = random_rig(rng)
     image, zbuf = _frame(rng, camera.width, camera.height)
     n = 5000
     out = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n), np.empty(n, bool))
     for _ in range(2):  # the second cloud overwrites everything the first one wrote
-        points = _cloud(rng, n)
+        points = random_cloud(rng, n)
         fresh = map_points(points, camera, T, image, zbuf, None, backend)
         written = map_points(points, camera, T, image, zbuf, None, backend, out=out)
         assert all(a is b for a, b in zip(written, out, strict=True))
@@ -231,4 +222,6 @@ def test_kernels_refuse_an_image_of_another_size_than_the_camera(rng: np.random.
     image, zbuf = _frame(rng, camera.width // 2, camera.height // 2)
     for texels in (False, True):
         with pytest.raises(ValueError, match="camera's size"):
-            map_points(_cloud(rng, 100), camera, _rig(rng), image, zbuf, None, "kernels", texels=texels)
+            map_points(
+                random_cloud(rng, 100), camera, random_rig(rng), image, zbuf, None, "kernels", texels=texels
+            )

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase
+from mapping_cases import ParallaxCase, random_cloud, random_rig
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
-from thermomap.geometry import Transform, so3_exp
+from thermomap.geometry import Transform
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, lookup_temperatures_lean, scan_depth_image
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import (
@@ -23,7 +23,6 @@ from thermomap.mapping.backends import (
 from thermomap.sim.rig import lens_intrinsics
 
 Array = npt.NDArray[np.float64]
-R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 CONFIGS = (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1))
 # Measured (float32 vs float64 path, 10⁶ points each): at most 1.04e-3 K on three room draws, 8.3e-4 K on
 # the random frames; at most 2 codes in 10⁶ differ (border / depth-tolerance ties). Bounds with margin:
@@ -35,23 +34,6 @@ OK = LEAN_CODES["ok"]
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(11)
-
-
-def _rig(rng: np.random.Generator) -> Transform:
-    return Transform(
-        so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, np.array([0.02, 0.1, -0.03])
-    )
-
-
-def _cloud(rng: np.random.Generator, n: int) -> Array:
-    """Two thirds in front of the camera (+x of the LiDAR), the rest all around; a few invalid rows."""
-    points = rng.normal(size=(n, 3)) * rng.uniform(0.5, 10.0, size=(n, 1))
-    front = 2 * n // 3
-    points[:front] = np.column_stack([np.ones(front), rng.uniform(-0.7, 0.7, (front, 2))])
-    points[:front] *= rng.uniform(1.0, 10.0, (front, 1))
-    points[rng.choice(n, 4, replace=False)] = np.nan
-    points[rng.choice(n, 2, replace=False), 1] = np.inf
-    return points
 
 
 def _frame(rng: np.random.Generator, width: int, height: int) -> tuple[Array, Array]:
@@ -99,8 +81,8 @@ def test_lean_matches_float64_path_on_random_frames(
 ) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
     image, zbuf = _frame(rng, camera.width, camera.height)
-    points = _cloud(rng, 100_000)
-    T = _rig(rng)
+    points = random_cloud(rng, 100_000, inf_rows=2)
+    T = random_rig(rng)
     wide = map_points(points, camera, T, image, zbuf, config)
     lean = map_points_lean(points, camera, T, lean_frame(image, zbuf, config))
     diff, differing = _compare(lean, wide)
@@ -113,7 +95,7 @@ def test_lean_matches_float64_path_on_random_frames(
 def test_lean_without_depth_test_never_occludes(rng: np.random.Generator) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
     image, _ = _frame(rng, camera.width, camera.height)
-    points, T = _cloud(rng, 20_000), _rig(rng)
+    points, T = random_cloud(rng, 20_000, inf_rows=2), random_rig(rng)
     temperature, code = map_points_lean(points, camera, T, lean_frame(image, None, None))
     wide = map_points(points, camera, T, image, None, None)
     assert not np.any(code == LEAN_CODES["occluded"])
@@ -124,8 +106,8 @@ def test_lean_without_depth_test_never_occludes(rng: np.random.Generator) -> Non
 def test_float32_points_give_their_float64_values_results(rng: np.random.Generator) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
     image, zbuf = _frame(rng, camera.width, camera.height)
-    points32 = _cloud(rng, 30_000).astype(np.float32)
-    T, frame = _rig(rng), lean_frame(image, zbuf, None)
+    points32 = random_cloud(rng, 30_000, inf_rows=2).astype(np.float32)
+    T, frame = random_rig(rng), lean_frame(image, zbuf, None)
     narrow = map_points_lean(points32, camera, T, frame)
     widened = map_points_lean(points32.astype(np.float64), camera, T, frame)
     np.testing.assert_array_equal(narrow[0], widened[0])
@@ -158,7 +140,7 @@ def test_known_codes_and_a_uniform_image() -> None:
 
 def test_fallbacks_round_the_float64_results(rng: np.random.Generator) -> None:
     """Fisheye cameras and the NumPy backend take the float64 path: its results rounded, its codes."""
-    points, T = _cloud(rng, 5_000), _rig(rng)
+    points, T = random_cloud(rng, 5_000, inf_rows=2), random_rig(rng)
     fisheye = FisheyeCamera(lens_intrinsics("fisheye"))
     pinhole = PinholeCamera(lens_intrinsics("seed"))
     cases: tuple[tuple[CameraModel, Backend], ...] = ((fisheye, "auto"), (pinhole, "numpy"))
@@ -173,7 +155,7 @@ def test_fallbacks_round_the_float64_results(rng: np.random.Generator) -> None:
 def test_out_arrays_are_reused_and_checked(rng: np.random.Generator) -> None:
     camera = PinholeCamera(lens_intrinsics("seed"))
     image, zbuf = _frame(rng, camera.width, camera.height)
-    points, T, frame = _cloud(rng, 3_000), _rig(rng), lean_frame(image, zbuf, None)
+    points, T, frame = random_cloud(rng, 3_000, inf_rows=2), random_rig(rng), lean_frame(image, zbuf, None)
     out = (np.full(3_000, -1.0, np.float32), np.full(3_000, 99, np.uint8))
     returned = map_points_lean(points, camera, T, frame, out=out)
     assert returned[0] is out[0] and returned[1] is out[1]
@@ -233,7 +215,7 @@ def test_lean_kernel_as_plain_python_agrees_with_its_compiled_form(rng: np.rando
     """What runs without numba: the same block loop, uncompiled (a small camera, several blocks)."""
     K = np.array([[60.0, 0.0, 40.5], [0.0, 61.0, 29.5], [0.0, 0.0, 1.0]])
     camera = PinholeCamera(Intrinsics("pinhole", K, np.array([-0.1, 0.02, 0.001, -0.001, 0.0]), 80, 60))
-    points, T = _cloud(rng, 2 * kernels.LEAN_BLOCK + 77), _rig(rng)
+    points, T = random_cloud(rng, 2 * kernels.LEAN_BLOCK + 77, inf_rows=2), random_rig(rng)
     image, zbuf = _frame(rng, 80, 60)
     n = points.shape[0]
     for config in CONFIGS:
