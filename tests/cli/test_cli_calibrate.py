@@ -117,6 +117,7 @@ def test_a_good_dataset_gives_the_truth_back(
     rotation_deg, translation_m = errors_to(Transform.from_matrix(calib.T_cam_lidar), truth)
     assert rotation_deg < 0.3 and translation_m < 0.006
     assert "uncertainty (1 σ)" in stdout and "leave-one-out" in stdout and "rosrun tf2_ros" in stdout
+    assert "least determined: " in stdout
     assert (tmp_path / "calibration_file.launch").is_file()
     assert len(list(tmp_path.glob("calibration_file_overlay_*.png"))) == 1
 

@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from thermomap.calib.extrinsic import ExtrinsicResult, PlaneObservation
 from thermomap.calib.ring_offsets import RingOffsetSolution, solve_with_ring_offsets
-from thermomap.calib.uncertainty import LeaveOneOut, leave_one_out
+from thermomap.calib.uncertainty import LeaveOneOut, WeakestCombination, leave_one_out, weakest_combination
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, rpy_from_rotation
 from thermomap.geometry.checks import check_array, check_points
@@ -188,6 +188,14 @@ class DatasetCalibration:
     def T_cam_lidar(self) -> Transform:
         return self.result.T_cam_lidar
 
+    @property
+    def weakest(self) -> WeakestCombination:
+        """The least determined combination of the six parameters (its σ, and whether the targets see it)."""
+        r = self.result
+        T = r.T_cam_lidar
+        points = T.apply(r.problem.stacked.points_lidar_3n.T[r.inliers])
+        return weakest_combination(r.covariance, points, T.R)
+
     def summary_lines(self) -> list[str]:
         """Human-readable lines: the transform, its σ, the residual, leave-one-out."""
         r = self.result
@@ -202,6 +210,7 @@ class DatasetCalibration:
             f"translation ({s_mm[0]:.1f}, {s_mm[1]:.1f}, {s_mm[2]:.1f}) mm",
             f"point-to-plane RMS {1000.0 * r.rms_m:.1f} mm over {int(r.inliers.sum())} inliers of "
             f"{r.inliers.size} points, {len(self.pair_ids)} pairs; observability ratio {r.observability_ratio:.3f}",
+            self.weakest.describe(),
         ]
         if self.loo is not None:
             loo = self.loo

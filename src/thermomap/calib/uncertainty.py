@@ -59,6 +59,7 @@ __all__ = [
     "LeaveOneOut",
     "NoiseModel",
     "Observability",
+    "WeakestCombination",
     "check_observability",
     "gls_influence",
     "iid_covariance",
@@ -67,6 +68,7 @@ __all__ = [
     "normal_spread_advice",
     "translation_covariance",
     "two_level_covariance",
+    "weakest_combination",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -641,6 +643,113 @@ def _describe(v: Array, normals: Array, w: Array, R: Array | None) -> str:
         parts.append(text)
     advice = normal_spread_advice(normals, w, "camera") or _GENERIC_ADVICE
     return " coupled with ".join(parts) + "; " + advice
+
+
+@dataclass(frozen=True, eq=False)
+class WeakestCombination:
+    """The least determined combination of a calibration's six parameters.
+
+    Attributes
+    ----------
+    sigma_m
+        Its standard deviation, metres, with rotations counted at the targets' range (``range_m`` × rad).
+    translation_m, rotation_rad
+        (3,) one standard deviation of it: the translation and the rotation (left perturbation, camera frame).
+    range_m
+        The targets' median range from the camera, metres.
+    target_rms_m
+        RMS displacement this one-σ change causes on the target points, metres: much smaller than
+        ``sigma_m`` when translation and rotation cancel on the targets (a lever-arm trade-off).
+    frame_R
+        (3, 3) ``R_cam_lidar``, to name the directions in the LiDAR frame as well, or None.
+    """
+
+    sigma_m: float
+    translation_m: Array
+    rotation_rad: Array
+    range_m: float
+    target_rms_m: float
+    frame_R: Array | None = None
+
+    @property
+    def is_trade_off(self) -> bool:
+        """True when the targets barely see it (they move by less than half of ``sigma_m``)."""
+        return self.target_rms_m < 0.5 * self.sigma_m
+
+    def describe(self) -> str:
+        """One sentence: what the combination is, how uncertain, and what separates it."""
+        parts = []
+        t_part = float(self.translation_m @ self.translation_m)
+        r_part = float(self.rotation_rad @ self.rotation_rad) * self.range_m**2
+        total = max(t_part + r_part, 1e-300)
+        if t_part / total >= 0.2:
+            text = f"translation along {name_direction(self.translation_m, 'camera')[1]}"
+            if self.frame_R is not None:
+                text += f" = {name_direction(self.frame_R.T @ self.translation_m, 'lidar')[1]}"
+            parts.append(text)
+        if r_part / total >= 0.2:
+            parts.append(f"rotation about {name_direction(self.rotation_rad, 'camera')[1]}")
+        text = (
+            f"least determined: {' coupled with '.join(parts)}, σ {1000 * self.sigma_m:.1f} mm "
+            f"(rotation counted at the targets' median range {self.range_m:.1f} m)"
+        )
+        if self.is_trade_off:
+            text += (
+                f"; it moves the target points by only {1000 * self.target_rms_m:.1f} mm RMS, so "
+                f"{self._separating_poses()} are what tells the two apart"
+            )
+        return text
+
+    def _separating_poses(self) -> str:
+        """Where targets must also be for a lever-arm trade-off to show (``d(p) = ρ + φ × p`` varies)."""
+        axis, _ = name_direction(self.rotation_rad, "camera")
+        shift, _ = name_direction(self.translation_m, "camera")
+        if axis in ("x", "y"):
+            return "targets nearer and farther"
+        if axis == "z" and shift == "x":
+            return "targets higher and lower in the image"
+        if axis == "z" and shift == "y":
+            return "targets further left and right in the image"
+        return "targets at other distances and places in the image"
+
+
+def weakest_combination(
+    covariance: npt.ArrayLike, points_cam: npt.ArrayLike, R_cam_lidar: npt.ArrayLike | None = None
+) -> WeakestCombination:
+    """The principal direction of largest variance of a calibration's covariance.
+
+    Parameters
+    ----------
+    covariance
+        (6, 6) covariance of the left perturbation ``δ = (ρ, φ)`` (metres, radians), camera frame.
+    points_cam
+        (N, 3) the target points in the camera frame, metres (N ≥ 1).
+    R_cam_lidar
+        (3, 3) rotation of the calibration, to name the translation in the LiDAR frame too (optional).
+
+    Returns
+    -------
+    :class:`WeakestCombination`. Rotations are scaled by the points' median range so that both kinds are
+    in metres at the targets.
+    """
+    C = _as(covariance, (6, 6), "covariance")
+    P = _as(points_cam, (None, 3), "points_cam")
+    if P.shape[0] == 0:
+        raise ValueError("points_cam must hold at least one point")
+    L = float(np.median(np.linalg.norm(P, axis=1)))
+    if not L > 0:
+        raise ValueError("the target points must not all sit at the camera's centre")
+    D = np.diag([1.0, 1.0, 1.0, L, L, L])
+    lam, vec = np.linalg.eigh(D @ (0.5 * (C + C.T)) @ D)
+    sigma = float(np.sqrt(max(lam[-1], 0.0)))
+    v = vec[:, -1] * sigma
+    if v[int(np.argmax(np.abs(v)))] < 0:
+        v = -v
+    rho, phi = v[:3], v[3:] / L
+    moved = rho[None, :] + np.cross(phi[None, :], P)
+    rms = float(np.sqrt(np.mean(np.sum(moved * moved, axis=1))))
+    R = None if R_cam_lidar is None else _as(R_cam_lidar, (3, 3), "R_cam_lidar")
+    return WeakestCombination(sigma, rho, phi, L, rms, R)
 
 
 @dataclass(frozen=True, eq=False)
