@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from thermomap.acquire.candidates import CloudCandidate, CloudSearch, MatchTolerance, search_cloud
+from thermomap.acquire.candidates import CloudCandidate, CloudSearch, MatchTolerance, scan_rings, search_cloud
 from thermomap.acquire.pattern import Agreement, PatternView, detect_pattern, view_agreement
 from thermomap.acquire.pipeline import AcquireOptions, Acquisition, PairRecord, PosePair, acquire
 from thermomap.acquire.sources import BagSource, FolderSource, open_source
@@ -24,6 +24,7 @@ __all__ = [
     "detect_pattern",
     "nearest_stamps",
     "open_source",
+    "scan_rings",
     "search_cloud",
     "view_agreement",
 ]

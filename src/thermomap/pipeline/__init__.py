@@ -12,6 +12,11 @@ from thermomap.pipeline.emissivity import (
     plate_pose_from_markers,
     run_emissivity,
 )
+from thermomap.pipeline.lidar_corrections import (
+    RingOffsetCorrector,
+    correct_ring_offsets,
+    ring_offset_corrector,
+)
 from thermomap.pipeline.mapping import MapRunOptions, MapRunResult, map_recording
 
 __all__ = [
@@ -19,9 +24,12 @@ __all__ = [
     "EmissivityRunResult",
     "MapRunOptions",
     "MapRunResult",
+    "RingOffsetCorrector",
+    "correct_ring_offsets",
     "emissivity_from_frames",
     "map_recording",
     "plate_mask",
     "plate_pose_from_markers",
+    "ring_offset_corrector",
     "run_emissivity",
 ]
