@@ -23,7 +23,8 @@ from thermomap.acquire.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
 from thermomap.cli.main import main
 from thermomap.geometry import Transform, rotation_from_rpy
-from thermomap.io.calibration_file import read_calibration
+from thermomap.io.calibration_file import read_calibration, read_intrinsics
+from thermomap.io.camera_info import read_camera_info
 from thermomap.io.clouds import read_cloud
 
 REPO = Path(__file__).resolve().parents[2]
@@ -152,3 +153,67 @@ def test_ring_offsets_bring_the_rms_under_13_mm(dataset: Path, tmp_path: Path) -
     assert np.abs(rings.offsets_m).max() < 0.03
     assert np.isnan(rings.std_m[[0, 15]]).all() and np.all(rings.offsets_m[[0, 15]] == 0.0)
     assert "not estimated (too few points)" in stdout and "mm without ring offsets" in stdout
+
+
+@pytest.mark.slow  # ~25 s CPU: a fisheye calibration of the 20 images, then acquire and calibrate
+def test_the_whole_chain_with_our_own_fisheye_intrinsics(tmp_path: Path) -> None:
+    """``thermomap intrinsics`` on the 20 board images, then acquire and calibrate with that camera.
+
+    Measured: 17 views, 0.14 px RMS, fx 1181.3 / fy 1180.5 / cx 967.1 / cy 605.6 px (the authors'
+    camera_info: 1176.9 / 1177.7 / 962.3 / 612.7); the extrinsic's point-to-plane RMS 12.5 mm (13.1 with
+    camera_info), 0.42° and (7.7, 4.3, 24.2) mm = 25.7 mm from the authors' mean. The camera's board centres
+    land 5 mm above the LiDAR's (12 mm with camera_info): the planes and the board outline agree better.
+    """
+    assert DATA is not None
+    intrinsics = tmp_path / "thermal_intrinsics.yml"
+    _cli(
+        [
+            "intrinsics",
+            str(DATA / "images"),
+            "--target",
+            str(BOARD),
+            "--model",
+            "fisheye",
+            "--frames",
+            "snapshots",
+            "--polarity",
+            "auto",
+            "--no-report",
+            "--out",
+            str(intrinsics),
+        ]
+    )
+    camera = read_intrinsics(intrinsics)
+    authors = read_camera_info(DATA / "camera_info.yaml")
+    assert camera.model == authors.model == "fisheye"
+    assert np.abs(camera.K - authors.K).max() < 15.0  # px: the same lens, calibrated independently
+    out = tmp_path / "ds"
+    _cli(
+        [
+            "acquire",
+            str(DATA),
+            "--cloud-suffix",
+            "_full",
+            "--target",
+            str(BOARD),
+            "--intrinsics",
+            str(intrinsics),
+            "--out",
+            str(out),
+        ]
+    )
+    (dataset,) = [p for p in out.iterdir() if (p / "dataset.yml").is_file()]
+    calibration = tmp_path / "calibration_file.yml"
+    _cli(["calibrate", str(dataset), "--out", str(calibration), "--overlays", "0"])
+    calib = read_calibration(calibration)
+    assert calib.T_cam_lidar is not None
+    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
+    table = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    T_lidar_cam = Transform(rotation_from_rpy(*table[:, :3].mean(axis=0)), table[:, 3:].mean(axis=0))
+    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
+    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    rms_m = float(str(calib.extra["pointToPlaneRmsM"]))
+    print(f"acfr, own intrinsics: {rotation_deg:.3f} deg, {1000 * camera_position_error} mm, rms {rms_m}")
+    assert rms_m <= 0.0130  # the issue's bound, without ring offsets
+    assert rotation_deg < 0.5
+    assert np.linalg.norm(camera_position_error) < 0.035
