@@ -269,6 +269,25 @@ def _project_block(
             bidx[k], bfu[k], bfv[k] = _footprint(u, v, code == STATUS_IN_IMAGE, width, height)
 
 
+@_jit_inline
+def _nonzero_weight_reading(a: Any, b: Any, c: Any, d: Any, fu: Any, fv: Any, zero: Any, one: Any) -> Any:
+    """Bilinear reading of the pixels ``a`` (top left), ``b``, ``c``, ``d`` with non-zero weight only.
+
+    A NaN pixel of zero weight must not spoil the reading. ``zero`` and ``one`` carry the arithmetic's
+    dtype (float64 for the default path, float32 for the lean one: nothing widens).
+    """
+    value = zero
+    if (one - fu) * (one - fv) > zero:
+        value += a * ((one - fu) * (one - fv))
+    if fu * (one - fv) > zero:
+        value += b * (fu * (one - fv))
+    if (one - fu) * fv > zero:
+        value += c * ((one - fu) * fv)
+    if fu * fv > zero:
+        value += d * (fu * fv)
+    return value
+
+
 @_jit_fast
 def _footprint_block(
     bu: Any, bv: Any, bs: Any, m: int, width: int, height: int, bidx: Any, bfu: Any, bfv: Any
@@ -327,15 +346,9 @@ def _lookup_block(
             z = bw[k]
             hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
         if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
-            value = 0.0
-            if (1.0 - fu) * (1.0 - fv) > 0.0:
-                value += img[idx] * ((1.0 - fu) * (1.0 - fv))
-            if fu * (1.0 - fv) > 0.0:
-                value += img[idx + one] * (fu * (1.0 - fv))
-            if (1.0 - fu) * fv > 0.0:
-                value += img[idx + row] * ((1.0 - fu) * fv)
-            if fu * fv > 0.0:
-                value += img[idx + row + one] * (fu * fv)
+            value = _nonzero_weight_reading(
+                img[idx], img[idx + one], img[idx + row], img[idx + row + one], fu, fv, 0.0, 1.0
+            )
         occluded[k] = hidden
         temperature[k] = value if (good and not hidden) else math.nan
 
@@ -411,18 +424,7 @@ def _nan_fix_block(g: Any, bfu: Any, bfv: Any, bs: Any, m: int, occluded: Any, t
     for k in range(m):
         if bs[k] != STATUS_IN_IMAGE or occluded[k] or not math.isnan(temperature[k]):
             continue
-        fu = bfu[k]
-        fv = bfv[k]
-        value = 0.0
-        if (1.0 - fu) * (1.0 - fv) > 0.0:
-            value += g0[k] * ((1.0 - fu) * (1.0 - fv))
-        if fu * (1.0 - fv) > 0.0:
-            value += g1[k] * (fu * (1.0 - fv))
-        if (1.0 - fu) * fv > 0.0:
-            value += g2[k] * ((1.0 - fu) * fv)
-        if fu * fv > 0.0:
-            value += g3[k] * (fu * fv)
-        temperature[k] = value
+        temperature[k] = _nonzero_weight_reading(g0[k], g1[k], g2[k], g3[k], bfu[k], bfv[k], 0.0, 1.0)
 
 
 @_jit
@@ -549,15 +551,7 @@ def _texel_lookup_block(
             z = bw[k]
             hidden = good & (w * (z - (noise_m + relative_tolerance * z)) > 1.0)
         if good and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
-            value = 0.0
-            if (1.0 - fu) * (1.0 - fv) > 0.0:
-                value += t00 * ((1.0 - fu) * (1.0 - fv))
-            if fu * (1.0 - fv) > 0.0:
-                value += t01 * (fu * (1.0 - fv))
-            if (1.0 - fu) * fv > 0.0:
-                value += t10 * ((1.0 - fu) * fv)
-            if fu * fv > 0.0:
-                value += t11 * (fu * fv)
+            value = _nonzero_weight_reading(t00, t01, t10, t11, fu, fv, 0.0, 1.0)
         occluded[k] = hidden
         temperature[k] = value if (good and not hidden) else math.nan
 
@@ -960,17 +954,7 @@ def _lean_nan_fix_block(g: Any, bfu: Any, bfv: Any, m: int, temperature: Any, co
     for k in range(m):
         if code_out[k] != LEAN_OK or not math.isnan(temperature[k]):
             continue
-        fu = bfu[k]
-        fv = bfv[k]
-        value = zero
-        if (one - fu) * (one - fv) > zero:
-            value += g0[k] * ((one - fu) * (one - fv))
-        if fu * (one - fv) > zero:
-            value += g1[k] * (fu * (one - fv))
-        if (one - fu) * fv > zero:
-            value += g2[k] * ((one - fu) * fv)
-        if fu * fv > zero:
-            value += g3[k] * (fu * fv)
+        value = _nonzero_weight_reading(g0[k], g1[k], g2[k], g3[k], bfu[k], bfv[k], zero, one)
         temperature[k] = value
         if math.isnan(value):
             code_out[k] = LEAN_NO_DATA
