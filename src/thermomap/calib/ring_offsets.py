@@ -74,6 +74,7 @@ __all__ = [
     "apply_ring_offsets",
     "gauge_basis",
     "rings_from_elevation",
+    "shift_along_rays",
     "solve_with_ring_offsets",
 ]
 
@@ -258,9 +259,18 @@ def apply_ring_offsets(
         raise ValueError(
             f"rings must index offsets_m of shape (L,), got rings up to {ring.max()} for {offsets.shape}"
         )
-    norm = np.linalg.norm(points, axis=1, keepdims=True)
-    rays = points / np.where(norm > 0, norm, 1.0)
-    out: FloatArray = points - offsets[ring][:, None] * rays
+    return shift_along_rays(points, offsets[ring])
+
+
+def shift_along_rays(points_lidar: FloatArray, shift_m: FloatArray) -> FloatArray:
+    """(N, 3) points moved back along their rays from the sensor's origin, ``p − s p / |p|`` (metres).
+
+    ``shift_m`` (N,) per point; a point at the origin stays there, a non-finite one stays non-finite. No
+    input checks: :func:`apply_ring_offsets` (and the pipeline's cloud corrector) check their inputs.
+    """
+    norm = np.linalg.norm(points_lidar, axis=1, keepdims=True)
+    rays = points_lidar / np.where(norm > 0, norm, 1.0)
+    out: FloatArray = points_lidar - shift_m[:, None] * rays
     return out
 
 

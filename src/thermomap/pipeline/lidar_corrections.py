@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.ring_offsets import RING_TOLERANCE_DEG, rings_from_elevation
+from thermomap.calib.ring_offsets import RING_TOLERANCE_DEG, rings_from_elevation, shift_along_rays
 from thermomap.errors import InputError
 from thermomap.io.calibration_file import RingRangeOffsets
 from thermomap.types import PointCloud
@@ -142,11 +142,7 @@ class RingOffsetCorrector:
         """
         if self.num_applied == 0 or len(cloud) == 0:
             return cloud
-        shift = self.offsets_m[self.rings(cloud, name)]
-        points = cloud.points
-        norm = np.sqrt(np.einsum("ij,ij->i", points, points))
-        scale = np.where(norm > 0, shift / np.where(norm > 0, norm, 1.0), 0.0)
-        corrected = points - scale[:, None] * points
+        corrected = shift_along_rays(cloud.points, self.offsets_m[self.rings(cloud, name)])
         return PointCloud(corrected, dict(cloud.fields), cloud.stamp_ns, cloud.frame_id)
 
 
