@@ -35,13 +35,13 @@ from scipy.optimize import least_squares, minimize
 
 from thermomap.acquire.dataset import DatasetPair, read_dataset
 from thermomap.calib.dataset_solve import calibrate_pairs
+from thermomap.calib.ring_offsets import rings_from_elevation
 from thermomap.geometry import Transform, rotation_from_rpy
 from thermomap.targets import PlateTarget
 
 Array = npt.NDArray[np.float64]
 REPO = Path(__file__).resolve().parents[1]
 BOARD = REPO / "tests" / "targets" / "acfr_board.yml"
-VLP16_ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)
 
 
 def data_folder() -> Path | None:
@@ -83,8 +83,7 @@ def authors_solve(rows: Array, idx: Sequence[int], start: Transform) -> Transfor
 
 def ring_ends(points: Array) -> list[tuple[Array, Array, float]]:
     """Per VLP-16 ring of a board's points: its two end points (by azimuth) and the ring's mean height."""
-    elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
-    ring = np.argmin(np.abs(elevation[:, None] - VLP16_ELEVATIONS_DEG[None]), axis=1)
+    ring = rings_from_elevation(points)
     azimuth = np.arctan2(points[:, 1], points[:, 0])
     out = []
     for r in np.unique(ring):
