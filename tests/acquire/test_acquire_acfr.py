@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import yaml
 from scipy.spatial import cKDTree
@@ -23,7 +24,7 @@ from thermomap.acquire.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
 from thermomap.cli.main import main
 from thermomap.geometry import Transform, rotation_from_rpy
-from thermomap.io.calibration_file import read_calibration, read_intrinsics
+from thermomap.io.calibration_file import CalibrationFile, read_calibration, read_intrinsics
 from thermomap.io.camera_info import read_camera_info
 from thermomap.io.clouds import read_cloud
 
@@ -51,10 +52,9 @@ def _cli(args: list[str]) -> str:
     return stream.getvalue()
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def _acquire(intrinsics: Path, out: Path) -> Path:
+    """``thermomap acquire`` of the set with the camera ``intrinsics``; the dataset folder it wrote."""
     assert DATA is not None
-    out = tmp_path_factory.mktemp("acfr")
     # The folder holds poseN_full.pcd and poseN_target.pcd: the whole scans are asked for.
     _cli(
         [
@@ -63,7 +63,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--target",
             str(BOARD),
             "--intrinsics",
-            str(DATA / "camera_info.yaml"),
+            str(intrinsics),
             "--out",
             str(out),
             "--cloud-suffix",
@@ -72,6 +72,23 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     )
     (folder,) = [p for p in out.iterdir() if (p / "dataset.yml").is_file()]
     return folder
+
+
+def _against_the_authors(calib: CalibrationFile) -> tuple[float, npt.NDArray[np.float64]]:
+    """Rotation (degrees) and camera position (m, LiDAR frame) of a calibration minus the authors' mean."""
+    assert DATA is not None and calib.T_cam_lidar is not None
+    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
+    authors = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    roll, pitch, yaw = authors[:, :3].mean(axis=0)  # camera -> LiDAR, R = Rz(yaw) Ry(pitch) Rx(roll)
+    T_lidar_cam = Transform(rotation_from_rpy(roll, pitch, yaw), authors[:, 3:].mean(axis=0))
+    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
+    return rotation_deg, T_cam_lidar.inverse().t - T_lidar_cam.t
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    assert DATA is not None
+    return _acquire(DATA / "camera_info.yaml", tmp_path_factory.mktemp("acfr"))
 
 
 def test_the_board_is_found_in_the_whole_scans(dataset: Path) -> None:
@@ -108,12 +125,7 @@ def test_calibration_agrees_with_the_authors(dataset: Path, tmp_path: Path) -> N
     stdout = _cli(["calibrate", str(dataset), "--out", str(out), "--overlays", "1"])
     calib = read_calibration(out)
     assert calib.T_cam_lidar is not None and calib.intrinsics.model == "fisheye"
-    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
-    authors = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
-    roll, pitch, yaw = authors[:, :3].mean(axis=0)  # camera -> LiDAR, R = Rz(yaw) Ry(pitch) Rx(roll)
-    T_lidar_cam = Transform(rotation_from_rpy(roll, pitch, yaw), authors[:, 3:].mean(axis=0))
-    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
-    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    rotation_deg, camera_position_error = _against_the_authors(calib)
     print(
         f"acfr: {rotation_deg:.3f} deg, camera position {1000 * camera_position_error} mm, rms {calib.extra['pointToPlaneRmsM']}"
     )
@@ -138,11 +150,7 @@ def test_ring_offsets_bring_the_rms_under_13_mm(dataset: Path, tmp_path: Path) -
     calib = read_calibration(out)
     assert calib.T_cam_lidar is not None and calib.ring_offsets is not None
     rings = calib.ring_offsets
-    authors = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
-    T_lidar_cam = Transform(rotation_from_rpy(*authors[:, :3].mean(axis=0)), authors[:, 3:].mean(axis=0))
-    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
-    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
-    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    rotation_deg, camera_position_error = _against_the_authors(calib)
     rms_m = float(str(calib.extra["pointToPlaneRmsM"]))
     print(f"acfr ring offsets: {rotation_deg:.3f} deg, {1000 * camera_position_error} mm, rms {rms_m}")
     assert rms_m <= 0.0120
@@ -188,30 +196,12 @@ def test_the_whole_chain_with_our_own_fisheye_intrinsics(tmp_path: Path) -> None
     assert camera.model == authors.model == "fisheye"
     assert np.abs(camera.K - authors.K).max() < 15.0  # px: the same lens, calibrated independently
     out = tmp_path / "ds"
-    _cli(
-        [
-            "acquire",
-            str(DATA),
-            "--cloud-suffix",
-            "_full",
-            "--target",
-            str(BOARD),
-            "--intrinsics",
-            str(intrinsics),
-            "--out",
-            str(out),
-        ]
-    )
-    (dataset,) = [p for p in out.iterdir() if (p / "dataset.yml").is_file()]
+    dataset = _acquire(intrinsics, out)
     calibration = tmp_path / "calibration_file.yml"
     _cli(["calibrate", str(dataset), "--out", str(calibration), "--overlays", "0"])
     calib = read_calibration(calibration)
     assert calib.T_cam_lidar is not None
-    T_cam_lidar = Transform.from_matrix(calib.T_cam_lidar)
-    table = np.loadtxt(DATA / "calibration_quickstart.csv", delimiter=",", skiprows=1)
-    T_lidar_cam = Transform(rotation_from_rpy(*table[:, :3].mean(axis=0)), table[:, 3:].mean(axis=0))
-    rotation_deg, _ = errors_to(T_cam_lidar, T_lidar_cam.inverse())
-    camera_position_error = T_cam_lidar.inverse().t - T_lidar_cam.t
+    rotation_deg, camera_position_error = _against_the_authors(calib)
     rms_m = float(str(calib.extra["pointToPlaneRmsM"]))
     print(f"acfr, own intrinsics: {rotation_deg:.3f} deg, {1000 * camera_position_error} mm, rms {rms_m}")
     assert rms_m <= 0.0130  # the issue's bound, without ring offsets
