@@ -25,7 +25,7 @@ def test_a_plain_translation_is_named_and_not_a_trade_off() -> None:
     assert weak.range_m == pytest.approx(2.0)
     assert weak.target_rms_m == pytest.approx(0.01, rel=1e-4) and not weak.is_trade_off
     text = weak.describe()
-    assert "translation along the camera's y axis (down) = the LiDAR's z axis (up)" in text
+    assert "translation along the camera's y axis (down), i.e. the LiDAR's z axis (up)" in text
     assert "rotation about" not in text and "tells the two apart" not in text
 
 

@@ -632,17 +632,26 @@ def normal_spread_advice(
     return None
 
 
-def _describe(v: Array, normals: Array, w: Array, R: Array | None) -> str:
+def _name_combination(v: Array, R: Array | None) -> str:
+    """A (6,) combination ``(translation, rotation)`` (rotations scaled to be comparable) in words.
+
+    Each part carrying at least a fifth of ``|v|²`` is named, in camera axes and (with ``R``) LiDAR axes.
+    """
     parts = []
+    total = float(v @ v)
     for block, kind in ((v[:3], "translation along"), (v[3:], "rotation about")):
-        if float(block @ block) < 0.2:
+        if float(block @ block) < 0.2 * total:
             continue
         text = f"{kind} {name_direction(block, 'camera')[1]}"
         if R is not None:
             text += f", i.e. {name_direction(R.T @ block, 'lidar')[1]}"
         parts.append(text)
+    return " coupled with ".join(parts)
+
+
+def _describe(v: Array, normals: Array, w: Array, R: Array | None) -> str:
     advice = normal_spread_advice(normals, w, "camera") or _GENERIC_ADVICE
-    return " coupled with ".join(parts) + "; " + advice
+    return _name_combination(v, R) + "; " + advice
 
 
 @dataclass(frozen=True, eq=False)
@@ -678,19 +687,9 @@ class WeakestCombination:
 
     def describe(self) -> str:
         """One sentence: what the combination is, how uncertain, and what separates it."""
-        parts = []
-        t_part = float(self.translation_m @ self.translation_m)
-        r_part = float(self.rotation_rad @ self.rotation_rad) * self.range_m**2
-        total = max(t_part + r_part, 1e-300)
-        if t_part / total >= 0.2:
-            text = f"translation along {name_direction(self.translation_m, 'camera')[1]}"
-            if self.frame_R is not None:
-                text += f" = {name_direction(self.frame_R.T @ self.translation_m, 'lidar')[1]}"
-            parts.append(text)
-        if r_part / total >= 0.2:
-            parts.append(f"rotation about {name_direction(self.rotation_rad, 'camera')[1]}")
+        scaled = np.concatenate([self.translation_m, self.range_m * self.rotation_rad])
         text = (
-            f"least determined: {' coupled with '.join(parts)}, σ {1000 * self.sigma_m:.1f} mm "
+            f"least determined: {_name_combination(scaled, self.frame_R)}, σ {1000 * self.sigma_m:.1f} mm "
             f"(rotation counted at the targets' median range {self.range_m:.1f} m)"
         )
         if self.is_trade_off:
