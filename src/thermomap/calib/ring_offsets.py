@@ -62,6 +62,7 @@ from thermomap.calib.extrinsic import (
     point_to_plane_jacobian,
     robust_weights,
 )
+from thermomap.calib.uncertainty import _in_plane_basis
 from thermomap.errors import InputError
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_points
@@ -363,10 +364,7 @@ def _joint_system(
     sums = np.stack([np.bincount(plane, weights=result.inliers * q[:, i], minlength=G) for i in range(3)], 1)
     centroid = sums / counts[:, None]
     n_plane = stacked.plane_normals_cam
-    helper = np.where(np.abs(n_plane[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    e1 = np.cross(n_plane, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n_plane, e1)
+    e1, e2 = _in_plane_basis(n_plane)
     d = q - centroid[plane]
     A = np.column_stack(
         [np.ones(r.size), np.einsum("ij,ij->i", d, e1[plane]), np.einsum("ij,ij->i", d, e2[plane])]
