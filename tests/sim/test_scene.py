@@ -246,11 +246,12 @@ def test_nearest_hit_over_many_primitives_is_independent_of_packets(rng: np.rand
     for size in (7, 64, 256, 100000):
         for perm in (np.arange(len(o)), order):
             hits = scene.cast(o[perm], d[perm], packet_size=size)
-            np.testing.assert_array_equal(hits.t, reference.t[perm])
+            # packets vectorise differently: equal to rounding, not bit for bit
+            np.testing.assert_allclose(hits.t, reference.t[perm], rtol=1e-12)
             np.testing.assert_array_equal(hits.primitive_id, reference.primitive_id[perm])
     shared = scene.cast(np.array([0.3, -2.5, 0.4]), d, packet_size=128)
     separate = scene.cast(np.tile([0.3, -2.5, 0.4], (len(d), 1)), d, packet_size=1)
-    np.testing.assert_array_equal(shared.t, separate.t)
+    np.testing.assert_allclose(shared.t, separate.t, rtol=1e-12)
 
 
 # ------------------------------------------------------------------------------------- textures and poses
