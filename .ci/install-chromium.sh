@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Debian's chromium for the headless browser test of `thermomap verify --serve` (tests/verify).
+# Debian's chromium for the headless browser test of `thermomap verify --serve` (tests/verification).
 # Idempotent; never fails the CI run: without chromium the browser test skips with its reason.
 set -u
 if [ -x /usr/bin/chromium ]; then

@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares, minimize
 
-from thermomap.acquire.dataset import DatasetPair, read_dataset
+from thermomap.acquisition.dataset import DatasetPair, read_dataset
 from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.calib.ring_offsets import rings_from_elevation
 from thermomap.geometry import Transform, rotation_from_rpy

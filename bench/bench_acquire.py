@@ -28,9 +28,9 @@ from typing import TypeVar
 
 import numpy as np
 
-from thermomap.acquire import AcquireOptions, acquire, open_source
-from thermomap.acquire.pipeline import Acquisition
-from thermomap.acquire.sources import BagSource, load_intrinsics
+from thermomap.acquisition import AcquireOptions, acquire, open_source
+from thermomap.acquisition.pipeline import Acquisition
+from thermomap.acquisition.sources import BagSource, load_intrinsics
 from thermomap.calib.dataset_solve import PosePlanes, calibrate_pairs, errors_to
 from thermomap.geometry import Transform, rotation_from_rpy
 from thermomap.io.calibration_file import read_calibration, read_intrinsics

@@ -34,9 +34,9 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from thermomap.acquire import AcquireOptions, acquire
-from thermomap.acquire.dataset import read_dataset, write_dataset
-from thermomap.acquire.sources import BagSource
+from thermomap.acquisition import AcquireOptions, acquire
+from thermomap.acquisition.dataset import read_dataset, write_dataset
+from thermomap.acquisition.sources import BagSource
 from thermomap.calib import ExtrinsicResult, PlaneObservation, iid_covariance
 from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.calib.uncertainty import translation_covariance

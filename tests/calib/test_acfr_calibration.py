@@ -1,6 +1,6 @@
 """The real acfr VLP-16 board set: our board segmentation of the whole scans, the authors' camera planes.
 
-Isolates the LiDAR side and the solver from our fisheye board detection (``tests/acquire/test_acquire_acfr.py``
+Isolates the LiDAR side and the solver from our fisheye board detection (``tests/acquisition/test_acquire_acfr.py``
 runs the whole chain). The authors' camera plane of pose 1 is 26° from ours and from the LiDAR's board
 (``docs/calibration.md``), so poses 2–20 are used. Skipped when the data are absent.
 """

@@ -7,17 +7,17 @@ from pathlib import Path
 
 import pytest
 
-from thermomap.acquire.dataset import MANIFEST
+from thermomap.acquisition.dataset import MANIFEST
 from thermomap.cli.main import main
 
 
 def build_dataset(base: Path) -> Path:
-    """The 6-pose plate dataset of tests/verify (same seed; cached in the session's temp folder)."""
+    """The 6-pose plate dataset of tests/verification (same seed; cached in the session's temp folder)."""
     folder = base / "verify_dataset" / "d"
     if (folder / MANIFEST).is_file():
         return folder
-    from thermomap.acquire import acquire, open_source
-    from thermomap.acquire.dataset import write_dataset
+    from thermomap.acquisition import acquire, open_source
+    from thermomap.acquisition.dataset import write_dataset
     from thermomap.sim.recording import write_recording
     from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
 

@@ -1,6 +1,6 @@
 """From a dataset's pairs to an extrinsic calibration: observations, the solve, leave-one-out, errors.
 
-The dataset folder itself is read by :func:`thermomap.acquire.dataset.read_dataset` (file formats are
+The dataset folder itself is read by :func:`thermomap.acquisition.dataset.read_dataset` (file formats are
 ``io``'s business, and algorithms import nothing from ``io``); it hands over one :class:`PosePlanes` per
 calibration pair, which this module turns into :class:`~thermomap.calib.extrinsic.PlaneObservation` s
 and a result.

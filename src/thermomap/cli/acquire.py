@@ -78,9 +78,9 @@ def _max_dt_ns(value_ms: float) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from thermomap.acquire import AcquireOptions, acquire, open_source
-    from thermomap.acquire.dataset import write_dataset
-    from thermomap.acquire.sources import BagSource, load_intrinsics
+    from thermomap.acquisition import AcquireOptions, acquire, open_source
+    from thermomap.acquisition.dataset import write_dataset
+    from thermomap.acquisition.sources import BagSource, load_intrinsics
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
     from thermomap.geometry import Transform

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from thermomap.acquire.dataset import read_dataset
+    from thermomap.acquisition.dataset import read_dataset
     from thermomap.calib.dataset_solve import StaticTransform, calibrate_pairs, covariance_rotvec_translation
     from thermomap.errors import InputError
     from thermomap.io.atomic import atomic_write_text

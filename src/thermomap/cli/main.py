@@ -32,7 +32,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from thermomap import __version__
+    from thermomap._version import __version__
 
     parser = argparse.ArgumentParser(
         prog="thermomap",

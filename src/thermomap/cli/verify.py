@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _table(result: object) -> list[str]:
-    from thermomap.verify import VerifyResult
+    from thermomap.verification import VerifyResult
 
     assert isinstance(result, VerifyResult)
     lines = [
@@ -52,7 +52,7 @@ def _table(result: object) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from thermomap.errors import InputError
     from thermomap.report.verify_html import write_verify_html
-    from thermomap.verify import load_for_verify, verify_dataset
+    from thermomap.verification import load_for_verify, verify_dataset
 
     if args.max_seconds is not None and args.max_seconds <= 0:
         raise InputError(f"--max-seconds must be > 0, got {args.max_seconds}")
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     report = write_verify_html(dataset, patterns, result)
     print(f"report: {report}")
     if args.serve:
-        from thermomap.verify.serve import ReviewServer, serve_review
+        from thermomap.verification.serve import ReviewServer, serve_review
 
         try:
             server = ReviewServer(dataset, patterns, result, args.port)

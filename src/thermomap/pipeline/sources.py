@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.acquire.sync import nearest_stamps
+from thermomap.acquisition.sync import nearest_stamps
 from thermomap.errors import InputError
 from thermomap.geometry import Transform, rotation_from_quat_xyzw
 from thermomap.io.bags import BagReader

@@ -23,9 +23,9 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.acquire.dataset import Dataset
+from thermomap.acquisition.dataset import Dataset
 from thermomap.io.atomic import atomic_write_text
-from thermomap.verify.checks import PairCheck, VerifyResult
+from thermomap.verification.checks import PairCheck, VerifyResult
 
 __all__ = ["REPORT_NAME", "cloud_view", "pattern_picture", "render_verify_html", "write_verify_html"]
 

@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from thermomap import __version__
+from thermomap._version import __version__
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagWriter
 from thermomap.io.calibration_file import CalibrationFile, write_calibration, write_intrinsics

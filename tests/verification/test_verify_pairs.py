@@ -1,4 +1,4 @@
-"""thermomap.verify and its report on a simulated dataset (simulate_calibration + acquire + write_dataset).
+"""thermomap.verification and its report on a simulated dataset (simulate_calibration + acquire + write_dataset).
 
 The dataset is built once (module fixture, cached under pytest's session temp folder) and copied per test
 before it is corrupted or reviewed.
@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 import yaml
 
-from thermomap.acquire.dataset import MANIFEST, read_dataset
+from thermomap.acquisition.dataset import MANIFEST, read_dataset
 from thermomap.camera import Intrinsics, camera_from_intrinsics
 from thermomap.geometry import Plane
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.report.verify_html import REPORT_NAME, cloud_view, stretch_to_u8, write_verify_html
 from thermomap.types import PointCloud
-from thermomap.verify import (
+from thermomap.verification import (
     VerifyThresholds,
     check_decision,
     check_pairs,
@@ -34,8 +34,8 @@ from thermomap.verify import (
     record_decision,
     verify_dataset,
 )
-from thermomap.verify.checks import lidar_rings, reprojection_rms_px, robust_z
-from thermomap.verify.serve import HOST, ReviewServer, serve_review
+from thermomap.verification.checks import lidar_rings, reprojection_rms_px, robust_z
+from thermomap.verification.serve import HOST, ReviewServer, serve_review
 
 CHROMIUM = Path("/usr/bin/chromium")
 
@@ -45,8 +45,8 @@ def build_dataset(base: Path) -> Path:
     folder = base / "verify_dataset" / "d"
     if (folder / MANIFEST).is_file():
         return folder
-    from thermomap.acquire import acquire, open_source
-    from thermomap.acquire.dataset import write_dataset
+    from thermomap.acquisition import acquire, open_source
+    from thermomap.acquisition.dataset import write_dataset
     from thermomap.sim.recording import write_recording
     from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
 

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
-from thermomap.acquire.candidates import CloudCandidate, CloudSearch, MatchTolerance, scan_rings, search_cloud
-from thermomap.acquire.pattern import Agreement, PatternView, detect_pattern, view_agreement
-from thermomap.acquire.pipeline import AcquireOptions, Acquisition, PairRecord, PosePair, acquire
-from thermomap.acquire.sources import BagSource, FolderSource, open_source
-from thermomap.acquire.sync import nearest_stamps
+from thermomap.acquisition.candidates import (
+    CloudCandidate,
+    CloudSearch,
+    MatchTolerance,
+    scan_rings,
+    search_cloud,
+)
+from thermomap.acquisition.pattern import Agreement, PatternView, detect_pattern, view_agreement
+from thermomap.acquisition.pipeline import AcquireOptions, Acquisition, PairRecord, PosePair, acquire
+from thermomap.acquisition.sources import BagSource, FolderSource, open_source
+from thermomap.acquisition.sync import nearest_stamps
 
 __all__ = [
     "AcquireOptions",

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import yaml
 
-from thermomap.acquire.dataset import MANIFEST
+from thermomap.acquisition.dataset import MANIFEST
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_write_text
 

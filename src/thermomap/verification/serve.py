@@ -2,7 +2,7 @@
 
 ``GET /`` (or ``/verify.html``) returns the page (statuses as in the manifest now); ``POST /decision``
 takes JSON ``{pair_id, decision: accept|reject, note}``, validates it and writes it into ``dataset.yml``
-(:func:`~thermomap.verify.review.record_decision`), answering ``{pair_id, status, review}`` or
+(:func:`~thermomap.verification.review.record_decision`), answering ``{pair_id, status, review}`` or
 ``{error}`` with status 400 / 404. Only the loopback interface is bound.
 """
 
@@ -20,10 +20,10 @@ from typing import Any
 
 import yaml
 
-from thermomap.acquire.dataset import MANIFEST, Dataset
+from thermomap.acquisition.dataset import MANIFEST, Dataset
 from thermomap.errors import InputError
-from thermomap.verify.checks import VerifyResult, pair_status
-from thermomap.verify.review import check_decision, record_decision
+from thermomap.verification.checks import VerifyResult, pair_status
+from thermomap.verification.review import check_decision, record_decision
 
 __all__ = ["HOST", "ReviewServer", "serve_review"]
 

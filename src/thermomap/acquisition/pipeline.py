@@ -2,20 +2,20 @@
 
 The steps (details and the numbers behind the defaults in ``docs/acquisition.md``):
 
-1. **Scans.** Every cloud is searched for target-like surfaces (:func:`~thermomap.acquire.candidates.search_cloud`,
+1. **Scans.** Every cloud is searched for target-like surfaces (:func:`~thermomap.acquisition.candidates.search_cloud`,
    no crop box); all candidates are kept.
 2. **Synchronisation.** Each cloud is paired with the nearest image within ``max_dt_ns`` (header stamps).
-3. **Still in the LiDAR.** Candidates of consecutive scans that agree (:class:`~thermomap.acquire.candidates.MatchTolerance`,
+3. **Still in the LiDAR.** Candidates of consecutive scans that agree (:class:`~thermomap.acquisition.candidates.MatchTolerance`,
    both with the previous scan and with the first scan of the run) are linked into *tracks*: one surface
    seen unmoved. A scan counts only inside a track (a scan before and a scan after it agree with it).
 4. **The camera's view.** For each track, the pattern is detected in the image paired with its middle scan;
-   the track is the target if the camera's view agrees with it (:func:`~thermomap.acquire.pattern.view_agreement`:
+   the track is the target if the camera's view agrees with it (:func:`~thermomap.acquisition.pattern.view_agreement`:
    plane distances within the sensors' baseline, viewing angles within a few degrees). This rejects the
    surfaces that look like the target to the LiDAR (a table's side) and that stay put while the target
    moves. Two tracks at once that both agree are resolved by the better agreement, or rejected as
    ambiguous.
 5. **Still in the camera.** Every image taken during a track is compared with its reference image inside
-   the target's region (:func:`~thermomap.acquire.motion.image_change`); a scan is rejected when any image
+   the target's region (:func:`~thermomap.acquisition.motion.image_change`); a scan is rejected when any image
    from ``motion_margin_ns`` before its sweep to ``motion_margin_ns`` after shows the target moved.
 6. **One pair per static pose** (``aggregate=True``, the default): the valid scans of a track and the mean
    of its still images make one calibration pair: the LiDAR points of all its scans, and the pattern
@@ -24,7 +24,7 @@ The steps (details and the numbers behind the defaults in ``docs/acquisition.md`
 7. **Trihedron faces** are put in correspondence with :func:`~thermomap.detect.faces.match_faces`;
    ambiguous correspondences are rejected with the reason.
 
-A folder of pairs (:class:`~thermomap.acquire.sources.FolderSource`) is a set of snapshots: steps 3 and 5 need
+A folder of pairs (:class:`~thermomap.acquisition.sources.FolderSource`) is a set of snapshots: steps 3 and 5 need
 neighbouring frames and are skipped; every pair is its own calibration pair.
 """
 
@@ -40,7 +40,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.acquire.candidates import (
+from thermomap.acquisition.candidates import (
     CloudCandidate,
     CloudSearch,
     MatchTolerance,
@@ -49,10 +49,10 @@ from thermomap.acquire.candidates import (
     permute,
     search_cloud,
 )
-from thermomap.acquire.motion import ChangeOptions, image_change
-from thermomap.acquire.pattern import Agreement, PatternView, detect_pattern, view_agreement
-from thermomap.acquire.sources import RecordingSource
-from thermomap.acquire.sync import check_max_dt_ns, nearest_stamps
+from thermomap.acquisition.motion import ChangeOptions, image_change
+from thermomap.acquisition.pattern import Agreement, PatternView, detect_pattern, view_agreement
+from thermomap.acquisition.sources import RecordingSource
+from thermomap.acquisition.sync import check_max_dt_ns, nearest_stamps
 from thermomap.camera import Intrinsics
 from thermomap.detect.cloud_planes import AmbiguousTargetError
 from thermomap.detect.faces import match_faces
@@ -348,7 +348,7 @@ def acquire(
     Parameters
     ----------
     source
-        A :class:`~thermomap.acquire.sources.BagSource` or :class:`~thermomap.acquire.sources.FolderSource`.
+        A :class:`~thermomap.acquisition.sources.BagSource` or :class:`~thermomap.acquisition.sources.FolderSource`.
     target
         The plate or trihedron.
     intrinsics

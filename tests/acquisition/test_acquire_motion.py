@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from thermomap.acquire.motion import ChangeOptions, check_roi, image_change
+from thermomap.acquisition.motion import ChangeOptions, check_roi, image_change
 
 ROI = (100, 80, 260, 200)
 

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.acquire.candidates import CloudCandidate
-from thermomap.acquire.motion import check_roi
+from thermomap.acquisition.candidates import CloudCandidate
+from thermomap.acquisition.motion import check_roi
 from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
 from thermomap.detect.checkerboard import detect_checkerboard
 from thermomap.detect.circles import detect_circle_grids

@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-from thermomap.acquire.dataset import Dataset, read_dataset
+from thermomap.acquisition.dataset import Dataset, read_dataset
 
 __all__ = ["load_for_verify"]
 

@@ -20,7 +20,7 @@ import pytest
 import yaml
 from scipy.spatial import cKDTree
 
-from thermomap.acquire.dataset import read_dataset
+from thermomap.acquisition.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
 from thermomap.cli.main import main
 from thermomap.geometry import Transform, rotation_from_rpy

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.acquire.dataset import Dataset, DatasetPair
+from thermomap.acquisition.dataset import Dataset, DatasetPair
 from thermomap.calib.dataset_solve import PosePlanes, calibrate_pairs, min_pairs_needed
 from thermomap.camera import Intrinsics, camera_from_intrinsics
 from thermomap.errors import CalibrationError

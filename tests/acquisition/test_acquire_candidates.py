@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from thermomap.acquire.candidates import (
+from thermomap.acquisition.candidates import (
     CloudCandidate,
     MatchTolerance,
     match_candidates,
     permute,
     search_cloud,
 )
-from thermomap.acquire.pattern import PatternView, view_agreement
+from thermomap.acquisition.pattern import PatternView, view_agreement
 from thermomap.detect.target_pose import TargetPose
 from thermomap.geometry import Plane, Transform, so3_exp
 from thermomap.targets import CheckerboardPattern, PlateTarget, TrihedronTarget

@@ -15,7 +15,7 @@ import pytest
 import yaml
 from acquire_sim import SimRun, acquire_cli
 
-from thermomap.acquire.dataset import read_dataset
+from thermomap.acquisition.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
 from thermomap.cli.main import main
 from thermomap.geometry import Plane, Transform, rotation_from_quat_xyzw

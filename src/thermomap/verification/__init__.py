@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-from thermomap.verify.checks import PairCheck, VerifyResult, VerifyThresholds, check_pairs, verify_dataset
-from thermomap.verify.load import load_for_verify
-from thermomap.verify.review import check_decision, record_decision
+from thermomap.verification.checks import (
+    PairCheck,
+    VerifyResult,
+    VerifyThresholds,
+    check_pairs,
+    verify_dataset,
+)
+from thermomap.verification.load import load_for_verify
+from thermomap.verification.review import check_decision, record_decision
 
 __all__ = [
     "PairCheck",

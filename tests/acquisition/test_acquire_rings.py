@@ -12,10 +12,10 @@ import pytest
 from acquire_sim import SimRun
 from scipy.spatial import cKDTree
 
-from thermomap.acquire.candidates import permute, scan_rings, search_cloud
-from thermomap.acquire.dataset import read_dataset, write_dataset
-from thermomap.acquire.pipeline import AcquireOptions, acquire
-from thermomap.acquire.sources import BagSource, StreamItem, load_intrinsics
+from thermomap.acquisition.candidates import permute, scan_rings, search_cloud
+from thermomap.acquisition.dataset import read_dataset, write_dataset
+from thermomap.acquisition.pipeline import AcquireOptions, acquire
+from thermomap.acquisition.sources import BagSource, StreamItem, load_intrinsics
 from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.errors import InputError
 from thermomap.io.clouds import read_cloud, write_cloud

@@ -40,7 +40,7 @@ class StreamItem:
 
 
 class RecordingSource(Protocol):
-    """What :func:`thermomap.acquire.pipeline.acquire` reads."""
+    """What :func:`thermomap.acquisition.pipeline.acquire` reads."""
 
     @property
     def snapshots(self) -> bool:

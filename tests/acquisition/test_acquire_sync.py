@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from thermomap.acquire.sync import MAX_DT_NS_LIMIT, check_max_dt_ns, nearest_stamps
+from thermomap.acquisition.sync import MAX_DT_NS_LIMIT, check_max_dt_ns, nearest_stamps
 
 
 @pytest.fixture

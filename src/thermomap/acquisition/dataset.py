@@ -29,9 +29,9 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from thermomap import __version__
-from thermomap.acquire.pipeline import Acquisition, PosePair
-from thermomap.acquire.sources import RecordingSource
+from thermomap._version import __version__
+from thermomap.acquisition.pipeline import Acquisition, PosePair
+from thermomap.acquisition.sources import RecordingSource
 from thermomap.calib.dataset_solve import PosePlanes
 from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
