@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 __all__ = ["add_arguments", "run"]
 
@@ -55,117 +54,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _spread(count: int, n: int) -> list[int]:
-    """``n`` indices spread evenly over ``range(count)``."""
-    if n <= 0 or count == 0:
-        return []
-    if n >= count:
-        return list(range(count))
-    return sorted({round(i * (count - 1) / (n - 1)) for i in range(n)}) if n > 1 else [count // 2]
-
-
 def run(args: argparse.Namespace) -> int:
-    import logging
-
-    import numpy as np
-
     from thermomap.acquisition.dataset import read_dataset
-    from thermomap.calib.dataset_solve import StaticTransform, calibrate_pairs, covariance_rotvec_translation
     from thermomap.errors import InputError
-    from thermomap.io.atomic import atomic_write_text
-    from thermomap.io.calibration_file import CalibrationFile, RingRangeOffsets, write_calibration
-    from thermomap.pipeline.lidar_corrections import ring_offset_corrector
-    from thermomap.report.overlay import overlay_points, write_overlay
-    from thermomap.types import PointCloud
+    from thermomap.pipeline.calibrate import calibrate, check_calibration_out, save_calibration
 
     if args.overlays < 0:
         raise InputError(f"--overlays must be >= 0, got {args.overlays}")
-    if args.out.suffix.lower() not in (".yml", ".yaml"):
-        raise InputError("--out must be a .yml file (calibration_file.yml)", args.out)
-    if args.out.is_dir():
-        raise InputError("is a folder; give the calibration file's name (calibration_file.yml)", args.out)
+    check_calibration_out(args.out)
     dataset = read_dataset(args.dataset)
-    if not dataset.pairs:
-        raise InputError(
-            f"the dataset holds no calibration pairs (rejected: {dataset.rejection_summary()})", dataset.root
-        )
-    pairs = dataset.usable_pairs
-    skipped = [p.pair_id for p in dataset.pairs if p.status == "rejected"]
-    if not pairs:
-        raise InputError(
-            f"every calibration pair was rejected in review ({', '.join(skipped)})", dataset.root
-        )
-    calibration = calibrate_pairs(
-        [p.planes for p in pairs],
-        with_leave_one_out=args.leave_one_out,
-        use_camera_sigmas=args.camera_sigmas,
+    calibration = calibrate(
+        dataset,
         ring_offsets=args.ring_offsets,
+        leave_one_out=args.leave_one_out,
+        camera_sigmas=args.camera_sigmas,
+        parent_frame=args.parent_frame,
+        child_frame=args.child_frame,
     )
-    result = calibration.result
-    source = dataset.manifest.get("source") or {}
-    parent = args.parent_frame or str(source.get("cloud_frame_id") or "velodyne")
-    child = args.child_frame or str(source.get("image_frame_id") or "thermal_camera")
-    extra: dict[str, object] = {
-        "pointToPlaneRmsM": float(result.rms_m),
-        "stdRotationDeg": [float(v) for v in result.std_rotation_deg],
-        "stdTranslationM": [float(v) for v in result.std_translation_m],
-        "covarianceConvention": "(wx, wy, wz, tx, ty, tz): R_true = exp(w) R (camera frame), t in translationUnit",
-        "pairs": len(pairs),
-        "dataset": str(dataset.root),
-        "parentFrame": parent,
-        "childFrame": child,
-    }
-    if calibration.loo is not None:
-        extra["leaveOneOutStdRotationDeg"] = [float(v) for v in calibration.loo.std_rotation_deg]
-        extra["leaveOneOutStdTranslationM"] = [float(v) for v in calibration.loo.std_translation_m]
-    rings = None
-    if calibration.ring_offsets is not None:
-        solved = calibration.ring_offsets
-        offsets = solved.offsets
-        rings = RingRangeOffsets(
-            offsets.elevations_deg, offsets.offsets_m, offsets.std_m, offsets.counts, offsets.gauge_text()
-        )
-        extra["pointToPlaneRmsWithoutRingOffsetsM"] = solved.rms_before_m
-    write_calibration(
-        args.out,
-        CalibrationFile(
-            intrinsics=dataset.intrinsics,
-            T_cam_lidar=result.T_cam_lidar.matrix,
-            covariance=covariance_rotvec_translation(result),
-            extra=extra,
-            ring_offsets=rings,
-        ),
-    )
-    tf = StaticTransform.from_calibration(result.T_cam_lidar, parent, child)
-    launch = args.out.with_suffix(".launch")
-    atomic_write_text(launch, tf.launch_xml())
-    overlays = []
-    # The extrinsic holds for ring-offset-corrected points: the overlays show those.
-    correct = ring_offset_corrector(rings if args.overlays else None)
-    for k in _spread(len(pairs), args.overlays):
-        pair = pairs[k]
-        scan = pair.read_scan()
-        if scan is None:
-            ring_fields: dict[str, Any] = {}
-            if pair.planes.rings is not None:
-                ring_fields["ring"] = np.concatenate(pair.planes.rings)
-            scan = PointCloud(np.vstack(pair.planes.points_lidar), ring_fields)
-        image = pair.read_image()
-        if image.width != dataset.intrinsics.width or image.height != dataset.intrinsics.height:
-            continue
-        try:
-            points = correct(scan, pair.scan or dataset.root).points
-        except InputError as err:  # the file is written already; an overlay is no reason to fail
-            logging.getLogger(__name__).warning(
-                "overlay of pair %s without ring offsets: %s", pair.pair_id, err
-            )
-            points = scan.points
-        picture = overlay_points(image.image, points, result.T_cam_lidar, dataset.intrinsics)
-        path = args.out.with_name(f"{args.out.stem}_overlay_{pair.pair_id}.png")
-        write_overlay(path, picture)
-        overlays.append(path)
-
-    print(f"{args.out}: {len(pairs)} pairs from {dataset.root}")
+    saved = save_calibration(calibration, args.out, dataset, overlays=args.overlays)
+    skipped = [p.pair_id for p in dataset.pairs if p.status == "rejected"]
+    tf = calibration.static_transform()
+    print(f"{args.out}: {len(dataset.usable_pairs)} pairs from {dataset.root}")
     if skipped:
         print(f"  skipped {len(skipped)} pair(s) rejected in review: {', '.join(skipped)}")
     for line in calibration.summary_lines():
@@ -173,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"  {tf.explanation()}")
     print(f"  {tf.ros1_command()}")
     print(f"  {tf.ros2_command()}")
-    print(f"  launch snippet: {launch}")
-    if overlays:
-        print(f"  overlays: {', '.join(str(p) for p in overlays)}")
+    print(f"  launch snippet: {saved.launch_file}")
+    if saved.overlays:
+        print(f"  overlays: {', '.join(str(p) for p in saved.overlays)}")
     return 0

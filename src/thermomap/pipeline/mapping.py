@@ -1,8 +1,15 @@
-"""``thermomap map``: temperatures for every LiDAR point of a recording, per frame and fused."""
+"""The mapping stage: temperatures for every LiDAR point, of one frame (:func:`map_frame`) or of a recording.
+
+:func:`map_frame` maps one cloud with one synchronised thermal image under a
+:class:`~thermomap.pipeline.calibration.Calibration` (its ring offsets applied, its camera model with
+distortion, the ring-aware depth test); :func:`map_recording` does it for every synchronised pair of a
+bag or folder and writes the coloured and temperature clouds, pictures and, optionally, the fused map.
+"""
 
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -10,21 +17,18 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.camera import camera_from_intrinsics
 from thermomap.errors import InputError
-from thermomap.geometry import Transform
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagWriter
-from thermomap.io.calibration_file import read_calibration
 from thermomap.io.clouds import write_cloud
-from thermomap.mapping import COUNT_KEYS, map_temperatures
+from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
-from thermomap.pipeline.lidar_corrections import RingOffsetCorrector, ring_offset_corrector
+from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import PoseTrack, SyncedPair, load_tum, poses_from_bag, synced_pairs
-from thermomap.types import PointCloud
+from thermomap.types import PointCloud, ThermalFrame
 
-__all__ = ["MapRunOptions", "MapRunResult", "map_recording"]
+__all__ = ["MapRunOptions", "MapRunResult", "MappedFrame", "map_frame", "map_recording"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +62,86 @@ class MapRunResult:
     ring_offsets_applied: int = 0  # rings of the calibration whose range offset was applied to the points
 
 
+@dataclass(frozen=True, eq=False)
+class MappedFrame:
+    """One cloud mapped with one thermal image.
+
+    Attributes
+    ----------
+    cloud
+        The points as the extrinsic holds them (corrected for the calibration's ring offsets, if any), in
+        the input cloud's frame and stamp, with the input's fields and ``temperature`` (float64 kelvin,
+        NaN where the point got none: outside the image, behind the camera, hidden from it, or no data).
+    result
+        Per point: pixel, range, visibility, incidence, and the outcome counts.
+    """
+
+    cloud: PointCloud
+    result: MappingResult
+
+    @property
+    def temperature_k(self) -> npt.NDArray[np.float64]:
+        """(N,) temperature of every point, kelvin; NaN where none."""
+        return self.result.temperature_k
+
+
+def map_frame(
+    cloud: PointCloud,
+    image: ThermalFrame | npt.ArrayLike,
+    calibration: CalibrationLike,
+    *,
+    occlusion: bool | OcclusionConfig = True,
+    name: str | os.PathLike[str] | None = None,
+) -> MappedFrame:
+    """Give every point of ``cloud`` the temperature the thermal ``image`` sees there.
+
+    Parameters
+    ----------
+    cloud
+        A LiDAR cloud (metres, LiDAR frame); its ``ring`` field, when present, drives the depth test's mesh.
+    image
+        A radiometric frame (mono16 counts or 32FC1 kelvin) or an (H, W) array in kelvin, of the calibration's
+        image size.
+    calibration
+        A :class:`~thermomap.pipeline.calibration.Calibration` with an extrinsic, or its file.
+    occlusion
+        Hide points the camera cannot see (parallax between the sensors); ``False`` is the naive projection.
+    name
+        Where the cloud comes from, named in errors.
+
+    Returns
+    -------
+    MappedFrame
+        The cloud with a ``temperature`` field and the per-point result.
+
+    Raises
+    ------
+    InputError
+        No extrinsic, an image that carries no temperature or has another size, rings unknown for the
+        calibration's ring offsets.
+    """
+    cal = as_calibration(calibration)
+    T = cal.extrinsic("mapping")
+    if isinstance(image, ThermalFrame):
+        if not image.is_radiometric:
+            raise InputError(
+                f"image encoding {image.encoding!r} carries no temperature (mono16 or 32FC1 needed)", name
+            )
+        kelvin = image.temperature_k()
+    else:
+        kelvin = np.asarray(image, dtype=np.float64)
+        if kelvin.ndim != 2:
+            raise InputError(f"a thermal image in kelvin must be (H, W), got shape {kelvin.shape}", name)
+    camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
+    points = cal.lidar_points(cloud, name)
+    result = map_temperatures(
+        points.points, kelvin, camera, T, occlusion=occlusion, ring=points.fields.get("ring")
+    )
+    fields = dict(points.fields)
+    fields["temperature"] = result.temperature_k
+    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result)
+
+
 def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseTrack:
     if options.poses in (None, "tf"):
         return poses_from_bag(source, child_frame)
@@ -69,7 +153,7 @@ def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseT
 
 def map_recording(
     source: Path,
-    calibration: Path,
+    calibration: CalibrationLike,
     out_dir: Path,
     options: MapRunOptions = MapRunOptions(),
     progress: Callable[[int, int], None] | None = None,
@@ -86,23 +170,15 @@ def map_recording(
         OUT/summary.yml
 
     When the calibration carries per-laser range offsets (``lidarRingRangeOffsets``), every cloud is
-    corrected once as it comes in (:mod:`thermomap.pipeline.lidar_corrections`): the temperatures are
-    looked up, and the clouds and the fused map written, at the corrected points (the points the
-    extrinsic was estimated for); ``summary.yml`` says how many rings carried an offset.
+    corrected once as it comes in (:meth:`Calibration.lidar_points`): the temperatures are looked up, and the
+    clouds and the fused map written, at the corrected points (the points the extrinsic was estimated for);
+    ``summary.yml`` says how many rings carried an offset.
     """
-    calib = read_calibration(calibration)
-    if calib.T_cam_lidar is None:
-        raise InputError(
-            "has no extrinsicRotTrans (a thermal_intrinsics.yml? map needs calibration_file.yml)", calibration
-        )
-    intr = calib.intrinsics
-    if intr.width <= 0 or intr.height <= 0:
-        log.warning("%s has no imageSize; taking it from the first image", calibration)
-    T = Transform.from_matrix(calib.T_cam_lidar)
-    correct = ring_offset_corrector(calib.ring_offsets, calibration)
-    result = MapRunResult(out_dir)
-    if isinstance(correct, RingOffsetCorrector):
-        result.ring_offsets_applied = correct.num_applied
+    cal = as_calibration(calibration)
+    cal.extrinsic("map")
+    if cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
+        log.warning("%s has no imageSize; taking it from the first image", cal.source or "the calibration")
+    result = MapRunResult(out_dir, ring_offsets_applied=cal.ring_offsets_applied)
     totals = dict.fromkeys(COUNT_KEYS, 0)
     fused = VoxelMap(voxel_m=options.voxel_m) if options.fuse else None
     track: PoseTrack | None = None
@@ -113,7 +189,6 @@ def map_recording(
         if options.cloud_format != "bag":
             (tmp / "pointcloud_rgb").mkdir()
             (tmp / "pointcloud_intensity").mkdir()
-        camera = None
         last: list[PointCloud] = []
 
         def emit(pair: SyncedPair, temperature: npt.NDArray[np.float64]) -> None:
@@ -145,35 +220,9 @@ def map_recording(
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
-                pair = replace(pair, cloud=correct(pair.cloud, source))
-                if not pair.frame.is_radiometric:
-                    raise InputError(
-                        f"image encoding {pair.frame.encoding!r} carries no temperature (mono16 or 32FC1 needed)",
-                        source,
-                    )
-                if camera is None:
-                    if intr.width <= 0:
-                        from thermomap.camera import Intrinsics
-
-                        fixed = Intrinsics(intr.model, intr.K, intr.dist, pair.frame.width, pair.frame.height)
-                        camera = camera_from_intrinsics(fixed)
-                    else:
-                        camera = camera_from_intrinsics(intr)
-                    if (camera.width, camera.height) != (pair.frame.width, pair.frame.height):
-                        raise InputError(
-                            f"images are {pair.frame.width}x{pair.frame.height} but the calibration is for "
-                            f"{camera.width}x{camera.height}",
-                            calibration,
-                        )
-                ring = pair.cloud.fields.get("ring")
-                mapped = map_temperatures(
-                    pair.cloud.points,
-                    pair.frame.temperature_k(),
-                    camera,
-                    T,
-                    occlusion=options.occlusion,
-                    ring=ring,
-                )
+                frame = map_frame(pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source)
+                mapped = frame.result
+                pair = replace(pair, cloud=frame.cloud)
                 for key in COUNT_KEYS:
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
@@ -240,7 +289,7 @@ def map_recording(
             yaml.safe_dump(
                 {
                     "source": str(source),
-                    "calibration": str(calibration),
+                    "calibration": str(cal.source) if cal.source is not None else None,
                     "frames": result.frames,
                     "counts": totals,
                     "colour_range_k": list(range_k) if range_k else None,
