@@ -10,6 +10,8 @@ import argparse
 import math
 from pathlib import Path
 
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+
 __all__ = ["add_arguments", "run"]
 
 MAX_DT_MS_LIMIT = 1000.0
@@ -33,8 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=20.0,
         help="largest time difference between a cloud and its image, milliseconds (default 20)",
     )
-    parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic (bags)")
-    parser.add_argument("--cloud-topic", default="/velodyne_points", help="point cloud topic (bags)")
+    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags)")
+    parser.add_argument("--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (bags)")
     parser.add_argument(
         "--cloud-suffix",
         default=None,

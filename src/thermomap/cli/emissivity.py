@@ -11,6 +11,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -35,9 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="markers",
         help="viewing angles from the markers' plate poses or from the LiDAR's plate plane (needs the extrinsic)",
     )
-    parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
+    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic")
     parser.add_argument(
-        "--cloud-topic", default="/velodyne_points", help="point cloud topic (--angles-from lidar)"
+        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (--angles-from lidar)"
     )
     parser.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
     parser.add_argument(

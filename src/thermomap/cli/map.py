@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -16,8 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--calibration", type=Path, required=True, help="calibration_file.yml (intrinsics + extrinsic)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    parser.add_argument("--image-topic", default="/camnode/image_raw")
-    parser.add_argument("--cloud-topic", default="/velodyne_points")
+    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC)
+    parser.add_argument("--cloud-topic", default=DEFAULT_CLOUD_TOPIC)
     parser.add_argument(
         "--max-dt-ms", type=float, default=30.0, help="largest image-cloud time difference (30)"
     )

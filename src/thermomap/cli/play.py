@@ -11,11 +11,13 @@ from __future__ import annotations
 import argparse
 import logging
 
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+
 __all__ = ["add_arguments", "run"]
 
 logger = logging.getLogger(__name__)
 
-_DEFAULT_TOPICS = ("/camnode/image_raw", "/velodyne_points")
+_DEFAULT_TOPICS = (DEFAULT_IMAGE_TOPIC, DEFAULT_CLOUD_TOPIC)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -17,6 +17,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -45,9 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="ecc",
         help="--registration lidar: refine by the plate's texture (ecc) or use the LiDAR pose as is (none)",
     )
-    parser.add_argument("--image-topic", default="/camnode/image_raw", help="image topic")
+    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic")
     parser.add_argument(
-        "--cloud-topic", default="/velodyne_points", help="cloud topic (--registration lidar)"
+        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="cloud topic (--registration lidar)"
     )
     parser.add_argument("--bag", action="store_true", help="also write OUT/corrected.bag")
 

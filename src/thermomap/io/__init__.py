@@ -7,7 +7,7 @@ writes atomically.
 """
 
 from thermomap.io.atomic import atomic_dir, atomic_path, atomic_write_text
-from thermomap.io.bags import BagMessage, BagReader, BagWriter
+from thermomap.io.bags import BagMessage, BagReader, BagWriter, is_bag
 from thermomap.io.calibration_file import (
     CalibrationFile,
     read_calibration,
@@ -32,6 +32,7 @@ __all__ = [
     "atomic_dir",
     "atomic_path",
     "atomic_write_text",
+    "is_bag",
     "pair_folder",
     "read_calibration",
     "read_camera_info",

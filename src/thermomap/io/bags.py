@@ -13,7 +13,7 @@ different topics need not be in order, so a synchroniser must buffer.
 Example
 -------
 >>> with BagReader("calib.bag") as bag:  # doctest: +SKIP
-...     frames = list(bag.images("/camnode/image_raw"))
+...     frames = list(bag.images(DEFAULT_IMAGE_TOPIC))
 """
 
 from __future__ import annotations
@@ -62,9 +62,10 @@ from thermomap.io.ros_messages import (
     stamp_to_ns,
     typestore_for,
 )
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame
 
-__all__ = ["BagMessage", "BagReader", "BagWriter", "Storage", "TransformRecord"]
+__all__ = ["BagMessage", "BagReader", "BagWriter", "Storage", "TransformRecord", "is_bag"]
 
 logger = logging.getLogger(__name__)
 
@@ -133,6 +134,12 @@ class BagMessage(NamedTuple):
     stamp_ns: int
     message: object
     receive_ns: int
+
+
+def is_bag(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` names a bag: a ``.bag`` file (ROS 1) or a folder with a ``metadata.yaml`` (ROS 2)."""
+    p = Path(path)
+    return p.suffix == ".bag" or (p.is_dir() and (p / "metadata.yaml").is_file())
 
 
 def _resolve_bag_path(path: Path) -> Path:
@@ -306,7 +313,7 @@ class BagReader:
             raise self._decode_error(topic, msgtype, index, err) from err
 
     def images(
-        self, topic: str = "/camnode/image_raw", kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT
+        self, topic: str = DEFAULT_IMAGE_TOPIC, kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT
     ) -> Iterator[ThermalFrame]:
         """Yield the ``sensor_msgs/Image`` messages of ``topic`` as frames, in receive order.
 
@@ -325,7 +332,7 @@ class BagReader:
             if isinstance(item.message, ThermalFrame)
         )
 
-    def clouds(self, topic: str = "/velodyne_points", drop_invalid: bool = True) -> Iterator[PointCloud]:
+    def clouds(self, topic: str = DEFAULT_CLOUD_TOPIC, drop_invalid: bool = True) -> Iterator[PointCloud]:
         """Yield the ``sensor_msgs/PointCloud2`` messages of ``topic`` as clouds, in receive order.
 
         ``drop_invalid`` drops NaN/inf and zero-range points. Errors as for :meth:`images`.

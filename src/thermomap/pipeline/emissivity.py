@@ -46,6 +46,7 @@ from thermomap.io.images import write_image, write_png8
 from thermomap.pipeline.lidar_corrections import ring_offset_corrector
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.targets import MarkedPlateTarget, load_target
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = [
@@ -101,7 +102,7 @@ class EmissivityRunOptions:
         time before and after it (or one within a fifth of it); other frames are skipped and counted.
     """
 
-    image_topic: str = "/camnode/image_raw"
+    image_topic: str = DEFAULT_IMAGE_TOPIC
     max_frames: int | None = None
     contact_sigma_k: float | None = None
     ambient_k: float | None = None
@@ -109,7 +110,7 @@ class EmissivityRunOptions:
     edge_margin_m: float = 0.005
     baseline_stride: int | None = None
     angles_from: str = "markers"
-    cloud_topic: str = "/velodyne_points"
+    cloud_topic: str = DEFAULT_CLOUD_TOPIC
     max_plane_gap_ms: float = 150.0
 
     def __post_init__(self) -> None:

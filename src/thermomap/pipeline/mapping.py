@@ -26,6 +26,7 @@ from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import PoseTrack, SyncedPair, load_tum, poses_from_bag, synced_pairs
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = ["MapRunOptions", "MapRunResult", "MappedFrame", "map_frame", "map_recording"]
@@ -37,8 +38,8 @@ _RANGE_FRAMES = 10  # frames the automatic colour range is taken from
 
 @dataclass(frozen=True)
 class MapRunOptions:
-    image_topic: str = "/camnode/image_raw"
-    cloud_topic: str = "/velodyne_points"
+    image_topic: str = DEFAULT_IMAGE_TOPIC
+    cloud_topic: str = DEFAULT_CLOUD_TOPIC
     max_dt_ns: int = 30_000_000
     occlusion: bool = True
     range_k: tuple[float, float] | None = None
@@ -202,8 +203,8 @@ def map_recording(
                 cloud.points, {"intensity": t32, "temperature": t32}, cloud.stamp_ns, cloud.frame_id
             )
             if bag is not None:
-                bag.write_cloud("/pointcloud_rgb", rgb_cloud)
-                bag.write_cloud("/pointcloud_intensity", int_cloud)
+                bag.write_cloud(RGB_CLOUD_TOPIC, rgb_cloud)
+                bag.write_cloud(INTENSITY_CLOUD_TOPIC, int_cloud)
             else:
                 name = f"{pair.index:06d}_{cloud.stamp_ns}.{options.cloud_format}"
                 write_cloud(tmp / "pointcloud_rgb" / name, rgb_cloud)

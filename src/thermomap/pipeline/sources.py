@@ -13,10 +13,11 @@ import numpy.typing as npt
 from thermomap.acquisition.sync import nearest_stamps
 from thermomap.errors import InputError
 from thermomap.geometry import Transform, rotation_from_quat_xyzw
-from thermomap.io.bags import BagReader
+from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import pair_folder
 from thermomap.io.images import read_image
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = ["PoseTrack", "SyncedPair", "load_tum", "poses_from_bag", "synced_pairs"]
@@ -35,8 +36,8 @@ class SyncedPair:
 def synced_pairs(
     source: Path,
     *,
-    image_topic: str = "/camnode/image_raw",
-    cloud_topic: str = "/velodyne_points",
+    image_topic: str = DEFAULT_IMAGE_TOPIC,
+    cloud_topic: str = DEFAULT_CLOUD_TOPIC,
     max_dt_ns: int = 30_000_000,
     cloud_suffix: str | None = None,
     kelvin_per_count: float = 0.01,
@@ -49,7 +50,7 @@ def synced_pairs(
     """
     if not source.exists():
         raise InputError("no such file or folder", source)
-    if source.is_dir() and not (source / "metadata.yaml").exists():
+    if source.is_dir() and not is_bag(source):
         for k, pair in enumerate(pair_folder(source, cloud_suffix=cloud_suffix)):
             yield SyncedPair(k, read_cloud(pair.cloud_path), read_image(pair.image_path, kelvin_per_count), 0)
         return

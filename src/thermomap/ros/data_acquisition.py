@@ -25,6 +25,7 @@ from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import cloud_from_genpy, image_from_genpy
 from thermomap.ros.record import PairRecorder
 from thermomap.ros.sync import Pair
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
 __all__ = ["DataAcquisitionNode", "main"]
 
@@ -42,8 +43,8 @@ class DataAcquisitionNode:
         self._lock = threading.Lock()
         self.inputs = SyncedInputs(
             ros,
-            str(param(ros, "image_topic", "/camnode/image_raw")),
-            str(param(ros, "cloud_topic", "/velodyne_points")),
+            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
+            str(param(ros, "cloud_topic", DEFAULT_CLOUD_TOPIC)),
             float(param(ros, "sync_slop_s", 0.05)),
             int(param(ros, "queue_size", 10)),
             self._on_pair,

@@ -47,6 +47,7 @@ from thermomap.ros._node import Ros, Worker, param, spin_node
 from thermomap.ros.convert import image_from_genpy, image_to_genpy
 from thermomap.ros.removal import ReflectionStream, RemovalParams
 from thermomap.targets import MarkedPlateTarget, load_target
+from thermomap.topics import CORRECTED_IMAGE_TOPIC, DEFAULT_IMAGE_TOPIC, REFLECTION_MASK_TOPIC
 
 __all__ = ["ReflectionRemovalNode", "main"]
 
@@ -99,12 +100,12 @@ class ReflectionRemovalNode:
         rospy.loginfo("reflection_removal: warmed up in %.1f s", self.stream.warm_up())
         self.kelvin_per_count = float(param(ros, "kelvin_per_count", 0.01))
         self.pub_corrected = rospy.Publisher(
-            str(param(ros, "corrected_topic", "/camnode/image_corrected")), msgs.Image, queue_size=5
+            str(param(ros, "corrected_topic", CORRECTED_IMAGE_TOPIC)), msgs.Image, queue_size=5
         )
         self.pub_mask = None
         if bool(param(ros, "publish_mask", False)):
             self.pub_mask = rospy.Publisher(
-                str(param(ros, "mask_topic", "/camnode/reflection_mask")), msgs.Image, queue_size=5
+                str(param(ros, "mask_topic", REFLECTION_MASK_TOPIC)), msgs.Image, queue_size=5
             )
         self.latency_s: deque[float] = deque(maxlen=10_000)
         self.worker: Worker[tuple[Any, float]] = Worker(
@@ -115,7 +116,7 @@ class ReflectionRemovalNode:
             should_stop=rospy.is_shutdown,
         )
         self.subscriber = rospy.Subscriber(
-            str(param(ros, "image_topic", "/camnode/image_raw")),
+            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
             msgs.Image,
             lambda msg: self.worker.offer((msg, time.perf_counter())),
             queue_size=int(param(ros, "queue_size", 25)),

@@ -43,6 +43,7 @@ from thermomap.ros._node import Ros, SyncedInputs, param, spin_node
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_from_genpy
 from thermomap.ros.pipeline import MappingParams, MappingPipeline
 from thermomap.ros.sync import Pair
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 
 __all__ = ["PairHandler", "PairTiming", "ThermalMappingNode", "main", "summarise"]
 
@@ -197,10 +198,10 @@ class ThermalMappingNode:
         ros.rospy.loginfo("thermal_mapping: warmed up in %.1f s", pipeline.warm_up())
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.pub_rgb = rospy.Publisher(
-            str(param(ros, "rgb_topic", "/pointcloud_rgb")), msgs.PointCloud2, queue_size=2
+            str(param(ros, "rgb_topic", RGB_CLOUD_TOPIC)), msgs.PointCloud2, queue_size=2
         )
         self.pub_intensity = rospy.Publisher(
-            str(param(ros, "intensity_topic", "/pointcloud_intensity")), msgs.PointCloud2, queue_size=2
+            str(param(ros, "intensity_topic", INTENSITY_CLOUD_TOPIC)), msgs.PointCloud2, queue_size=2
         )
         self.handler = PairHandler(
             pipeline,
@@ -215,8 +216,8 @@ class ThermalMappingNode:
         self._reported_skips = 0
         self.inputs = SyncedInputs(
             ros,
-            str(param(ros, "image_topic", "/camnode/image_raw")),
-            str(param(ros, "cloud_topic", "/velodyne_points")),
+            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
+            str(param(ros, "cloud_topic", DEFAULT_CLOUD_TOPIC)),
             float(param(ros, "sync_slop_s", 0.05)),
             int(param(ros, "queue_size", 10)),
             self.on_pair,
