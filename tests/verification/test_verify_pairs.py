@@ -24,6 +24,7 @@ from thermomap.acquisition.dataset import MANIFEST, read_dataset
 from thermomap.camera import Intrinsics, camera_from_intrinsics
 from thermomap.geometry import Plane
 from thermomap.io.clouds import read_cloud, write_cloud
+from thermomap.report.review_server import HOST, ReviewServer, serve_review
 from thermomap.report.verify_html import REPORT_NAME, cloud_view, stretch_to_u8, write_verify_html
 from thermomap.types import PointCloud
 from thermomap.verification import (
@@ -35,7 +36,6 @@ from thermomap.verification import (
     verify_dataset,
 )
 from thermomap.verification.checks import lidar_rings, reprojection_rms_px, robust_z
-from thermomap.verification.serve import HOST, ReviewServer, serve_review
 
 CHROMIUM = Path("/usr/bin/chromium")
 

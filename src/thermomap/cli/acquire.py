@@ -14,8 +14,6 @@ from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
 __all__ = ["add_arguments", "run"]
 
-MAX_DT_MS_LIMIT = 1000.0
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -71,61 +69,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed of the plane segmentation")
 
 
-def _max_dt_ns(value_ms: float) -> int:
-    from thermomap.errors import InputError
-
-    if not (math.isfinite(value_ms) and 0.0 < value_ms <= MAX_DT_MS_LIMIT):
-        raise InputError(f"--max-dt-ms must be in (0, {MAX_DT_MS_LIMIT:g}] milliseconds, got {value_ms:g}")
-    return round(value_ms * 1e6)
-
-
 def run(args: argparse.Namespace) -> int:
-    from thermomap.acquisition import AcquireOptions, acquire, open_source
-    from thermomap.acquisition.dataset import write_dataset
-    from thermomap.acquisition.sources import BagSource, load_intrinsics
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
-    from thermomap.geometry import Transform
-    from thermomap.io.calibration_file import read_calibration
-    from thermomap.targets import PlateTarget, TrihedronTarget, load_target
+    from thermomap.pipeline.acquire import acquire, save_dataset
 
-    max_dt_ns = _max_dt_ns(args.max_dt_ms)
-    if not (math.isfinite(args.max_baseline_m) and args.max_baseline_m > 0):
-        raise InputError(f"--max-baseline-m must be a positive number, got {args.max_baseline_m:g}")
-    if not (math.isfinite(args.kelvin_per_count) and args.kelvin_per_count > 0):
-        raise InputError(f"--kelvin-per-count must be a positive number, got {args.kelvin_per_count:g}")
-    target = load_target(args.target)
-    if not isinstance(target, (PlateTarget, TrihedronTarget)):
-        raise InputError(f"acquire needs a plate or trihedron target, got {target.type}", args.target)
-    intrinsics = load_intrinsics(args.intrinsics)
-    T_guess = None
-    if args.prior is not None:
-        prior = read_calibration(args.prior)
-        if prior.T_cam_lidar is None:
-            raise InputError("has no extrinsicRotTrans", args.prior)
-        T_guess = Transform.from_matrix(prior.T_cam_lidar)
-    source = open_source(
-        args.input,
-        image_topic=args.image_topic,
-        cloud_topic=args.cloud_topic,
-        cloud_suffix=args.cloud_suffix,
-        max_dt_ns=max_dt_ns,
-        kelvin_per_count=args.kelvin_per_count,
-    )
-    options = AcquireOptions(
-        max_dt_ns=max_dt_ns,
-        aggregate=not args.per_scan,
-        max_baseline_m=args.max_baseline_m,
-        plate_points=args.plate_points,
-        T_guess=T_guess,
-        seed=args.seed,
-    )
-    total = source.cloud_count if isinstance(source, BagSource) else len(source.pairs)
+    if not (math.isfinite(args.max_dt_ms) and args.max_dt_ms > 0):
+        raise InputError(f"--max-dt-ms must be in (0, 1000] milliseconds, got {args.max_dt_ms:g}")
     with bar("acquire", unit="step") as tick:
-        acquisition = acquire(source, target, intrinsics, options, progress=tick, total_clouds=total)
-    if not acquisition.poses:
-        raise InputError(f"no valid pair: {acquisition.summary()}", args.input)
-    folder = write_dataset(acquisition, args.out, source)
+        acquisition = acquire(
+            args.input,
+            args.target,
+            args.intrinsics,
+            max_dt_ns=round(args.max_dt_ms * 1e6),
+            per_scan=args.per_scan,
+            plate_points=args.plate_points,
+            max_baseline_m=args.max_baseline_m,
+            prior=args.prior,
+            image_topic=args.image_topic,
+            cloud_topic=args.cloud_topic,
+            cloud_suffix=args.cloud_suffix,
+            kelvin_per_count=args.kelvin_per_count,
+            seed=args.seed,
+            progress=tick,
+        )
+    folder = save_dataset(acquisition, args.out)
     print(f"{folder}: {acquisition.summary()}")
     timings = acquisition.timings_s
     if acquisition.duration_ns > 0:

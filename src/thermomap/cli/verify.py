@@ -32,51 +32,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _table(result: object) -> list[str]:
-    from thermomap.verification import VerifyResult
-
-    assert isinstance(result, VerifyResult)
-    lines = [
-        f"{'pair':<14} {'status':<9} {'plane mm':>9} {'rings':>6} {'reproj px':>9} {'held-out mm':>11}  flags"
-    ]
-    for c in result.checks:
-        held = f"{1000 * c.heldout_rms_m:.1f}" if c.heldout_rms_m == c.heldout_rms_m else "-"
-        reproj = f"{c.reprojection_rms_px:.3f}" if c.reprojection_rms_px == c.reprojection_rms_px else "-"
-        lines.append(
-            f"{c.pair_id:<14} {c.status:<9} {1000 * max(c.plane_rms_m):>9.1f} {min(c.rings):>6d} {reproj:>9} "
-            f"{held:>11}  {', '.join(c.flags) or '-'}"
-        )
-    return lines
-
-
 def run(args: argparse.Namespace) -> int:
-    from thermomap.errors import InputError
-    from thermomap.report.verify_html import write_verify_html
-    from thermomap.verification import load_for_verify, verify_dataset
+    from thermomap.pipeline.verify import check_serve_options, serve_review, verify, write_verify_report
 
-    if args.max_seconds is not None and args.max_seconds <= 0:
-        raise InputError(f"--max-seconds must be > 0, got {args.max_seconds}")
-    if not 0 <= args.port <= 65535:
-        raise InputError(f"--port must be in 0..65535, got {args.port}")
-    dataset, patterns = load_for_verify(args.dataset)
-    result = verify_dataset(dataset, patterns, with_leave_one_out=not args.no_leave_one_out)
-    for line in _table(result):
+    check_serve_options(args.port, args.max_seconds)
+    verification = verify(args.dataset, leave_one_out=not args.no_leave_one_out)
+    for line in verification.table_lines():
         print(line)
-    print(result.summary())
-    report = write_verify_html(dataset, patterns, result)
-    print(f"report: {report}")
+    print(verification.result.summary())
+    print(f"report: {write_verify_report(verification)}")
     if args.serve:
-        from thermomap.verification.serve import ReviewServer, serve_review
-
-        try:
-            server = ReviewServer(dataset, patterns, result, args.port)
-        except OSError as err:
-            raise InputError(f"cannot listen on 127.0.0.1:{args.port}: {err.strerror}") from err
 
         def ready(url: str) -> None:
             print(f"serving {url} (Ctrl-C to stop)", flush=True)
 
-        n = serve_review(server, max_seconds=args.max_seconds, on_ready=ready)
-        print(f"{n} decision(s) recorded in {dataset.root / 'dataset.yml'}")
+        n = serve_review(verification, port=args.port, max_seconds=args.max_seconds, on_ready=ready)
+        print(f"{n} decision(s) recorded in {verification.dataset.root / 'dataset.yml'}")
     sys.stdout.flush()
     return 0

@@ -9,7 +9,7 @@ from thermomap.verification.checks import (
     check_pairs,
     verify_dataset,
 )
-from thermomap.verification.load import load_for_verify
+from thermomap.verification.load import load_for_verify, read_patterns
 from thermomap.verification.review import check_decision, record_decision
 
 __all__ = [
@@ -19,6 +19,7 @@ __all__ = [
     "check_decision",
     "check_pairs",
     "load_for_verify",
+    "read_patterns",
     "record_decision",
     "verify_dataset",
 ]

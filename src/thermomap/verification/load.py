@@ -10,7 +10,7 @@ import yaml
 
 from thermomap.acquisition.dataset import Dataset, read_dataset
 
-__all__ = ["load_for_verify"]
+__all__ = ["load_for_verify", "read_patterns"]
 
 logger = logging.getLogger(__name__)
 
@@ -24,6 +24,11 @@ def load_for_verify(path: str | os.PathLike[str]) -> tuple[Dataset, list[dict[st
         ``path`` is not a dataset folder, or a file the manifest lists is missing or malformed.
     """
     dataset = read_dataset(path)
+    return dataset, read_patterns(dataset)
+
+
+def read_patterns(dataset: Dataset) -> list[dict[str, Any] | None]:
+    """Per pair of ``dataset``, its ``pattern_points`` mapping (None when unreadable, with a warning)."""
     patterns: list[dict[str, Any] | None] = []
     for pair in dataset.pairs:
         name = pair.entry.get("pattern_points")
@@ -34,4 +39,4 @@ def load_for_verify(path: str | os.PathLike[str]) -> tuple[Dataset, list[dict[st
             except (OSError, yaml.YAMLError) as err:
                 logger.warning("pair %s: cannot read its pattern points: %s", pair.pair_id, err)
         patterns.append(content if isinstance(content, dict) else None)
-    return dataset, patterns
+    return patterns

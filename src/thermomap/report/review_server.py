@@ -22,6 +22,7 @@ import yaml
 
 from thermomap.acquisition.dataset import MANIFEST, Dataset
 from thermomap.errors import InputError
+from thermomap.report.verify_html import render_verify_html
 from thermomap.verification.checks import VerifyResult, pair_status
 from thermomap.verification.review import check_decision, record_decision
 
@@ -58,8 +59,6 @@ class ReviewServer(ThreadingHTTPServer):
         return f"http://{HOST}:{self.server_address[1]}/"
 
     def page(self) -> str:
-        from thermomap.report.verify_html import render_verify_html
-
         try:
             manifest = yaml.safe_load((self.dataset.root / MANIFEST).read_text(encoding="utf-8"))
             status = {
