@@ -7,7 +7,7 @@ import pytest
 from reflection_synth import target
 
 from thermomap.geometry import Transform
-from thermomap.reflection import PlatePose, PoseTrack, plate_pose_from_cloud, reference_m_per_px
+from thermomap.reflection import PlatePose, plate_pose_from_cloud, plate_pose_track, reference_m_per_px
 from thermomap.types import PointCloud
 
 # LiDAR x forward, y left, z up -> camera x right, y down, z forward; camera 10 cm above the LiDAR.
@@ -78,16 +78,18 @@ def test_no_plate_gives_none() -> None:
 
 
 def test_pose_track_interpolates_between_scans() -> None:
-    track = PoseTrack(max_gap_ns=150_000_000)
     a, b = _plate_facing(2.0, 0.0), _plate_facing(2.2, 10.0)
-    track.add(PlatePose(b, 200_000_000, 8, 0.07, 0.55))
-    track.add(PlatePose(a, 100_000_000, 8, 0.07, 0.55))
+    poses = [PlatePose(b, 200_000_000, 8, 0.07, 0.55), PlatePose(a, 100_000_000, 8, 0.07, 0.55)]
+    track = plate_pose_track(poses, max_gap_ns=150_000_000)  # any order
     mid = track.at(150_000_000)
     assert mid is not None
     expected = Transform.from_matrix(a).interpolate(Transform.from_matrix(b), 0.5).matrix
-    assert np.allclose(mid, expected)
-    assert np.allclose(track.at(50_000_000), a)  # before the first scan: its pose, within the gap
+    assert np.allclose(mid.matrix, expected)
+    before = track.at(50_000_000)  # before the first scan: its pose, within the gap
+    assert before is not None and np.allclose(before.matrix, a)
     assert track.at(400_000_000) is None  # too far from any scan
+    far_apart = plate_pose_track([poses[1], PlatePose(b, 600_000_000, 8, 0.07, 0.55)], max_gap_ns=150_000_000)
+    assert far_apart.at(350_000_000) is None  # scans too far apart to interpolate, neither near enough
     assert reference_m_per_px(a, 400.0, target().plate_size_m) == pytest.approx(
         (a[:3, :3] @ [0.28, 0.35, 0] + a[:3, 3])[2] / 400.0
     )

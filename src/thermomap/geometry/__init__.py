@@ -18,12 +18,15 @@ from thermomap.geometry.so3 import (
     so3_log,
     vee,
 )
+from thermomap.geometry.track import PoseTrack, bracket
 from thermomap.geometry.transform import Transform
 
 __all__ = [
     "Plane",
+    "PoseTrack",
     "Transform",
     "average_rotations",
+    "bracket",
     "check_points",
     "check_rotation",
     "fit_plane_ransac",

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.errors import InputError
+from thermomap.geometry import PoseTrack
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagWriter
 from thermomap.io.clouds import write_cloud
@@ -25,7 +26,7 @@ from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_te
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
-from thermomap.pipeline.sources import PoseTrack, SyncedPair, load_tum, poses_from_bag, synced_pairs
+from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
@@ -278,7 +279,7 @@ def map_recording(
                         "count": fmap.count.astype(np.uint32),
                         "spread": fmap.spread_k.astype(np.float32),
                     },
-                    frame_id=track.world_frame if track else "map",
+                    frame_id=track.frame_id if track else "map",
                 ),
             )
         from thermomap.report.mapping_pictures import cloud_view_picture

@@ -8,11 +8,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import numpy.typing as npt
 
 from thermomap.acquisition.sync import nearest_stamps
 from thermomap.errors import InputError
-from thermomap.geometry import Transform, rotation_from_quat_xyzw
+from thermomap.geometry import PoseTrack, Transform, rotation_from_quat_xyzw
 from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import pair_folder
@@ -20,7 +19,7 @@ from thermomap.io.images import read_image
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
-__all__ = ["PoseTrack", "SyncedPair", "load_tum", "poses_from_bag", "synced_pairs"]
+__all__ = ["SyncedPair", "load_tum", "poses_from_bag", "synced_pairs"]
 
 
 @dataclass(frozen=True)
@@ -87,25 +86,6 @@ def synced_pairs(
                 k += 1
 
 
-@dataclass(frozen=True)
-class PoseTrack:
-    """Sensor poses ``T_world_sensor`` over time, interpolated on SE(3)."""
-
-    stamps_ns: npt.NDArray[np.int64]
-    poses: list[Transform]
-    world_frame: str = "map"
-
-    def at(self, stamp_ns: int) -> Transform | None:
-        """The pose at ``stamp_ns``, or ``None`` outside the track."""
-        if not self.poses or stamp_ns < self.stamps_ns[0] or stamp_ns > self.stamps_ns[-1]:
-            return None
-        i = int(np.searchsorted(self.stamps_ns, stamp_ns))
-        if i == 0 or self.stamps_ns[i] == stamp_ns:
-            return self.poses[i]
-        a, b = int(self.stamps_ns[i - 1]), int(self.stamps_ns[i])
-        return self.poses[i - 1].interpolate(self.poses[i], (stamp_ns - a) / (b - a))
-
-
 def poses_from_bag(path: Path, child_frame: str) -> PoseTrack:
     """Poses of ``child_frame`` (e.g. ``velodyne``) from ``/tf`` of a bag (one parent)."""
     records = []
@@ -116,10 +96,10 @@ def poses_from_bag(path: Path, child_frame: str) -> PoseTrack:
     if not records:
         raise InputError(f"/tf has no transform to frame {child_frame!r}", path)
     records.sort(key=lambda r: r.stamp_ns)
-    return PoseTrack(
-        np.array([r.stamp_ns for r in records], dtype=np.int64),
+    return PoseTrack.from_samples(
+        [r.stamp_ns for r in records],
         [Transform.from_matrix(r.T) for r in records],
-        records[0].parent,
+        frame_id=records[0].parent,
     )
 
 
@@ -137,4 +117,4 @@ def load_tum(path: Path) -> PoseTrack:
         poses = [Transform(rotation_from_quat_xyzw(row[4:8]), row[1:4]) for row in data]
     except ValueError as err:
         raise InputError(f"bad quaternion ({err})", path) from err
-    return PoseTrack(np.round(data[:, 0] * 1e9).astype(np.int64), poses)
+    return PoseTrack.from_samples(np.round(data[:, 0] * 1e9).astype(np.int64), poses)

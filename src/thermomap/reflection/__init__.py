@@ -1,6 +1,6 @@
 """Thermal reflection removal on a marked plate seen from moving viewpoints (seed Appendix B §4.2)."""
 
-from thermomap.reflection.lidar import PlatePose, PoseTrack, plate_pose_from_cloud, reference_m_per_px
+from thermomap.reflection.lidar import PlatePose, plate_pose_from_cloud, plate_pose_track, reference_m_per_px
 from thermomap.reflection.markers import MarkerDetection, MarkerNotFoundError, MarkerTracker, detect_markers
 from thermomap.reflection.metrics import RemovalScore, score_removal
 from thermomap.reflection.pipeline import (
@@ -27,7 +27,6 @@ __all__ = [
     "Method",
     "PlatePose",
     "PlateView",
-    "PoseTrack",
     "ReflectionPipeline",
     "RemovalScore",
     "RemovalStep",
@@ -37,6 +36,7 @@ __all__ = [
     "homography_from_pose",
     "make_remover",
     "plate_pose_from_cloud",
+    "plate_pose_track",
     "reference_m_per_px",
     "score_removal",
 ]

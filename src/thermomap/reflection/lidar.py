@@ -16,24 +16,31 @@ gives its pose in the camera frame, and the pose gives the homography to the ref
    the same for the bottom ring; its middle is taken. This is the weak direction (error up to
    about ``s / 2``, a few centimetres at 2 m for a VLP-16's 2° rings).
 
-Images and scans are not simultaneous (25 Hz and 10 Hz): :class:`PoseTrack` interpolates the plate's
+Images and scans are not simultaneous (25 Hz and 10 Hz): :func:`plate_pose_track` interpolates the plate's
 pose between the scans around an image's stamp (SE(3), linear in time).
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from thermomap.detect import AmbiguousTargetError, segment_plate
-from thermomap.geometry import Transform
+from thermomap.geometry import PoseTrack, Transform
 from thermomap.targets import MarkedPlateTarget
 from thermomap.types import PointCloud
 
-__all__ = ["PlatePose", "PoseTrack", "check_T_cam_lidar", "plate_pose_from_cloud", "reference_m_per_px"]
+__all__ = [
+    "PlatePose",
+    "check_T_cam_lidar",
+    "plate_pose_from_cloud",
+    "plate_pose_track",
+    "reference_m_per_px",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -208,49 +215,19 @@ def _edge_direction(left: Array, right: Array, tolerance_m: float) -> Array:
     return np.asarray(d, dtype=np.float64)
 
 
-class PoseTrack:
-    """Plate poses from successive scans, interpolated to image stamps.
+def plate_pose_track(poses: Iterable[PlatePose], max_gap_ns: int = 150_000_000) -> PoseTrack:
+    """The plate's poses from successive scans as a track to read at image stamps.
 
-    Parameters
-    ----------
-    max_gap_ns
-        An image farther than this from the nearest scan pose gets no pose; between two scans farther
-        apart than twice this, neither is used.
+    An image between two scans at most ``2 * max_gap_ns`` apart gets their interpolation; otherwise the
+    nearest scan's pose within ``max_gap_ns`` (also just before the first or after the last scan), else none.
     """
-
-    def __init__(self, max_gap_ns: int = 150_000_000) -> None:
-        if max_gap_ns <= 0:
-            raise ValueError(f"max_gap_ns must be positive, got {max_gap_ns}")
-        self.max_gap_ns = int(max_gap_ns)
-        self._stamps: list[int] = []
-        self._poses: list[Transform] = []
-
-    def __len__(self) -> int:
-        return len(self._stamps)
-
-    def add(self, pose: PlatePose) -> None:
-        """Add a scan's pose (any order)."""
-        k = int(np.searchsorted(self._stamps, pose.stamp_ns))
-        self._stamps.insert(k, pose.stamp_ns)
-        self._poses.insert(k, Transform.from_matrix(pose.T_cam_plate, atol=1e-6))
-
-    def at(self, stamp_ns: int) -> Array | None:
-        """(4, 4) ``T_cam_plate`` at ``stamp_ns``: interpolated between the scans around it, the
-        nearest scan's pose just outside them (within ``max_gap_ns``), else None."""
-        if not self._stamps:
-            return None
-        k = int(np.searchsorted(self._stamps, stamp_ns))
-        if 0 < k < len(self._stamps):
-            t0, t1 = self._stamps[k - 1], self._stamps[k]
-            if t1 - t0 <= 2 * self.max_gap_ns:
-                alpha = (stamp_ns - t0) / (t1 - t0) if t1 > t0 else 0.0
-                return self._poses[k - 1].interpolate(self._poses[k], float(alpha)).matrix
-        near = min(
-            range(max(k - 1, 0), min(k + 1, len(self._stamps))), key=lambda i: abs(self._stamps[i] - stamp_ns)
-        )
-        if abs(self._stamps[near] - stamp_ns) > self.max_gap_ns:
-            return None
-        return self._poses[near].matrix
+    found = list(poses)
+    return PoseTrack.from_samples(
+        [p.stamp_ns for p in found],
+        [Transform.from_matrix(p.T_cam_plate, atol=1e-6) for p in found],
+        frame_id="camera",
+        max_gap_ns=max_gap_ns,
+    )
 
 
 def reference_m_per_px(
