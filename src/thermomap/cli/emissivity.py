@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
@@ -52,8 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from thermomap.emissivity import FitOptions
     from thermomap.errors import InputError
-    from thermomap.pipeline.emissivity import EmissivityRunOptions, run_emissivity
+    from thermomap.pipeline.emissivity import EmissivityRunOptions, correct_temperatures
 
     try:
         options = EmissivityRunOptions(
@@ -66,8 +66,6 @@ def run(args: argparse.Namespace) -> int:
             angles_from=args.angles_from,
             cloud_topic=args.cloud_topic,
         )
-        from thermomap.emissivity import FitOptions
-
         FitOptions(  # check the priors before reading the bag
             contact_sigma_k=options.contact_sigma_k,
             ambient_k=options.ambient_k,
@@ -75,39 +73,9 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as err:
         raise InputError(str(err)) from err
-    result = run_emissivity(args.input, args.target, args.calibration, args.out, options)
-    for line in _summary_lines(args.out, result.summary):
+    result = correct_temperatures(args.input, args.target, args.calibration, args.out, options)
+    lines = result.summary_lines()
+    print(f"{args.out}: {lines[0]}")
+    for line in lines[1:]:
         print(line)
     return 0
-
-
-def _summary_lines(out: Path, info: dict[str, Any]) -> list[str]:
-    frames = info["frames"]
-    lines = [
-        f"{out}: {frames['used']} frames used, {frames['skipped']} skipped (markers not found); "
-        f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.3f} K, noise {info['noise_k']:.3f} K"
-    ]
-    angles = info.get("viewing_angles", {})
-    if angles.get("source") == "lidar":
-        lines.append(
-            f"  viewing angles from the LiDAR: plate found in {angles['plate_planes']} of {angles['clouds']} clouds, "
-            f"{angles['frames_without']} frames without a plane around them; "
-            f"median |LiDAR - markers| {angles['median_abs_difference_to_markers_deg']:.2f} deg"
-        )
-    for m in info["materials"]:
-        corrected = info["classes"][m["label"]].get("corrected_k", {})
-        median = f"{corrected['median']:.2f} K" if "median" in corrected else "n/a"
-        lines.append(
-            f"  {m['label']:<10} {m['pixels']:>7} px  n {m['n']:.3g}  k {m['k']:.3g}  "
-            f"eps {m['normal_emissivity']:.3f} ± {m['sigma_normal_emissivity']:.3f}  "
-            f"median corrected {median}"
-        )
-    base = info.get("baseline")
-    if base is not None:
-        parts = [
-            f"{name} {base[name]['median_k']:.2f} K ({base[name]['pixels']} px)"
-            for name in ("metal", "dielectric")
-            if "median_k" in base[name]
-        ]
-        lines.append(f"  seed per-pixel baseline (every {base['stride_px']} px): median " + ", ".join(parts))
-    return lines

@@ -7,10 +7,10 @@ function per subcommand.
 from thermomap.pipeline.emissivity import (
     EmissivityRunOptions,
     EmissivityRunResult,
+    correct_temperatures,
     emissivity_from_frames,
     plate_mask,
     plate_pose_from_markers,
-    run_emissivity,
 )
 from thermomap.pipeline.lidar_corrections import (
     RingOffsetCorrector,
@@ -26,10 +26,10 @@ __all__ = [
     "MapRunResult",
     "RingOffsetCorrector",
     "correct_ring_offsets",
+    "correct_temperatures",
     "emissivity_from_frames",
     "map_recording",
     "plate_mask",
     "plate_pose_from_markers",
     "ring_offset_corrector",
-    "run_emissivity",
 ]

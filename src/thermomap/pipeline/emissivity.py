@@ -1,7 +1,9 @@
-"""``thermomap emissivity``: classify a marked plate's materials and correct its temperatures from many views.
+"""The emissivity stage: classify a marked plate's materials and correct its temperatures from many views.
 
-The frames of a bag are registered to the first usable one with the plate poses found from the
-markers (PnP on the undistorted marker centres), then handed to :mod:`thermomap.emissivity`.
+:func:`correct_temperatures` reads a bag of a ``marked_plate`` seen from several viewing angles, registers
+the frames to the first usable one with the plate poses found from the markers (PnP on the undistorted
+marker centres), takes the viewing angles from those poses or from the LiDAR's plate plane, and hands them
+to :mod:`thermomap.emissivity` (classification, batched fit with the scene's constraints).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from thermomap.camera import camera_from_intrinsics
 from thermomap.camera.base import CameraModel
 from thermomap.detect import find_plates
 from thermomap.emissivity import (
@@ -38,12 +39,11 @@ from thermomap.emissivity import (
     viewing_angles_from_poses,
 )
 from thermomap.errors import CalibrationError, InputError
-from thermomap.geometry import Plane, Transform
+from thermomap.geometry import Plane, bracket
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagReader
-from thermomap.io.calibration_file import RingRangeOffsets, read_calibration
 from thermomap.io.images import write_image, write_png8
-from thermomap.pipeline.lidar_corrections import ring_offset_corrector
+from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.targets import MarkedPlateTarget, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
@@ -52,12 +52,12 @@ from thermomap.types import PointCloud, ThermalFrame
 __all__ = [
     "EmissivityRunOptions",
     "EmissivityRunResult",
+    "correct_temperatures",
     "emissivity_from_frames",
     "lidar_plate_candidates",
     "planes_at_stamps",
     "plate_mask",
     "plate_pose_from_markers",
-    "run_emissivity",
 ]
 
 log = logging.getLogger(__name__)
@@ -70,7 +70,7 @@ _AGREE_DISTANCE_M = 0.3
 
 @dataclass(frozen=True)
 class EmissivityRunOptions:
-    """Settings of :func:`run_emissivity`.
+    """Settings of :func:`correct_temperatures`.
 
     Attributes
     ----------
@@ -161,6 +161,41 @@ class EmissivityRunResult:
     @property
     def frames_used(self) -> int:
         return int(self.T_cam_plate.shape[0])
+
+    def summary_lines(self) -> list[str]:
+        """Human-readable lines: frames, ambient, noise, each material's n, k, ε and corrected median."""
+        info = self.summary
+        frames = info["frames"]
+        lines = [
+            f"{frames['used']} frames used, {frames['skipped']} skipped (markers not found); "
+            f"T_amb {info['ambient_k']:.2f} ± {info['sigma_ambient_k']:.3f} K, noise {info['noise_k']:.3f} K"
+        ]
+        angles = info.get("viewing_angles", {})
+        if angles.get("source") == "lidar":
+            lines.append(
+                f"  viewing angles from the LiDAR: plate found in {angles['plate_planes']} of {angles['clouds']} "
+                f"clouds, {angles['frames_without']} frames without a plane around them; "
+                f"median |LiDAR - markers| {angles['median_abs_difference_to_markers_deg']:.2f} deg"
+            )
+        for m in info["materials"]:
+            corrected = info["classes"][m["label"]].get("corrected_k", {})
+            median = f"{corrected['median']:.2f} K" if "median" in corrected else "n/a"
+            lines.append(
+                f"  {m['label']:<10} {m['pixels']:>7} px  n {m['n']:.3g}  k {m['k']:.3g}  "
+                f"eps {m['normal_emissivity']:.3f} ± {m['sigma_normal_emissivity']:.3f}  "
+                f"median corrected {median}"
+            )
+        base = info.get("baseline")
+        if base is not None:
+            parts = [
+                f"{name} {base[name]['median_k']:.2f} K ({base[name]['pixels']} px)"
+                for name in ("metal", "dielectric")
+                if "median_k" in base[name]
+            ]
+            lines.append(
+                f"  seed per-pixel baseline (every {base['stride_px']} px): median " + ", ".join(parts)
+            )
+        return lines
 
 
 def check_centres(centres_px: npt.ArrayLike, m: int) -> FloatArray:
@@ -345,10 +380,9 @@ def emissivity_from_frames(
 def lidar_plate_candidates(
     clouds: Iterable[PointCloud],
     target: MarkedPlateTarget,
-    T_cam_lidar: npt.ArrayLike,
+    calibration: Calibration,
     *,
     seed: int = 0,
-    ring_offsets: RingRangeOffsets | None = None,
     source: str | Path | None = None,
 ) -> list[tuple[int, tuple[Plane, ...]]]:
     """Plate-sized planes of every scan, in the camera frame.
@@ -359,13 +393,11 @@ def lidar_plate_candidates(
         Scans in the LiDAR frame.
     target
         The marked plate (its size is what is searched for).
-    T_cam_lidar
-        (4, 4) LiDAR to camera optical frame (``calibration_file.yml``).
+    calibration
+        Its extrinsic takes the planes into the camera frame; each scan is first corrected for its
+        per-laser range offsets (:meth:`Calibration.lidar_points`), since the extrinsic holds for those.
     seed
         Seed of the plane search's RANSAC (the same seed gives the same planes).
-    ring_offsets
-        The calibration's per-laser range offsets; each scan is corrected for them before the search
-        (:mod:`thermomap.pipeline.lidar_corrections`), since ``T_cam_lidar`` holds for corrected points.
     source
         Where the clouds come from (named in errors).
 
@@ -374,12 +406,11 @@ def lidar_plate_candidates(
     list
         ``(stamp_ns, planes)`` per scan; ``planes`` is empty where no plate-like surface was found.
     """
-    T = Transform.from_matrix(np.asarray(T_cam_lidar, dtype=np.float64))
-    correct = ring_offset_corrector(ring_offsets)
+    T = calibration.extrinsic("viewing angles from the LiDAR")
     rng = np.random.default_rng(seed)
     out: list[tuple[int, tuple[Plane, ...]]] = []
     for cloud in clouds:
-        search = find_plates(correct(cloud, source), target.plate_size_m, rng=rng)
+        search = find_plates(calibration.lidar_points(cloud, source), target.plate_size_m, rng=rng)
         out.append((cloud.stamp_ns, tuple(c.plane.transformed(T) for c in search.candidates)))
     return out
 
@@ -416,7 +447,7 @@ def planes_at_stamps(
         raise ValueError("plane_stamps_ns must be strictly increasing")
     out: list[Plane | None] = []
     for stamp in t:
-        j = int(np.searchsorted(tp, stamp))  # tp[j - 1] < stamp <= tp[j]
+        j = bracket(tp, int(stamp))  # tp[j - 1] < stamp <= tp[j]
         before, after = j - 1, j
         around = before >= 0 and after < tp.size
         if around and stamp - tp[before] <= max_gap_ns and tp[after] - stamp <= max_gap_ns:
@@ -497,19 +528,32 @@ def _baseline_summary(
     return info
 
 
-def run_emissivity(
+def correct_temperatures(
     source: str | Path,
-    target_path: str | Path,
-    calibration_path: str | Path,
+    target: MarkedPlateTarget | str | Path,
+    calibration: CalibrationLike,
     out_dir: str | Path,
     options: EmissivityRunOptions = EmissivityRunOptions(),
 ) -> EmissivityRunResult:
-    """Read a bag, target and calibration, run :func:`emissivity_from_frames` and write ``out_dir``.
+    """Read a bag, run :func:`emissivity_from_frames` and write ``out_dir``.
 
     Writes ``materials.png`` and ``materials.npy`` (uint8 labels), ``corrected_k.tiff`` and
     ``sigma_k.tiff`` (float32 kelvin), ``before_after.png``, ``summary.yml`` and ``poses.npy``
     ((F, 4, 4) ``T_cam_plate``), all at once (the folder appears only when complete); with
     ``options.baseline_stride`` also ``baseline_k.tiff`` and ``baseline_materials.npy`` (the seed's method).
+
+    Parameters
+    ----------
+    source
+        A bag with frames of the plate seen from several viewing angles.
+    target
+        The ``marked_plate`` (or its ``target.yml``).
+    calibration
+        The camera (and, for ``options.angles_from="lidar"``, the extrinsic), or its file.
+    out_dir
+        Output folder (must not exist).
+    options
+        Priors, topics, frame limits (:class:`EmissivityRunOptions`).
 
     Raises
     ------
@@ -521,27 +565,17 @@ def run_emissivity(
     out = Path(out_dir)
     if out.exists():
         raise InputError("exists already (choose another --out)", out)
-    target = load_target(target_path)
-    if not isinstance(target, MarkedPlateTarget):
-        raise InputError(f"expected a marked_plate target, got {type(target).__name__}", target_path)
-    calibration = read_calibration(calibration_path)
-    camera = camera_from_intrinsics(calibration.intrinsics)
+    plate = target if isinstance(target, MarkedPlateTarget) else load_target(target)
+    if not isinstance(plate, MarkedPlateTarget):
+        raise InputError(f"expected a marked_plate target, got {type(plate).__name__}", target)
+    cal = as_calibration(calibration)
     with BagReader(Path(source)) as bag:
         candidates = None
         if options.angles_from == "lidar":
-            if calibration.T_cam_lidar is None:
-                raise InputError(
-                    "viewing angles from the LiDAR need an extrinsic calibration", calibration_path
-                )
-            candidates = lidar_plate_candidates(
-                bag.clouds(options.cloud_topic),
-                target,
-                calibration.T_cam_lidar,
-                ring_offsets=calibration.ring_offsets,
-                source=source,
-            )
+            cal.extrinsic("viewing angles from the LiDAR")
+            candidates = lidar_plate_candidates(bag.clouds(options.cloud_topic), plate, cal, source=source)
         frames = _radiometric(bag.images(options.image_topic))
-        run = emissivity_from_frames(frames, camera, target, options, candidates)
+        run = emissivity_from_frames(frames, cal.camera(), plate, options, candidates)
     arrays = output_arrays(run.result)
     with atomic_dir(out) as tmp:
         write_png8(tmp / "materials.png", arrays["materials_png"])
