@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
 
 import ros_fixtures as fx
 
-from thermomap.camera import camera_from_intrinsics
+from thermomap.geometry import Transform
+from thermomap.pipeline.calibration import Calibration
 from thermomap.ros import ApproximatePairer, MappingParams, MappingPipeline, ros_available
 from thermomap.ros._node import Worker
 from thermomap.ros.sync import Pair
@@ -101,9 +102,8 @@ def main(argv: list[str] | None = None) -> None:
     cloud = _full_scan(rng)
     cloud_msg = _wire(cloud_to_genpy(cloud, msgs.PointCloud2, lookup))
     image_msg = _wire(image_to_genpy(fx.frame(0, fx.T0_NS), msgs.Image, lookup))
-    camera = camera_from_intrinsics(fx.intrinsics())
     params = MappingParams(occlusion=not args.no_occlusion)
-    pipeline = MappingPipeline(camera, fx.T_CAM_LIDAR, params)
+    pipeline = MappingPipeline(Calibration(fx.intrinsics(), Transform.from_matrix(fx.T_CAM_LIDAR)), params)
     pipeline.warm_up()
     print(
         f"cloud {len(cloud)} points ({len(cloud_msg.data) / 1e6:.1f} MB), image 640x480 mono16, "

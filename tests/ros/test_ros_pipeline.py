@@ -11,11 +11,11 @@ import ros_fixtures as fx
 import yaml
 
 from thermomap.camera import camera_from_intrinsics
-from thermomap.io.calibration_file import CalibrationFile, read_calibration
 from thermomap.io.clouds import read_cloud
 from thermomap.io.images import read_image
 from thermomap.mapping import map_temperatures
 from thermomap.mapping.colormap import NAN_RGB, unpack_rgb
+from thermomap.pipeline.calibration import Calibration
 from thermomap.ros import MappingParams, MappingPipeline, PairRecorder
 from thermomap.ros.convert import cloud_from_genpy, image_from_genpy, stamp_ns_of
 
@@ -23,9 +23,7 @@ from thermomap.ros.convert import cloud_from_genpy, image_from_genpy, stamp_ns_o
 def test_pipeline_clouds_carry_the_mapped_temperatures(tmp_path: Path) -> None:
     rng = np.random.default_rng(11)
     _, calib_path = fx.write_wall_recording(tmp_path, duration_s=0.0, seed=1)
-    pipeline = MappingPipeline.from_calibration(
-        read_calibration(calib_path), MappingParams(range_k=(290.0, 310.0))
-    )
+    pipeline = MappingPipeline(Calibration.load(calib_path), MappingParams(range_k=(290.0, 310.0)))
     cloud, frame = fx.wall_cloud(fx.T0_NS, rng, n_azimuth=600), fx.frame(2, fx.T0_NS)
     out = pipeline.process(frame, cloud)
     truth = map_temperatures(
@@ -45,7 +43,7 @@ def test_pipeline_clouds_carry_the_mapped_temperatures(tmp_path: Path) -> None:
     assert (out.rgb.stamp_ns, out.rgb.frame_id) == (cloud.stamp_ns, "velodyne")
     red = unpack_rgb(out.rgb.fields["rgb"])[:, 0].astype(float)
     assert np.corrcoef(red, t)[0, 1] > 0.8  # inferno: redder when warmer
-    everything = MappingPipeline(pipeline.camera, fx.T_CAM_LIDAR, MappingParams(keep_unmapped=True))
+    everything = MappingPipeline(pipeline.calibration, MappingParams(keep_unmapped=True))
     full = everything.process(frame, cloud)
     assert len(full.rgb) == len(cloud)
     assert np.all(full.rgb.fields["rgb"][~mapped] == NAN_RGB)
@@ -55,7 +53,7 @@ def test_pipeline_rejects_bad_settings() -> None:
     with pytest.raises(ValueError, match="range_k"):
         MappingParams(range_k=(300.0, 290.0))
     with pytest.raises(ValueError, match="extrinsicRotTrans"):
-        MappingPipeline.from_calibration(CalibrationFile(fx.intrinsics()))
+        MappingPipeline(Calibration(fx.intrinsics()))
 
 
 def test_recorder_writes_the_dataset_layout(tmp_path: Path) -> None:

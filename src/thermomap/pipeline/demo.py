@@ -15,22 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from thermomap.errors import ThermomapError
-from thermomap.geometry import Transform
-from thermomap.io.calibration_file import read_calibration, read_intrinsics
+from thermomap.acquisition.dataset import read_dataset
+from thermomap.io.calibration_file import read_intrinsics
+from thermomap.pipeline.acquire import save_dataset
+from thermomap.pipeline.calibrate import save_calibration
+from thermomap.pipeline.calibration import Calibration
+from thermomap.pipeline.emissivity import EmissivityRunOptions, correct_temperatures
 from thermomap.pipeline.evaluate import score_mapping
+from thermomap.pipeline.intrinsics import calibrate_intrinsics, save_intrinsics
 from thermomap.pipeline.mapping import MapRunOptions, map_recording
-from thermomap.sim.recording import write_recording
-from thermomap.sim.scenarios import (
-    CalibrationOptions,
-    IntrinsicsOptions,
-    SceneOptions,
-    SurfaceOptions,
-    simulate_calibration,
-    simulate_intrinsics,
-    simulate_scene,
-    simulate_surfaces,
-)
+from thermomap.pipeline.reflections import remove_reflections
+from thermomap.pipeline.simulate import save_recording
+from thermomap.pipeline.verify import write_verify_report
+from thermomap.sim.scenarios import SurfaceOptions
 
 __all__ = ["DemoRow", "run_demo"]
 
@@ -70,28 +67,15 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         report.rows.append(DemoRow(name, result, time.perf_counter() - start))
         say(f"[demo] {name}: {result}")
 
-    def cli(*argv: str) -> None:
-        from thermomap.cli.main import main
-
-        code = main(["-q", *argv])
-        if code != 0:
-            raise ThermomapError(f"thermomap {argv[0]} failed with exit code {code}")
-
     # 1. Intrinsics of the thermal camera from a heated checkerboard.
     intr_dir = out_dir / "sim_intrinsics"
     intrinsics_yml = out_dir / "thermal_intrinsics.yml"
 
     def intrinsics() -> str:
-        write_recording(simulate_intrinsics(IntrinsicsOptions(), seed), intr_dir)
-        cli(
-            "intrinsics",
-            str(intr_dir / "intrinsics.bag"),
-            "--target",
-            str(intr_dir / "target.yml"),
-            "--out",
-            str(intrinsics_yml),
-        )
-        est, true = read_intrinsics(intrinsics_yml), read_intrinsics(intr_dir / "true_intrinsics.yml")
+        save_recording(simulate("intrinsics", seed=seed), intr_dir)
+        run = calibrate_intrinsics(intr_dir / "intrinsics.bag", intr_dir / "target.yml")
+        save_intrinsics(run, intrinsics_yml)
+        est, true = run.intrinsics, read_intrinsics(intr_dir / "true_intrinsics.yml")
         return (
             f"fx {100 * (est.fx / true.fx - 1):+.3f} %, fy {100 * (est.fy / true.fy - 1):+.3f} %, "
             f"principal point off by {np.hypot(est.cx - true.cx, est.cy - true.cy):.2f} px"
@@ -105,46 +89,29 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
     calibration_yml = out_dir / "calibration_file.yml"
 
     def acquire() -> str:
-        write_recording(simulate_calibration("plate", CalibrationOptions(poses=12), seed), plate_dir)
-        cli(
-            "acquire",
-            str(plate_dir / "plate.bag"),
-            "--target",
-            str(plate_dir / "target.yml"),
-            "--intrinsics",
-            str(intrinsics_yml),
-            "--out",
-            str(dataset_root),
-        )
-        dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
-        import yaml
-
-        manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
-        pairs = [p for p in manifest.get("pairs", []) if p.get("status", "valid") != "rejected"]
-        synced = manifest.get("synchronised", [])
-        moving = sum(
-            1 for p in synced if p.get("status") == "rejected" and "moved" in str(p.get("reason", ""))
-        )
+        save_recording(simulate("plate", seed=seed, poses=12), plate_dir)
+        acquisition = acquire(plate_dir / "plate.bag", plate_dir / "target.yml", intrinsics_yml)
+        dataset = save_dataset(acquisition, dataset_root)
+        moving = sum(1 for p in acquisition.pairs if p.status == "rejected" and "moved" in p.reason)
         return (
-            f"{len(pairs)} calibration pairs from 12 static poses ({len(synced)} synchronised cloud/image pairs, "
-            f"{moving} rejected as moving) -> {dataset}"
+            f"{len(acquisition.poses)} calibration pairs from 12 static poses ({len(acquisition.pairs)} "
+            f"synchronised cloud/image pairs, {moving} rejected as moving) -> {dataset}"
         )
 
     stage("acquire (simulated plate)", acquire)
 
     def verify() -> str:
         dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
-        cli("verify", str(dataset))
-        return f"report {dataset / 'verify.html'}"
+        return f"report {write_verify_report(verify(dataset))}"
 
     stage("verify", verify)
 
     def calibrate() -> str:
-        dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
-        cli("calibrate", str(dataset), "--out", str(calibration_yml))
-        est, true = read_calibration(calibration_yml), read_calibration(plate_dir / "true_calibration.yml")
-        assert est.T_cam_lidar is not None and true.T_cam_lidar is not None
-        T_est, T_true = Transform.from_matrix(est.T_cam_lidar), Transform.from_matrix(true.T_cam_lidar)
+        dataset = read_dataset(next(p for p in sorted(dataset_root.iterdir()) if p.is_dir()))
+        estimated = calibrate(dataset)
+        save_calibration(estimated, calibration_yml, dataset)
+        T_est = estimated.extrinsic()
+        T_true = Calibration.load(plate_dir / "true_calibration.yml").extrinsic()
         return (
             f"rotation error {np.degrees(T_est.rotation_angle_to(T_true)):.3f} deg, "
             f"translation error {1000 * T_est.translation_distance_to(T_true):.1f} mm"
@@ -156,8 +123,8 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
     scene_dir = out_dir / "sim_scene"
 
     def simulate() -> str:
-        rec = simulate_scene(SceneOptions(), seed)
-        write_recording(rec, scene_dir)
+        rec = simulate("scene", seed=seed)
+        save_recording(rec, scene_dir)
         return f"{len(rec.images)} images, {len(rec.clouds)} clouds -> {scene_dir}"
 
     stage("simulate scene", simulate)
@@ -193,21 +160,10 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         from thermomap.io.images import read_image
         from thermomap.reflection.metrics import score_removal
 
-        write_recording(
-            simulate_surfaces("reflection", SurfaceOptions(frames=_REFLECTION_FRAMES), seed), refl_dir
-        )
+        save_recording(simulate("reflection", seed=seed, frames=_REFLECTION_FRAMES), refl_dir)
         out = out_dir / "reflections"
         bag = refl_dir / "reflection.bag"
-        cli(
-            "reflections",
-            str(bag),
-            "--target",
-            str(refl_dir / "target.yml"),
-            "--calibration",
-            str(calibration_yml),
-            "--out",
-            str(out),
-        )
+        remove_reflections(bag, refl_dir / "target.yml", out, calibration=calibration_yml)
         files = sorted((out / "corrected").glob("*.png"), key=lambda f: int(f.stem))
         corrected = np.stack([read_image(f).temperature_k() for f in files])
         with BagReader(bag) as reader:
@@ -241,19 +197,14 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
         from thermomap.io.images import read_image
 
         options = SurfaceOptions(frames=_EMISSIVITY_FRAMES)
-        write_recording(simulate_surfaces("emissivity", options, seed), emis_dir)
+        save_recording(simulate("emissivity", seed=seed, frames=_EMISSIVITY_FRAMES), emis_dir)
         out = out_dir / "emissivity"
-        cli(
-            "emissivity",
-            str(emis_dir / "emissivity.bag"),
-            "--target",
-            str(emis_dir / "target.yml"),
-            "--calibration",
-            str(calibration_yml),
-            "--contact-sigma-k",
-            "1",
-            "--out",
-            str(out),
+        correct_temperatures(
+            emis_dir / "emissivity.bag",
+            emis_dir / "target.yml",
+            calibration_yml,
+            out,
+            EmissivityRunOptions(contact_sigma_k=1.0),
         )
         truth = np.load(emis_dir / "ground_truth.npz")
         info = yaml.safe_load((out / "summary.yml").read_text())

@@ -1,8 +1,8 @@
 """What the ``thermal_mapping`` node does with one synchronised pair, without ROS.
 
-:class:`MappingPipeline` runs :func:`thermomap.mapping.map_temperatures` (full camera model,
-ring-mesh occlusion, bilinear kelvin lookup) and builds the two published clouds in the input
-cloud's frame and stamp:
+:class:`MappingPipeline` runs :func:`thermomap.pipeline.map_frame` (the calibration's ring offsets,
+full camera model, ring-mesh occlusion, bilinear kelvin lookup) and builds the two published clouds
+in the input cloud's frame and stamp:
 
 - ``/pointcloud_intensity``: ``x y z intensity`` with ``intensity`` = temperature in kelvin
   (float32), the seed's intensity cloud;
@@ -20,13 +20,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
-from thermomap.camera import CameraModel, camera_from_intrinsics
-from thermomap.geometry import Transform
-from thermomap.io.calibration_file import CalibrationFile
-from thermomap.mapping import MappingResult, map_temperatures
+from thermomap.camera import CameraModel
+from thermomap.mapping import MappingResult
 from thermomap.mapping.colormap import colorize
+from thermomap.pipeline.calibration import Calibration
+from thermomap.pipeline.mapping import map_frame
 from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = ["MappedClouds", "MappingParams", "MappingPipeline"]
@@ -77,37 +76,26 @@ class MappingPipeline:
 
     Parameters
     ----------
-    camera
-        The thermal camera model (image size must match the frames).
-    T_cam_lidar
-        (4, 4) LiDAR → camera transform, metres.
+    calibration
+        The rig's calibration, with an extrinsic (image size must match the frames); its per-laser range
+        offsets are applied to every cloud, and the published clouds hold the corrected points.
     params
         Colour range, colour map, occlusion handling.
+
+    Raises
+    ------
+    InputError
+        The calibration has no extrinsic (an intrinsics-only file).
     """
 
-    def __init__(
-        self, camera: CameraModel, T_cam_lidar: Transform | npt.ArrayLike, params: MappingParams | None = None
-    ) -> None:
-        self.camera = camera
-        self.T_cam_lidar = (
-            T_cam_lidar if isinstance(T_cam_lidar, Transform) else Transform.from_matrix(T_cam_lidar)
-        )
+    def __init__(self, calibration: Calibration, params: MappingParams | None = None) -> None:
+        self.calibration = calibration
+        self.T_cam_lidar = calibration.extrinsic("the mapping node")
         self.params = params or MappingParams()
 
-    @classmethod
-    def from_calibration(
-        cls, calibration: CalibrationFile, params: MappingParams | None = None
-    ) -> MappingPipeline:
-        """Build from a read ``calibration_file.yml``.
-
-        Raises
-        ------
-        ValueError
-            When the file has no extrinsics (an intrinsics-only file).
-        """
-        if calibration.T_cam_lidar is None:
-            raise ValueError("the calibration file has no extrinsicRotTrans (LiDAR → camera transform)")
-        return cls(camera_from_intrinsics(calibration.intrinsics), calibration.T_cam_lidar, params)
+    @property
+    def camera(self) -> CameraModel:
+        return self.calibration.camera()
 
     def warm_up(self) -> float:
         """Map a small synthetic pair once (compiles the kernels); return the seconds it took."""
@@ -134,17 +122,16 @@ class MappingPipeline:
         Returns
         -------
         MappedClouds
-            Clouds with ``cloud.stamp_ns`` and ``cloud.frame_id``; points in input order.
+            Clouds with ``cloud.stamp_ns`` and ``cloud.frame_id``; points in input order (corrected for the
+            calibration's ring offsets).
         """
         start = time.perf_counter()
-        ring = cloud.fields.get("ring")
-        result = map_temperatures(
-            cloud.points, frame, self.camera, self.T_cam_lidar, occlusion=self.params.occlusion, ring=ring
-        )
+        mapped = map_frame(cloud, frame, self.calibration, occlusion=self.params.occlusion)
+        result = mapped.result
         temperature_k = result.temperature_k
         keep = np.ones(len(cloud), dtype=bool) if self.params.keep_unmapped else np.isfinite(temperature_k)
         rgb, _ = colorize(temperature_k[keep], self.params.range_k, cmap=self.params.cmap)
-        points = cloud.points[keep]
+        points = mapped.cloud.points[keep]
         rgb_cloud = PointCloud(points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
         intensity = temperature_k[keep].astype(np.float32)
         intensity_cloud = PointCloud(points, {"intensity": intensity}, cloud.stamp_ns, cloud.frame_id)

@@ -37,8 +37,7 @@ from typing import Any
 import numpy as np
 
 from thermomap.errors import ThermomapError
-from thermomap.io.calibration_file import read_calibration
-from thermomap.pipeline.lidar_corrections import CloudCorrection, ring_offset_corrector
+from thermomap.pipeline.calibration import Calibration
 from thermomap.ros._node import Ros, SyncedInputs, param, spin_node
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_from_genpy
 from thermomap.ros.pipeline import MappingParams, MappingPipeline
@@ -93,10 +92,6 @@ class PairHandler:
         mono16 scale.
     received_s
         ``cloud_stamp_ns`` → ``time.perf_counter()`` when the cloud arrived (or ``None``).
-    correct
-        Applied to every decoded cloud before mapping: the calibration's per-laser range offsets
-        (:func:`~thermomap.pipeline.lidar_corrections.ring_offset_corrector`, its table built once);
-        ``None``: clouds are mapped as received.
     """
 
     def __init__(
@@ -108,14 +103,12 @@ class PairHandler:
         publish_intensity: Callable[[Any], object],
         kelvin_per_count: float = 0.01,
         received_s: Callable[[int], float | None] | None = None,
-        correct: CloudCorrection | None = None,
     ) -> None:
         self.pipeline = pipeline
         self.cloud_cls, self.lookup = cloud_cls, lookup
         self.publish_rgb, self.publish_intensity = publish_rgb, publish_intensity
         self.kelvin_per_count = float(kelvin_per_count)
         self.received_s = received_s
-        self.correct = correct
         self.timings: deque[PairTiming] = deque(maxlen=10_000)
 
     def __call__(self, pair: Pair[Any, Any]) -> PairTiming:
@@ -131,8 +124,6 @@ class PairHandler:
         t0, c0 = time.perf_counter(), time.thread_time()
         frame = image_from_genpy(pair.image, self.kelvin_per_count)
         cloud = cloud_from_genpy(pair.cloud)
-        if self.correct is not None:
-            cloud = self.correct(cloud)
         t1 = time.perf_counter()
         mapped = self.pipeline.process(frame, cloud)
         t2 = time.perf_counter()
@@ -188,13 +179,7 @@ class ThermalMappingNode:
             keep_unmapped=bool(param(ros, "keep_unmapped", False)),
         )
         calibration_path = str(param(ros, "calibration", "calibration_file.yml"))
-        calibration = read_calibration(calibration_path)
-        pipeline = MappingPipeline.from_calibration(calibration, params)
-        correct = (
-            None
-            if calibration.ring_offsets is None
-            else ring_offset_corrector(calibration.ring_offsets, calibration_path)
-        )
+        pipeline = MappingPipeline(Calibration.load(calibration_path), params)
         ros.rospy.loginfo("thermal_mapping: warmed up in %.1f s", pipeline.warm_up())
         rospy, msgs = ros.rospy, ros.sensor_msgs
         self.pub_rgb = rospy.Publisher(
@@ -211,7 +196,6 @@ class ThermalMappingNode:
             self.pub_intensity.publish,
             float(param(ros, "kelvin_per_count", 0.01)),
             lambda stamp_ns: self.inputs.receive_s.get(stamp_ns),
-            correct,
         )
         self._reported_skips = 0
         self.inputs = SyncedInputs(
@@ -222,11 +206,13 @@ class ThermalMappingNode:
             int(param(ros, "queue_size", 10)),
             self.on_pair,
         )
-        applied = getattr(correct, "num_applied", 0)
+        calibration = pipeline.calibration
         rospy.loginfo(
             "thermal_mapping: calibration %s%s, publishing %s and %s",
             calibration_path,
-            f" (per-laser range offsets applied: {applied} rings)" if correct is not None else "",
+            f" (per-laser range offsets applied: {calibration.ring_offsets_applied} rings)"
+            if calibration.ring_offsets is not None
+            else "",
             self.pub_rgb.name,
             self.pub_intensity.name,
         )

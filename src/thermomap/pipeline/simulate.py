@@ -1,0 +1,108 @@
+"""The simulation stage: a recording of the sensor stack with exact ground truth, by scenario name.
+
+:func:`simulate` runs one of the simulator's scenarios (:data:`SCENARIOS`, the names of
+``thermomap simulate``) and returns the :class:`~thermomap.sim.recording.Recording` in memory;
+:func:`save_recording` writes its folder (the bag, ``target.yml``, the true calibration and
+``ground_truth.yml``/``.npz``; see ``docs/simulator.md``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal
+
+from thermomap.errors import InputError
+from thermomap.sim.recording import Recording, write_recording
+from thermomap.sim.scenarios import (
+    CalibrationOptions,
+    IntrinsicsOptions,
+    SceneOptions,
+    SurfaceOptions,
+    simulate_calibration,
+    simulate_intrinsics,
+    simulate_scene,
+    simulate_surfaces,
+)
+
+__all__ = ["SCENARIOS", "Scenario", "check_recording_out", "save_recording", "simulate"]
+
+Scenario = Literal["intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity"]
+SCENARIOS: tuple[Scenario, ...] = ("intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity")
+_DEFAULT_FRAMES = {"reflection": 48, "emissivity": 60}
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    seed: int = 0,
+    lens: Literal["seed", "mild", "fisheye"] = "seed",
+    poses: int | None = None,
+    frames: int | None = None,
+    board: Literal["default", "small"] = "default",
+    progress: Callable[[int, int], None] | None = None,
+) -> Recording:
+    """Simulate one scenario.
+
+    Parameters
+    ----------
+    scenario
+        ``intrinsics`` (a heated checkerboard moved in front of the camera), ``plate`` or ``trihedron``
+        (calibration recordings), ``scene`` (a room of known temperatures, the rig stopping and moving),
+        ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera).
+    seed
+        Random seed: the same seed gives the same recording.
+    lens
+        The thermal lens model: ``seed`` (the reference camera's distortion), ``mild`` or ``fisheye``.
+    poses
+        Static target poses (``scene``: rig stops); default the scenario's.
+    frames
+        Frames (``reflection``: 48, ``emissivity``: 60).
+    board
+        The intrinsics scenario's checkerboard (``default`` or ``small``).
+    progress
+        ``progress(done, total)``.
+
+    Raises
+    ------
+    InputError
+        An unknown scenario, fewer than 3 poses or 5 frames.
+    """
+    if scenario not in SCENARIOS:
+        raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    if poses is not None and poses < 3:
+        raise InputError(f"--poses must be at least 3, got {poses}")
+    if frames is not None and frames < 5:
+        raise InputError(f"--frames must be at least 5, got {frames}")
+    if scenario == "intrinsics":
+        options = IntrinsicsOptions(lens=lens, board=board, **({"poses": poses} if poses else {}))
+        return simulate_intrinsics(options, seed, progress)
+    if scenario in ("reflection", "emissivity"):
+        count = frames or _DEFAULT_FRAMES[scenario]
+        return simulate_surfaces(scenario, SurfaceOptions(lens=lens, frames=count), seed, progress)
+    if scenario == "scene":
+        return simulate_scene(SceneOptions(lens=lens, **({"stops": poses} if poses else {})), seed, progress)
+    options_c = CalibrationOptions(lens=lens, **({"poses": poses} if poses else {}))
+    return simulate_calibration(scenario, options_c, seed, progress)
+
+
+def save_recording(
+    recording: Recording, out_dir: str | os.PathLike[str], *, ros2: bool = False, overwrite: bool = False
+) -> Path:
+    """Write a simulated recording's folder atomically (a ROS 1 bag, and a ROS 2 mcap bag with ``ros2``).
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` exists and ``overwrite`` is not set.
+    """
+    return write_recording(recording, check_recording_out(out_dir, overwrite), ros2=ros2, overwrite=overwrite)
+
+
+def check_recording_out(out_dir: str | os.PathLike[str], overwrite: bool = False) -> Path:
+    """``out_dir`` as a path if a recording may be written there (it does not exist, or ``overwrite``)."""
+    out = Path(out_dir)
+    if out.exists() and not overwrite:
+        raise InputError("exists already (use --overwrite to replace it)", out)
+    return out
