@@ -192,26 +192,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         dataset_dir = args.dataset
         if dataset_dir is None:
-            from thermomap.cli.main import main as cli
+            from thermomap.pipeline.acquire import acquire, save_dataset
 
-            dataset_dir = Path(tmp)
-            code = cli(
-                [
-                    "-q",
-                    "acquire",
-                    str(folder),
-                    "--cloud-suffix",
-                    "_full",
-                    "--target",
-                    str(BOARD),
-                    "--intrinsics",
-                    str(folder / "camera_info.yaml"),
-                    "--out",
-                    str(dataset_dir),
-                ]
-            )
-            if code != 0:
-                raise SystemExit(code)
+            acquisition = acquire(folder, BOARD, folder / "camera_info.yaml", cloud_suffix="_full")
+            dataset_dir = save_dataset(acquisition, Path(tmp))
         dataset = read_dataset(dataset_dir)
         pairs = dataset.usable_pairs
         target = dataset.target

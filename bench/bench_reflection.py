@@ -31,6 +31,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
@@ -175,8 +176,8 @@ def _score(
 
 
 def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
-    from thermomap.cli.main import main as thermomap
     from thermomap.io import BagReader, read_image
+    from thermomap.pipeline.reflections import remove_reflections
     from thermomap.reflection import EnvelopeRemover, ReflectionPipeline
     from thermomap.targets import load_target
 
@@ -184,26 +185,25 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
     with BagReader(rec_dir / "reflection.bag") as bag:
         raw = np.stack([f.temperature_k() for f in bag.images("/camnode/image_raw")]).astype(np.float64)
     print(f"{rec_dir}: {len(raw)} frames; scores from frame {start} on, plate pixels")
-    runs: list[tuple[str, list[str]]] = [
-        ("envelope, markers", []),
-        ("envelope, lidar + ECC", ["--registration", "lidar"]),
-        ("envelope, lidar only", ["--registration", "lidar", "--refine", "none"]),
-        ("paper, markers", ["--method", "paper"]),
-        ("paper w_fast 0.05, markers", ["--method", "paper", "--w-fast", "0.05"]),
+    runs: list[tuple[str, dict[str, Any]]] = [
+        ("envelope, markers", {}),
+        ("envelope, lidar + ECC", {"registration": "lidar"}),
+        ("envelope, lidar only", {"registration": "lidar", "refine": "none"}),
+        ("paper, markers", {"method": "paper"}),
+        ("paper w_fast 0.05, markers", {"method": "paper", "w_fast": 0.05}),
     ]
     with tempfile.TemporaryDirectory() as tmp:
         for name, extra in runs:
             out = Path(tmp) / name.replace(" ", "_").replace(",", "")
-            args = [
-                "-q",
-                "reflections",
-                str(rec_dir / "reflection.bag"),
-                "--target",
-                str(rec_dir / "target.yml"),
-            ]
-            args += ["--calibration", str(rec_dir / "true_calibration.yml"), "--out", str(out), *extra]
             c0 = time.process_time()
-            if thermomap(args) != 0:
+            run = remove_reflections(
+                rec_dir / "reflection.bag",
+                rec_dir / "target.yml",
+                out,
+                calibration=rec_dir / "true_calibration.yml",
+                **extra,
+            )
+            if not run.written:
                 print(f"{name:28s} failed")
                 continue
             cpu = time.process_time() - c0
@@ -212,7 +212,7 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
             corrected = np.full(raw.shape, np.nan)  # rejected frames (no output) are not scored
             corrected[index] = np.stack([read_image(p).temperature_k() for p in files])
             note = f"; {len(raw) - len(files)} frame(s) rejected, not scored" if len(files) < len(raw) else ""
-            print(f"{name:28s} {_score(corrected, rec, raw, start)}; CLI {cpu:.1f} s CPU{note}")
+            print(f"{name:28s} {_score(corrected, rec, raw, start)}; {cpu:.1f} s CPU{note}")
 
     _registration_error(rec_dir, rec)
 
@@ -240,19 +240,20 @@ def _registration_error(rec_dir: Path, rec: dict[str, npt.NDArray[np.generic]]) 
     frame put at that reference point (the error that matters to the removal, which only needs all
     frames to agree with each other).
     """
-    from thermomap.cli.reflections import _pose_track
-    from thermomap.io import BagReader, read_calibration
+    from thermomap.io import BagReader
+    from thermomap.pipeline.calibration import Calibration
+    from thermomap.pipeline.reflections import lidar_plate_track
     from thermomap.reflection import TextureAligner, homography_from_pose
     from thermomap.targets import load_target
 
     cv2.setNumThreads(1)
-    calibration = read_calibration(rec_dir / "true_calibration.yml")
-    camera = camera_from_intrinsics(calibration.intrinsics)
+    calibration = Calibration.load(rec_dir / "true_calibration.yml")
+    camera = calibration.camera()
     target = load_target(rec_dir / "target.yml")
     assert isinstance(target, MarkedPlateTarget)
     with BagReader(rec_dir / "reflection.bag") as bag:
         frames = [(f.stamp_ns, f.temperature_k()) for f in bag.images("/camnode/image_raw")]
-        track, m_per_px = _pose_track(bag, "/velodyne_points", target, calibration)
+        track, m_per_px = lidar_plate_track(bag.clouds("/velodyne_points"), target, calibration)
     w, h = target.plate_size_m
     gx, gy = np.meshgrid(np.linspace(0, w, 8), np.linspace(0, h, 10))
     grid = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
@@ -267,11 +268,11 @@ def _registration_error(rec_dir: Path, rec: dict[str, npt.NDArray[np.generic]]) 
         absolute, relative, cpu_s = [], [], []
         first: tuple[int, npt.NDArray[np.float64]] | None = None
         for k, (stamp_ns, image) in enumerate(frames):
-            T = track.at(stamp_ns)
-            if T is None:
+            pose = track.at(stamp_ns)
+            if pose is None:
                 continue
             c0 = time.process_time()
-            res = pipe.process(image, homography_from_pose(T))
+            res = pipe.process(image, homography_from_pose(pose.matrix))
             cpu_s.append(time.process_time() - c0)
             assert res is not None
             first = (k, res.H_img_plate) if first is None else first
