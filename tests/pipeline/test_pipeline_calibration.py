@@ -100,7 +100,9 @@ def test_lidar_points_moves_every_point_along_its_ray_by_its_rings_offset() -> N
     assert cal.ring_offsets_applied == 14
     plain = Calibration(cal.intrinsics, cal.T_cam_lidar)
     assert plain.lidar_points(cloud) is cloud  # no offsets: no cost
-    with pytest.raises(InputError, match=r"scan.pcd: cloud at 7 ns: ring field holds rings 20 … 20, .* cover rings 0 … 15"):
+    with pytest.raises(
+        InputError, match=r"scan.pcd: cloud at 7 ns: ring field holds rings 20 … 20, .* cover rings 0 … 15"
+    ):
         cal.lidar_points(PointCloud(points, {"ring": np.full(500, 20, np.uint16)}, 7), "scan.pcd")
 
 
