@@ -14,6 +14,7 @@ import math
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 from thermomap.acquisition import AcquireOptions, Acquisition, open_source
 from thermomap.acquisition import acquire as acquire_pairs
@@ -51,7 +52,7 @@ def acquire(
     *,
     max_dt_ns: int = 20_000_000,
     per_scan: bool = False,
-    plate_points: str = "inner",
+    plate_points: Literal["inner", "inliers"] = "inner",
     max_baseline_m: float = 0.5,
     prior: CalibrationLike | None = None,
     image_topic: str = DEFAULT_IMAGE_TOPIC,

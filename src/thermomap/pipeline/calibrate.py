@@ -15,8 +15,10 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from thermomap.acquisition import Acquisition, PosePair
 from thermomap.acquisition.dataset import Dataset, read_dataset
@@ -242,7 +244,9 @@ def _write_overlays(calibration: Calibration, out: Path, dataset: Dataset, count
         pair = pairs[k]
         scan = pair.read_scan()
         if scan is None:
-            ring_fields = {} if pair.planes.rings is None else {"ring": np.concatenate(pair.planes.rings)}
+            ring_fields: dict[str, npt.NDArray[Any]] = {}
+            if pair.planes.rings is not None:
+                ring_fields["ring"] = np.concatenate(pair.planes.rings)
             scan = PointCloud(np.vstack(pair.planes.points_lidar), ring_fields)
         image = pair.read_image()
         if image.width != calibration.intrinsics.width or image.height != calibration.intrinsics.height:

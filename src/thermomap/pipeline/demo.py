@@ -17,16 +17,16 @@ import numpy as np
 
 from thermomap.acquisition.dataset import read_dataset
 from thermomap.io.calibration_file import read_intrinsics
-from thermomap.pipeline.acquire import save_dataset
-from thermomap.pipeline.calibrate import save_calibration
+from thermomap.pipeline.acquire import acquire, save_dataset
+from thermomap.pipeline.calibrate import calibrate, save_calibration
 from thermomap.pipeline.calibration import Calibration
 from thermomap.pipeline.emissivity import EmissivityRunOptions, correct_temperatures
 from thermomap.pipeline.evaluate import score_mapping
 from thermomap.pipeline.intrinsics import calibrate_intrinsics, save_intrinsics
 from thermomap.pipeline.mapping import MapRunOptions, map_recording
 from thermomap.pipeline.reflections import remove_reflections
-from thermomap.pipeline.simulate import save_recording
-from thermomap.pipeline.verify import write_verify_report
+from thermomap.pipeline.simulate import save_recording, simulate
+from thermomap.pipeline.verify import verify, write_verify_report
 from thermomap.sim.scenarios import SurfaceOptions
 
 __all__ = ["DemoRow", "run_demo"]
@@ -71,7 +71,7 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
     intr_dir = out_dir / "sim_intrinsics"
     intrinsics_yml = out_dir / "thermal_intrinsics.yml"
 
-    def intrinsics() -> str:
+    def intrinsics_stage() -> str:
         save_recording(simulate("intrinsics", seed=seed), intr_dir)
         run = calibrate_intrinsics(intr_dir / "intrinsics.bag", intr_dir / "target.yml")
         save_intrinsics(run, intrinsics_yml)
@@ -81,14 +81,14 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
             f"principal point off by {np.hypot(est.cx - true.cx, est.cy - true.cy):.2f} px"
         )
 
-    stage("intrinsics (simulate + calibrate)", intrinsics)
+    stage("intrinsics (simulate + calibrate)", intrinsics_stage)
 
     # 2. Acquisition of plate pairs, verification, extrinsic calibration.
     plate_dir = out_dir / "sim_plate"
     dataset_root = out_dir / "dataset"
     calibration_yml = out_dir / "calibration_file.yml"
 
-    def acquire() -> str:
+    def acquire_stage() -> str:
         save_recording(simulate("plate", seed=seed, poses=12), plate_dir)
         acquisition = acquire(plate_dir / "plate.bag", plate_dir / "target.yml", intrinsics_yml)
         dataset = save_dataset(acquisition, dataset_root)
@@ -98,15 +98,15 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
             f"synchronised cloud/image pairs, {moving} rejected as moving) -> {dataset}"
         )
 
-    stage("acquire (simulated plate)", acquire)
+    stage("acquire (simulated plate)", acquire_stage)
 
-    def verify() -> str:
+    def verify_stage() -> str:
         dataset = next(p for p in sorted(dataset_root.iterdir()) if p.is_dir())
         return f"report {write_verify_report(verify(dataset))}"
 
-    stage("verify", verify)
+    stage("verify", verify_stage)
 
-    def calibrate() -> str:
+    def calibrate_stage() -> str:
         dataset = read_dataset(next(p for p in sorted(dataset_root.iterdir()) if p.is_dir()))
         estimated = calibrate(dataset)
         save_calibration(estimated, calibration_yml, dataset)
@@ -117,17 +117,17 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
             f"translation error {1000 * T_est.translation_distance_to(T_true):.1f} mm"
         )
 
-    stage("calibrate (LiDAR -> camera)", calibrate)
+    stage("calibrate (LiDAR -> camera)", calibrate_stage)
 
     # 3. Mapping a room of known temperatures with the estimated calibration (same rig: same seed).
     scene_dir = out_dir / "sim_scene"
 
-    def simulate() -> str:
+    def simulate_stage() -> str:
         rec = simulate("scene", seed=seed)
         save_recording(rec, scene_dir)
         return f"{len(rec.images)} images, {len(rec.clouds)} clouds -> {scene_dir}"
 
-    stage("simulate scene", simulate)
+    stage("simulate scene", simulate_stage)
 
     def mapping(calibration: Path, occlusion: bool, name: str) -> Callable[[], str]:
         def run() -> str:
@@ -155,7 +155,7 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
     # 4. Reflection removal on a heated marked plate seen from a moving camera, a hot can mirrored in it.
     refl_dir = out_dir / "sim_reflection"
 
-    def reflections() -> str:
+    def reflections_stage() -> str:
         from thermomap.io.bags import BagReader
         from thermomap.io.images import read_image
         from thermomap.reflection.metrics import score_removal
@@ -184,12 +184,12 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
             f"(frames {_REFLECTION_WARM_UP}-{len(files) - 1})"
         )
 
-    stage("reflections (marked plate)", reflections)
+    stage("reflections (marked plate)", reflections_stage)
 
     # 5. Emissivity: bare metal and tape on a heated plate seen from 0 to 70 degrees.
     emis_dir = out_dir / "sim_emissivity"
 
-    def emissivity() -> str:
+    def emissivity_stage() -> str:
         import yaml
         from scipy.ndimage import binary_erosion
 
@@ -225,7 +225,7 @@ def run_demo(out_dir: Path, *, seed: int = 0, say: Callable[[str], None] = print
             f"{100 * tape_ok:.1f} % ({_EMISSIVITY_BORDER_PX} px from borders)"
         )
 
-    stage("emissivity (metal + tape)", emissivity)
+    stage("emissivity (metal + tape)", emissivity_stage)
     return report
 
 

@@ -567,7 +567,10 @@ def correct_temperatures(
         raise InputError("exists already (choose another --out)", out)
     plate = target if isinstance(target, MarkedPlateTarget) else load_target(target)
     if not isinstance(plate, MarkedPlateTarget):
-        raise InputError(f"expected a marked_plate target, got {type(plate).__name__}", target)
+        raise InputError(
+            f"expected a marked_plate target, got {type(plate).__name__}",
+            None if isinstance(target, MarkedPlateTarget) else target,
+        )
     cal = as_calibration(calibration)
     with BagReader(Path(source)) as bag:
         candidates = None

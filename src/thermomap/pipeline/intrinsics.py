@@ -196,10 +196,11 @@ def calibrate_intrinsics(
         raise InputError(f"need 3 <= --min-views <= --max-views, got {min_views} and {max_views}")
     if not kelvin_per_count > 0:
         raise InputError(f"--kelvin-per-count must be positive, got {kelvin_per_count}")
-    plate = target if isinstance(target, PlateTarget) else load_target(target)
+    plate = target if isinstance(target, Target) else load_target(target)
     if not isinstance(plate, PlateTarget):
         raise InputError(
-            f"intrinsic calibration needs a checkerboard plate target, got type {plate.type}", target
+            f"intrinsic calibration needs a checkerboard plate target, got type {plate.type}",
+            None if isinstance(target, Target) else target,
         )
     guess, chosen = _initial_guess(initial, model)
     snapshots = frames == "snapshots"

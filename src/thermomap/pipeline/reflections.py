@@ -15,7 +15,7 @@ import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -241,7 +241,7 @@ def _process(
     writer: BagWriter | None,
     track: PoseTrack | None,
     progress: Callable[[int, int], None] | None,
-) -> tuple[int, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None]:
+) -> tuple[int, tuple[npt.NDArray[np.float64], npt.NDArray[np.floating[Any]]] | None]:
     written = 0
     picture = None
     warmup = pipe.remover.warmup_frames
