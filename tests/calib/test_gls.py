@@ -8,7 +8,7 @@ import pytest
 from test_extrinsic import EXACT, Noise, make_plate_observations, true_transform
 
 from thermomap.calib import ExtrinsicProblem, NoiseModel, PlaneObservation, refine_extrinsic
-from thermomap.calib.uncertainty import _affine_maps, gls_influence
+from thermomap.calib.noise_model import affine_maps, gls_influence
 from thermomap.geometry import Transform, so3_log
 
 Array = npt.NDArray[np.float64]
@@ -107,7 +107,7 @@ def test_gls_maps_match_the_dense_inverse_covariance(rng: np.random.Generator) -
     centroid = np.array(
         [q[s : s + c].mean(axis=0) for s, c in zip(stacked.starts, stacked.counts, strict=True)]
     )
-    Mmap = _affine_maps(stacked.plane_normals_cam, centroid)
+    Mmap = affine_maps(stacked.plane_normals_cam, centroid)
     x = np.einsum("nij,nj->ni", Mmap[stacked.plane_index], np.column_stack([np.ones(len(q)), q]))
     X_w = np.stack(
         [

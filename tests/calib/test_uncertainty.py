@@ -28,7 +28,7 @@ from thermomap.calib import (
     translation_covariance,
     two_level_covariance,
 )
-from thermomap.calib.uncertainty import MIN_OBSERVABILITY_RATIO, name_direction
+from thermomap.calib.observability import MIN_OBSERVABILITY_RATIO, name_direction
 from thermomap.errors import DegenerateError
 from thermomap.geometry import Transform, so3_exp, so3_log
 

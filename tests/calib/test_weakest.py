@@ -1,11 +1,11 @@
-"""The least determined parameter combination of a calibration (``calib.uncertainty.weakest_combination``)."""
+"""The least determined parameter combination of a calibration (``calib.observability.weakest_combination``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from thermomap.calib.uncertainty import weakest_combination
+from thermomap.calib.observability import weakest_combination
 
 R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 

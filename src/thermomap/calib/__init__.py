@@ -1,16 +1,17 @@
 """Calibration: camera intrinsics (OpenCV, view selection) and LiDAR→camera extrinsics (initial guess,
-robust refinement, uncertainty, degeneracy, per-laser range offsets)."""
+robust refinement, uncertainty, degeneracy, per-laser range offsets), and the extrinsic calibration of a
+dataset's pairs (:func:`calibrate_pairs`)."""
 
 from __future__ import annotations
 
-from thermomap.calib.extrinsic import (
-    ExtrinsicProblem,
-    ExtrinsicResult,
-    PlaneObservation,
-    point_to_plane_jacobian,
-    point_to_plane_residuals,
-    refine_extrinsic,
+from thermomap.calib.dataset_solve import (
+    DatasetCalibration,
+    PosePlanes,
+    StaticTransform,
+    calibrate_pairs,
+    covariance_rotvec_translation,
 )
+from thermomap.calib.extrinsic import ExtrinsicResult, refine_extrinsic
 from thermomap.calib.initial import initial_from_planes, initial_from_trihedron, solve_translation
 from thermomap.calib.intrinsic import (
     IntrinsicResult,
@@ -19,6 +20,11 @@ from thermomap.calib.intrinsic import (
     calibrate_sequence,
     reprojection_residuals,
 )
+from thermomap.calib.jackknife import LeaveOneOut, leave_one_out
+from thermomap.calib.noise_model import NoiseModel
+from thermomap.calib.observability import Observability, check_observability
+from thermomap.calib.observation import PlaneObservation
+from thermomap.calib.problem import ExtrinsicProblem, point_to_plane_jacobian, point_to_plane_residuals
 from thermomap.calib.ring_offsets import (
     VLP16_RING_ELEVATIONS_DEG,
     RingOffsets,
@@ -26,16 +32,7 @@ from thermomap.calib.ring_offsets import (
     rings_from_elevation,
     solve_with_ring_offsets,
 )
-from thermomap.calib.uncertainty import (
-    LeaveOneOut,
-    NoiseModel,
-    Observability,
-    check_observability,
-    iid_covariance,
-    leave_one_out,
-    translation_covariance,
-    two_level_covariance,
-)
+from thermomap.calib.uncertainty import iid_covariance, translation_covariance, two_level_covariance
 from thermomap.calib.views import (
     CollectOptions,
     SelectOptions,
@@ -48,6 +45,7 @@ from thermomap.calib.views import (
 __all__ = [
     "VLP16_RING_ELEVATIONS_DEG",
     "CollectOptions",
+    "DatasetCalibration",
     "ExtrinsicProblem",
     "ExtrinsicResult",
     "IntrinsicResult",
@@ -55,16 +53,20 @@ __all__ = [
     "NoiseModel",
     "Observability",
     "PlaneObservation",
+    "PosePlanes",
     "RingOffsetSolution",
     "RingOffsets",
     "SelectOptions",
     "SequenceCalibration",
+    "StaticTransform",
     "ViewCandidate",
     "ViewSelection",
     "calibrate_intrinsics",
+    "calibrate_pairs",
     "calibrate_sequence",
     "check_observability",
     "collect_views",
+    "covariance_rotvec_translation",
     "iid_covariance",
     "initial_from_planes",
     "initial_from_trihedron",

@@ -2,7 +2,7 @@
 
 The dataset folder itself is read by :func:`thermomap.acquisition.dataset.read_dataset` (file formats are
 ``io``'s business, and algorithms import nothing from ``io``); it hands over one :class:`PosePlanes` per
-calibration pair, which this module turns into :class:`~thermomap.calib.extrinsic.PlaneObservation` s
+calibration pair, which this module turns into :class:`~thermomap.calib.observation.PlaneObservation` s
 and a result.
 """
 
@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.extrinsic import ExtrinsicResult, PlaneObservation
+from thermomap.calib.extrinsic import ExtrinsicResult
+from thermomap.calib.jackknife import LeaveOneOut, leave_one_out
+from thermomap.calib.observability import WeakestCombination, weakest_combination
+from thermomap.calib.observation import PlaneObservation
 from thermomap.calib.ring_offsets import RingOffsetSolution, solve_with_ring_offsets
-from thermomap.calib.uncertainty import LeaveOneOut, WeakestCombination, leave_one_out, weakest_combination
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, rpy_from_rotation
 from thermomap.geometry.checks import check_array, check_points
@@ -246,7 +248,7 @@ def calibrate_pairs(
     pairs
         One :class:`PosePlanes` per calibration pair (unique ``pair_id``).
     with_leave_one_out
-        Also re-solve with each pair left out (:func:`~thermomap.calib.uncertainty.leave_one_out`).
+        Also re-solve with each pair left out (:func:`~thermomap.calib.jackknife.leave_one_out`).
     use_camera_sigmas
         Trust the camera planes' own (PnP) standard deviations alone. By default they are per-plane floors
         (they weight the planes, :mod:`thermomap.calib.gls`) and a camera-plane error level common to all

@@ -15,7 +15,7 @@ statistically right estimator weights both by their actual uncertainty:
 * **The camera plane's error.** Plane ``j``'s residuals have the covariance ``σ_j² W⁻¹ + A S_j Aᵀ``
   (``A`` the rows ``(1, u1, u2)``, ``S_j`` the plane's offset and tilt variances, from its PnP covariance
   and the level estimated from the residuals); its inverse (Woodbury, see
-  :func:`thermomap.calib.uncertainty.gls_influence`) counts the points as independent except for what the
+  :func:`thermomap.calib.noise_model.gls_influence`) counts the points as independent except for what the
   camera plane's error explains. With a good camera plane every point counts (a plate close to the LiDAR
   with many points is worth more), with a poor one the plane is worth what its camera plane is: nothing
   is thrown away and no plane dominates beyond its information.
@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.calib._lm import damped_step
-from thermomap.calib.uncertainty import NoiseModel, _affine_maps, gls_influence
+from thermomap.calib.noise_model import NoiseModel, affine_maps, gls_influence, nuisance_inverse
 from thermomap.geometry import Transform
 
 __all__ = ["MIN_INCIDENCE_COSINE", "RayGeometry", "ray_geometry", "solve_gls"]
@@ -88,11 +88,11 @@ def ray_geometry(
 
 
 def _moments(
-    q3: Array, weights: Array, values: Array, starts: npt.NDArray[np.intp]
+    points_3n: Array, weights: Array, values: Array, starts: npt.NDArray[np.intp]
 ) -> tuple[Array, Array, Array]:
     """Per plane ``Σ w X Xᵀ`` (G, 4, 4), ``Σ w X v`` (G, 4) and ``Σ w v²`` (G,), ``X = (1, q)``."""
-    n = q3.shape[1]
-    X = np.vstack([np.ones(n), q3])
+    n = points_3n.shape[1]
+    X = np.vstack([np.ones(n), points_3n])
     iu = np.triu_indices(4)
     upper = np.add.reduceat(X[iu[0]] * X[iu[1]] * weights, starts, axis=1).T
     G = starts.shape[0]
@@ -122,7 +122,7 @@ def _linearise(
     """GLS cost ``Σ_j σ_j⁻² (rᵀWr − rᵀWA M⁻¹ AᵀWr)``, its gradient (half) and Gauss–Newton Hessian."""
     w = robust_w / (geometry.cosines * geometry.cosines)
     S, h, ss = _moments(geometry.on_plane_3n, w, geometry.residuals_m, starts)
-    Mmap = _affine_maps(plane_normals, centroids)
+    Mmap = affine_maps(plane_normals, centroids)
     X = np.einsum("gik,gkl,gjl->gij", Mmap, S, Mmap)
     hx = np.einsum("gik,gk->gi", Mmap, h)
     s2 = np.maximum(np.asarray(noise.sigma_lidar_m) ** 2, 1e-12)
@@ -132,9 +132,7 @@ def _linearise(
     AWr = hx[:, :3]
     gradient = np.einsum("gij,gj->i", C, hx)
     hessian = np.einsum("gij,gjk->ik", C, X[:, :, 3:])
-    root = np.stack([noise.sigma_cam_m, noise.sigma_cam_rad, noise.sigma_cam_rad], axis=1)
-    inner = root[:, :, None] * X[:, :3, :3] * root[:, None, :] + s2[:, None, None] * np.eye(3)
-    Minv = root[:, :, None] * np.linalg.inv(inner) * root[:, None, :]
+    Minv = nuisance_inverse(X[:, :3, :3], noise.camera_sigmas, s2)
     cost = ref * float(np.sum((ss - np.einsum("gi,gij,gj->g", AWr, Minv, AWr)) / s2))
     return _Linearisation(cost, gradient, 0.5 * (hessian + hessian.T))
 
@@ -160,7 +158,7 @@ def solve_gls(
     Parameters
     ----------
     points_lidar_3n, normals_cam_3n, distances_cam_m
-        (3, N) points, (3, N) and (N,) their planes, as :class:`~thermomap.calib.extrinsic.StackedPlanes`.
+        (3, N) points, (3, N) and (N,) their planes, as :class:`~thermomap.calib.problem.StackedPlanes`.
     plane_normals_cam, starts
         (G, 3) camera normals and (G,) first point of every plane.
     initial

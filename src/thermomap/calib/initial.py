@@ -14,17 +14,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.uncertainty import name_direction, normal_spread_advice
+from thermomap.calib.observability import name_direction, normal_spread_advice
+from thermomap.calib.observation import MAD_TO_SIGMA, PlaneObservation
 from thermomap.errors import DegenerateError
 from thermomap.geometry import Transform, average_rotations, nearest_rotation, rotation_angle
-
-if TYPE_CHECKING:
-    from thermomap.calib.extrinsic import PlaneObservation
 
 __all__ = ["MIN_NORMAL_SPREAD", "initial_from_planes", "initial_from_trihedron", "solve_translation"]
 
@@ -43,7 +40,6 @@ _MIN_TRIHEDRON_DET = 0.5
 _MIN_FACE_SPREAD_M = 0.05
 # Robust re-weighting of the translation solve: Huber at this many robust sigmas of the plane residuals.
 _HUBER_SIGMAS = 1.345
-_MAD_TO_SIGMA = 1.4826
 
 
 def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transform:
@@ -122,7 +118,7 @@ def initial_from_trihedron(observations: Sequence[PlaneObservation]) -> Transfor
     R = average_rotations(R_all)
     if len(Rs) > 2:
         angles = np.asarray(rotation_angle(R_all, R[None]), dtype=np.float64)
-        sigma = _MAD_TO_SIGMA * float(np.median(angles))
+        sigma = MAD_TO_SIGMA * float(np.median(angles))
         keep = angles <= max(3.0 * sigma, 1e-9)
         if 0 < keep.sum() < len(Rs):
             logger.info(
@@ -233,7 +229,7 @@ def solve_translation(observations: Sequence[PlaneObservation], R_cam_lidar: npt
         if rank < 3:
             raise DegenerateError("the camera plane normals do not span 3D; the translation is undetermined")
         r = A @ t - b
-        scale = _HUBER_SIGMAS * _MAD_TO_SIGMA * float(np.median(np.abs(r)))
+        scale = _HUBER_SIGMAS * MAD_TO_SIGMA * float(np.median(np.abs(r)))
         if scale <= 0.0:
             break
         w = 1.0 / np.maximum(np.abs(r) / scale, 1.0)

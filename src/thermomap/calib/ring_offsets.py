@@ -56,13 +56,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.extrinsic import (
-    ExtrinsicResult,
-    PlaneObservation,
-    point_to_plane_jacobian,
-    robust_weights,
-)
-from thermomap.calib.uncertainty import _in_plane_basis
+from thermomap.calib.extrinsic import ExtrinsicResult
+from thermomap.calib.noise_model import in_plane_basis
+from thermomap.calib.observation import PlaneObservation
+from thermomap.calib.problem import point_to_plane_jacobian
+from thermomap.calib.robust import robust_weights
 from thermomap.errors import InputError
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_points
@@ -364,7 +362,7 @@ def _joint_system(
     sums = np.stack([np.bincount(plane, weights=result.inliers * q[:, i], minlength=G) for i in range(3)], 1)
     centroid = sums / counts[:, None]
     n_plane = stacked.plane_normals_cam
-    e1, e2 = _in_plane_basis(n_plane)
+    e1, e2 = in_plane_basis(n_plane)
     d = q - centroid[plane]
     A = np.column_stack(
         [np.ones(r.size), np.einsum("ij,ij->i", d, e1[plane]), np.einsum("ij,ij->i", d, e2[plane])]
