@@ -39,7 +39,7 @@ Uncertainty
     ``ξ = (ρ, φ)`` in the camera frame, Huber weights ``W``), ``σ²`` the weighted residual variance.
     For each plane it gives ``sigma_cam_m``, the standard deviation of the plane's offset along its
     normal at the target's centre, and ``sigma_cam_rad``, that of its tilt about an in-plane axis
-    (the RMS of the two): the inputs of :class:`thermomap.calib.extrinsic.PlaneObservation`.
+    (the RMS of the two): the inputs of :class:`thermomap.calib.observation.PlaneObservation`.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from thermomap.acquisition import Acquisition, PosePair
 from thermomap.acquisition.dataset import Dataset, read_dataset
-from thermomap.calib.dataset_solve import PosePlanes, calibrate_pairs, covariance_rotvec_translation
+from thermomap.calib import PosePlanes, calibrate_pairs, covariance_rotvec_translation
 from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_write_text

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.dataset_solve import DatasetCalibration, StaticTransform
+from thermomap.calib import DatasetCalibration, StaticTransform
 from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
 from thermomap.errors import InputError
 from thermomap.geometry import Transform
