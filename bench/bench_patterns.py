@@ -29,7 +29,8 @@ import numpy.typing as npt
 from thermomap.camera import camera_from_intrinsics
 from thermomap.detect.circles import detect_circle_grids
 from thermomap.detect.preprocess import prepare
-from thermomap.detect.target_pose import TargetPose, trihedron_pose
+from thermomap.detect.target_pose import TargetPose
+from thermomap.detect.trihedron_grids import trihedron_pose
 from thermomap.geometry import Transform
 from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
 from thermomap.targets import TrihedronTarget

@@ -15,14 +15,10 @@ import numpy.typing as npt
 import pytest
 
 from thermomap.camera import Intrinsics, PinholeCamera
-from thermomap.detect.circles import (
-    CircleGridDetection,
-    CircleGridOptions,
-    detect_circle_grids,
-    find_blobs,
-    pattern_symmetries,
-    refine_circles,
-)
+from thermomap.detect.circle_blobs import CircleGridOptions, find_blobs
+from thermomap.detect.circle_layout import pattern_symmetries
+from thermomap.detect.circle_refine import refine_circles
+from thermomap.detect.circles import CircleGridDetection, detect_circle_grids
 from thermomap.geometry import Transform, rotation_from_rpy
 from thermomap.targets import CircleGridPattern
 

@@ -21,7 +21,8 @@ from thermomap.detect.checkerboard import detect_checkerboard
 from thermomap.detect.circles import CircleGridDetection, detect_circle_grids
 from thermomap.detect.cloud_trihedron import segment_trihedron
 from thermomap.detect.faces import match_faces
-from thermomap.detect.target_pose import PoseRejection, TargetPose, plate_pose, trihedron_pose
+from thermomap.detect.target_pose import PoseRejection, TargetPose, plate_pose
+from thermomap.detect.trihedron_grids import trihedron_pose
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Plane, Transform, so3_exp
 from thermomap.io.bags import BagReader

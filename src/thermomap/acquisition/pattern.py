@@ -27,7 +27,8 @@ from thermomap.acquisition.motion import check_roi
 from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
 from thermomap.detect.checkerboard import detect_checkerboard
 from thermomap.detect.circles import detect_circle_grids
-from thermomap.detect.target_pose import TargetPose, plate_pose, trihedron_pose
+from thermomap.detect.target_pose import TargetPose, plate_pose
+from thermomap.detect.trihedron_grids import trihedron_pose
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Plane
 from thermomap.targets import PlateTarget, Target, TrihedronTarget

@@ -7,7 +7,8 @@ Cloud side: :func:`segment_plate` and :func:`segment_trihedron` find the target 
 """
 
 from thermomap.detect.checkerboard import CheckerboardDetection, detect_checkerboard
-from thermomap.detect.circles import CircleGridDetection, CircleGridOptions, detect_circle_grids
+from thermomap.detect.circle_blobs import CircleGridOptions
+from thermomap.detect.circles import CircleGridDetection, detect_circle_grids
 from thermomap.detect.cloud_planes import (
     AmbiguousTargetError,
     PlateSearch,
@@ -18,7 +19,8 @@ from thermomap.detect.cloud_planes import (
 from thermomap.detect.cloud_trihedron import TrihedronSegment, segment_trihedron
 from thermomap.detect.faces import FaceMatch, match_faces
 from thermomap.detect.preprocess import PreparedImage, prepare
-from thermomap.detect.target_pose import PoseRejection, TargetPose, plate_pose, trihedron_pose
+from thermomap.detect.target_pose import PoseRejection, TargetPose, plate_pose
+from thermomap.detect.trihedron_grids import trihedron_pose
 
 __all__ = [
     "AmbiguousTargetError",

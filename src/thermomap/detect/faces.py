@@ -3,7 +3,7 @@
 Rule (contract)
 ---------------
 Both sides label the faces by the same geometric rule (:mod:`thermomap.detect.cloud_trihedron` and
-:func:`thermomap.detect.target_pose.trihedron_pose`): face 0 is the most "upward" face, faces 1 and 2
+:func:`thermomap.detect.trihedron_grids.trihedron_pose`): face 0 is the most "upward" face, faces 1 and 2
 follow so that the three sensor-facing normals ``m0, m1, m2`` form a right-handed frame
 (``(m1 × m2) · m0 > 0``). Handedness is seen the same way by both sensors, whatever their mounting, so
 of the six ways to pair the faces only the three cyclic shifts that keep it can be right (the other
