@@ -27,28 +27,33 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 
 from thermomap.detect.cloud_outline import RectangleFit
-from thermomap.detect.cloud_patches import PatchIndex, PatchOptions, grow_patches
+from thermomap.detect.cloud_patches import PatchOptions
 from thermomap.detect.cloud_rectangles import (
     RectangleCriteria,
     Rejection,
     check_criteria,
-    rectangle_surface,
+    rectangle_candidates,
     size_match,
 )
-from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines, scan_lines
+from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines
 from thermomap.detect.cloud_surface import Surface
 from thermomap.errors import ThermomapError
 from thermomap.geometry import Plane
 from thermomap.types import PointCloud
 
+if TYPE_CHECKING:
+    from typing_extensions import Unpack  # typing.Unpack from Python 3.11 on
+
 __all__ = [
     "AmbiguousTargetError",
     "PlateSearch",
+    "PlateSearchArguments",
     "PlateSegment",
     "Rejection",
     "check_size",
@@ -140,6 +145,24 @@ class PlateSearch:
         return f"{len(self.candidates)} candidate(s); rejected: {top or 'nothing'}"
 
 
+class PlateSearchArguments(TypedDict, total=False):
+    """The keyword arguments of :func:`find_plates` that :func:`segment_plate` passes on.
+
+    Their defaults are :func:`find_plates`'s; see :func:`segment_plate` for their meaning.
+    """
+
+    max_range_m: float
+    distance_threshold_m: float
+    edge_margin_m: float
+    size_tolerance_m: float
+    min_coverage: float
+    min_rings: int
+    min_points: int
+    continuation_fraction: float
+    scan_options: ScanLineOptions | None
+    patch_options: PatchOptions | None
+
+
 def check_size(size_m: tuple[float, float] | float, name: str, count: int) -> tuple[float, ...]:
     """Return a target size as ``count`` positive finite floats; raise :class:`ValueError` otherwise."""
     values = np.atleast_1d(np.asarray(size_m, dtype=np.float64))
@@ -183,21 +206,18 @@ def find_plates(
         raise ValueError(f"edge_margin_m must be >= 0, got {edge_margin_m}")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    s_opts = scan_options or ScanLineOptions(max_range_m=max_range_m, line_tolerance_m=distance_threshold_m)
-    p_opts = patch_options or PatchOptions(
-        max_chord_m=criteria.diagonal_m + size_tolerance_m,
+    scan, patches, results = rectangle_candidates(
+        cloud,
+        criteria,
+        rng,
+        max_range_m=max_range_m,
         min_seed_chord_m=0.5 * min(w, h),
-        piece_rms_m=distance_threshold_m,
-        patch_rms_m=2.0 / 3.0 * distance_threshold_m,
+        scan_options=scan_options,
+        patch_options=patch_options,
     )
-    scan = scan_lines(cloud, s_opts)
-    patches = grow_patches(scan, p_opts)
-
     candidates: list[PlateSegment] = []
     rejections: list[Rejection] = []
-    index = PatchIndex.of(scan, patches)
-    for patch in patches:
-        result = rectangle_surface(scan, patch, criteria, rng, index)
+    for result in results:
         if isinstance(result, Rejection):
             rejections.append(result)
         else:
@@ -214,19 +234,13 @@ def segment_plate(
     plate_size_m: tuple[float, float],
     *,
     rng: np.random.Generator,
-    max_range_m: float = 8.0,
-    distance_threshold_m: float = 0.03,
-    edge_margin_m: float = 0.05,
-    size_tolerance_m: float = 0.1,
-    min_coverage: float = 0.3,
-    min_rings: int = 3,
-    min_points: int = 30,
-    continuation_fraction: float = 0.05,
     ambiguity_ratio: float = 0.8,
-    scan_options: ScanLineOptions | None = None,
-    patch_options: PatchOptions | None = None,
+    **search: Unpack[PlateSearchArguments],
 ) -> PlateSegment | None:
     """Find the plate in a whole scan.
+
+    Every parameter but ``ambiguity_ratio`` is passed on to :func:`find_plates`, whose defaults apply
+    (:class:`PlateSearchArguments`).
 
     Parameters
     ----------
@@ -273,26 +287,12 @@ def segment_plate(
     """
     if not 0.0 < ambiguity_ratio <= 1.0:
         raise ValueError(f"ambiguity_ratio must be in (0, 1], got {ambiguity_ratio}")
-    search = find_plates(
-        cloud,
-        plate_size_m,
-        rng=rng,
-        max_range_m=max_range_m,
-        distance_threshold_m=distance_threshold_m,
-        edge_margin_m=edge_margin_m,
-        size_tolerance_m=size_tolerance_m,
-        min_coverage=min_coverage,
-        min_rings=min_rings,
-        min_points=min_points,
-        continuation_fraction=continuation_fraction,
-        scan_options=scan_options,
-        patch_options=patch_options,
-    )
-    if not search.candidates:
-        logger.debug("segment_plate: no plate found; %s", search.summary())
+    found = find_plates(cloud, plate_size_m, rng=rng, **search)
+    if not found.candidates:
+        logger.debug("segment_plate: no plate found; %s", found.summary())
         return None
-    best = search.candidates[0]
-    ties = tuple(c for c in search.candidates[1:] if c.score >= ambiguity_ratio * best.score)
+    best = found.candidates[0]
+    ties = tuple(c for c in found.candidates[1:] if c.score >= ambiguity_ratio * best.score)
     if ties:
         where = "; ".join(
             f"score {c.score:.2f} at ({c.centre_m[0]:.2f}, {c.centre_m[1]:.2f}, {c.centre_m[2]:.2f}) m"

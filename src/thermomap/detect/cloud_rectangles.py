@@ -9,6 +9,9 @@ A patch passes when, in this order (cheapest first):
 4. after RANSAC, the least-squares refit on every scan point of the plane within the outline
    (:func:`~thermomap.detect.cloud_surface.extend_surface`) still fits inside the rectangle within
    ``size_tolerance_m``, covers ``min_coverage`` of it and is crossed by ``min_rings`` rings.
+
+:func:`rectangle_surface` judges one patch; :func:`rectangle_candidates` cuts a whole scan into patches
+and judges each (the common first half of the plate and the trihedron searches).
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ from thermomap.detect.cloud_outline import (
     convex_hull_2d,
     fit_rectangle,
 )
-from thermomap.detect.cloud_patches import Patch, PatchIndex
-from thermomap.detect.cloud_scan import ScanLines
+from thermomap.detect.cloud_patches import Patch, PatchIndex, PatchOptions, grow_patches
+from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines, scan_lines
 from thermomap.detect.cloud_surface import (
     Surface,
     continuation_count,
@@ -33,8 +36,16 @@ from thermomap.detect.cloud_surface import (
     patch_surface,
 )
 from thermomap.geometry import Plane
+from thermomap.types import PointCloud
 
-__all__ = ["RectangleCriteria", "Rejection", "check_criteria", "rectangle_surface", "size_match"]
+__all__ = [
+    "RectangleCriteria",
+    "Rejection",
+    "check_criteria",
+    "rectangle_candidates",
+    "rectangle_surface",
+    "size_match",
+]
 
 
 @dataclass(frozen=True)
@@ -172,6 +183,54 @@ def rectangle_surface(
     if surface.ring_count < c.min_rings:
         return _rejection(scan, patch, f"too few rings ({surface.ring_count} < {c.min_rings})")
     return surface, fit
+
+
+def rectangle_candidates(
+    cloud: PointCloud,
+    criteria: RectangleCriteria,
+    rng: np.random.Generator,
+    *,
+    max_range_m: float,
+    min_seed_chord_m: float,
+    scan_options: ScanLineOptions | None,
+    patch_options: PatchOptions | None,
+) -> tuple[ScanLines, list[Patch], list[tuple[Surface, RectangleFit] | Rejection]]:
+    """Cut a scan into planar patches and judge each with :func:`rectangle_surface`, in patch order.
+
+    Parameters
+    ----------
+    cloud
+        One scan in the LiDAR frame.
+    criteria
+        The rectangle (already checked); its ``threshold_m`` is also the scan lines' bend tolerance.
+    rng
+        Random generator for RANSAC.
+    max_range_m, min_seed_chord_m
+        The scan lines' range and the patches' least seed chord, metres, for the default options.
+    scan_options, patch_options
+        Low-level thresholds; by default derived from ``criteria`` and the two lengths above.
+
+    Returns
+    -------
+    scan
+        The scan's lines.
+    patches
+        Its planar patches.
+    results
+        Per patch, its surface and rectangle fit, or why it is not the rectangle.
+    """
+    threshold_m = criteria.threshold_m
+    s_opts = scan_options or ScanLineOptions(max_range_m=max_range_m, line_tolerance_m=threshold_m)
+    p_opts = patch_options or PatchOptions(
+        max_chord_m=criteria.diagonal_m + criteria.size_tolerance_m,
+        min_seed_chord_m=min_seed_chord_m,
+        piece_rms_m=threshold_m,
+        patch_rms_m=2.0 / 3.0 * threshold_m,
+    )
+    scan = scan_lines(cloud, s_opts)
+    patches = grow_patches(scan, p_opts)
+    index = PatchIndex.of(scan, patches)
+    return scan, patches, [rectangle_surface(scan, patch, criteria, rng, index) for patch in patches]
 
 
 def _rejection(scan: ScanLines, patch: Patch, reason: str) -> Rejection:

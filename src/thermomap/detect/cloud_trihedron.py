@@ -34,10 +34,15 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.detect.cloud_outline import depth_inside
-from thermomap.detect.cloud_patches import PatchIndex, PatchOptions, grow_patches
+from thermomap.detect.cloud_patches import PatchOptions
 from thermomap.detect.cloud_planes import AmbiguousTargetError, check_size
-from thermomap.detect.cloud_rectangles import RectangleCriteria, Rejection, check_criteria, rectangle_surface
-from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines, scan_lines
+from thermomap.detect.cloud_rectangles import (
+    RectangleCriteria,
+    Rejection,
+    check_criteria,
+    rectangle_candidates,
+)
+from thermomap.detect.cloud_scan import ScanLineOptions, ScanLines
 from thermomap.detect.cloud_surface import Surface
 from thermomap.geometry import Plane, nearest_rotation
 from thermomap.geometry.checks import check_vector
@@ -205,20 +210,18 @@ def segment_trihedron(
             min_points=min_points,
         )
     )
-    s_opts = scan_options or ScanLineOptions(max_range_m=max_range_m, line_tolerance_m=distance_threshold_m)
-    p_opts = patch_options or PatchOptions(
-        max_chord_m=criteria.diagonal_m + size_tolerance_m,
+    scan, _, results = rectangle_candidates(
+        cloud,
+        criteria,
+        rng,
+        max_range_m=max_range_m,
         min_seed_chord_m=0.4 * size,
-        piece_rms_m=distance_threshold_m,
-        patch_rms_m=2.0 / 3.0 * distance_threshold_m,
+        scan_options=scan_options,
+        patch_options=patch_options,
     )
-    scan = scan_lines(cloud, s_opts)
     faces: list[_Face] = []
     rejected = 0
-    patches = grow_patches(scan, p_opts)
-    index = PatchIndex.of(scan, patches)
-    for patch in patches:
-        result = rectangle_surface(scan, patch, criteria, rng, index)
+    for result in results:
         if isinstance(result, Rejection):
             rejected += 1
             continue
