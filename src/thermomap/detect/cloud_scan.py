@@ -176,7 +176,8 @@ class ScanLines:
             return np.zeros(0, dtype=np.intp)
         lengths = self.stop[ids] - self.start[ids]
         offsets = np.repeat(self.start[ids] - np.cumsum(lengths) + lengths, lengths)
-        return offsets + np.arange(int(lengths.sum()))
+        positions: IntArray = offsets + np.arange(int(lengths.sum()))
+        return positions
 
 
 def check_cloud(cloud: PointCloud) -> tuple[FloatArray, IntArray | None]:
