@@ -5,7 +5,7 @@
 each pose, in the same run:
 
 - **ours**: :func:`~thermomap.detect.circles.detect_circle_grids` (all grids, mirror images included)
-  then :func:`~thermomap.detect.target_pose.trihedron_pose`;
+  then :func:`~thermomap.detect.trihedron_grids.trihedron_pose`;
 - **baseline**: ``cv2.findCirclesGrid`` (symmetric 4 × 4, default blob detector for dark circles) on the
   whole frame stretched to 8 bits (:func:`~thermomap.detect.preprocess.prepare`, 0.5th–99.5th
   percentile, cold circles dark), then ``cv2.solvePnP`` on the grid found (one face; a plain call finds
@@ -29,7 +29,8 @@ import numpy.typing as npt
 from thermomap.camera import camera_from_intrinsics
 from thermomap.detect.circles import detect_circle_grids
 from thermomap.detect.preprocess import prepare
-from thermomap.detect.target_pose import TargetPose, trihedron_pose
+from thermomap.detect.target_pose import TargetPose
+from thermomap.detect.trihedron_grids import trihedron_pose
 from thermomap.geometry import Transform
 from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
 from thermomap.targets import TrihedronTarget

@@ -2,7 +2,7 @@
 
 :func:`detect_pattern` wraps the detectors of :mod:`thermomap.detect` (checkerboard corners and
 :func:`~thermomap.detect.target_pose.plate_pose` for a plate; circle grids and
-:func:`~thermomap.detect.target_pose.trihedron_pose` for a trihedron) and returns a
+:func:`~thermomap.detect.trihedron_grids.trihedron_pose` for a trihedron) and returns a
 :class:`PatternView`, or the reason why there is none.
 
 :func:`view_agreement` compares a view with a LiDAR candidate without knowing the extrinsic, from what
@@ -27,7 +27,8 @@ from thermomap.acquisition.motion import check_roi
 from thermomap.camera import CameraModel, Intrinsics, camera_from_intrinsics
 from thermomap.detect.checkerboard import detect_checkerboard
 from thermomap.detect.circles import detect_circle_grids
-from thermomap.detect.target_pose import TargetPose, plate_pose, trihedron_pose
+from thermomap.detect.target_pose import TargetPose, plate_pose
+from thermomap.detect.trihedron_grids import trihedron_pose
 from thermomap.errors import CalibrationError
 from thermomap.geometry import Plane
 from thermomap.targets import PlateTarget, Target, TrihedronTarget
