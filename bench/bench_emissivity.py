@@ -38,9 +38,9 @@ from thermomap.emissivity import (
     plate_points,
     viewing_angles_from_poses,
 )
-from thermomap.emissivity.fit import DEFAULT_PRIORS
 from thermomap.emissivity.model import EmissivityTable, emissivity_and_gradient
-from thermomap.emissivity.perpixel import _Residuals, _start
+from thermomap.emissivity.options import DEFAULT_PRIORS
+from thermomap.emissivity.perpixel import PixelResiduals, starting_points
 from thermomap.radiometry import (
     DEFAULT_CONSTANTS,
     apparent_temperature,
@@ -123,8 +123,8 @@ def per_pixel_model_timings(
     )
     batched = wall / sample.size
     few = sample[:: sample.size // 40][:40]
-    fun_all = _Residuals(T[:, few].T.copy(), th[:, few].T.copy(), DEFAULT_CONSTANTS)
-    x0 = _start(fun_all, lab[few], DEFAULT_PRIORS, 294.0, DEFAULT_CONSTANTS)
+    fun_all = PixelResiduals(T[:, few].T.copy(), th[:, few].T.copy(), DEFAULT_CONSTANTS)
+    x0 = starting_points(fun_all, lab[few], DEFAULT_PRIORS, 294.0, DEFAULT_CONSTANTS)
     c = DEFAULT_CONSTANTS
     start = time.perf_counter()
     for i in range(few.size):  # a lean single-pixel residual: the same model, no batching machinery

@@ -6,7 +6,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from thermomap.emissivity import DIELECTRIC, METAL, MaterialPrior, batched_least_squares
-from thermomap.emissivity.perpixel import _Residuals, _start
+from thermomap.emissivity.perpixel import PixelResiduals, starting_points
 from thermomap.radiometry import DEFAULT_CONSTANTS, apparent_temperature, directional_emissivity
 
 Array = npt.NDArray[np.float64]
@@ -52,9 +52,9 @@ def test_batched_lm_matches_scipy_on_the_seeds_per_pixel_model(rng: np.random.Ge
     T_obj = rng.uniform(310.0, 330.0, (6, 1))
     eps = directional_emissivity(theta, nk[:, :1], nk[:, 1:])
     T = apparent_temperature(T_obj, 295.0, eps) + rng.normal(0, 0.003, theta.shape)
-    fun = _Residuals(T, theta, DEFAULT_CONSTANTS)
+    fun = PixelResiduals(T, theta, DEFAULT_CONSTANTS)
     labels = np.array([DIELECTRIC] * 3 + [METAL] * 3)
-    x0 = _start(
+    x0 = starting_points(
         fun,
         labels,
         {METAL: MaterialPrior(4.0, 5.0, 1.0, 1.0), DIELECTRIC: MaterialPrior(1.5, 0.1, 1.0, 1.0)},

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from thermomap.emissivity.ambient import estimate_ambient
 from thermomap.emissivity.classify import (
     DIELECTRIC,
     METAL,
@@ -11,18 +12,12 @@ from thermomap.emissivity.classify import (
     classify_paper,
     majority_filter,
 )
-from thermomap.emissivity.fit import (
-    EmissivityResult,
-    FitOptions,
-    MaterialFit,
-    MaterialPrior,
-    correct_emissivity,
-    estimate_ambient,
-    fit_constrained,
-)
+from thermomap.emissivity.fit import correct_emissivity, fit_constrained
 from thermomap.emissivity.lm import BatchedLMResult, batched_least_squares
+from thermomap.emissivity.options import FitOptions, MaterialPrior
 from thermomap.emissivity.outputs import material_image, output_arrays, render_before_after, summary
 from thermomap.emissivity.perpixel import PerPixelFit, fit_per_pixel
+from thermomap.emissivity.result import EmissivityResult, MaterialFit
 from thermomap.emissivity.viewing import (
     border_distance_in_views,
     plate_plane,

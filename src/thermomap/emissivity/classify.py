@@ -21,9 +21,6 @@ Two rules are offered:
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,17 +28,19 @@ import numpy.typing as npt
 from scipy.ndimage import uniform_filter
 
 from thermomap.emissivity.model import AngleLookup, EmissivityTable
+from thermomap.emissivity.stack import check_stack, run_chunks
 
 __all__ = [
+    "DEFAULT_MAJORITY_SIZE",
+    "DEFAULT_POOL_SIZE",
     "DIELECTRIC",
     "METAL",
     "UNKNOWN",
     "Classification",
-    "check_stack",
+    "classify_checked",
     "classify_materials",
     "classify_paper",
     "majority_filter",
-    "run_chunks",
     "template_fits",
 ]
 
@@ -57,65 +56,10 @@ LABEL_NAMES = {UNKNOWN: "unknown", DIELECTRIC: "dielectric", METAL: "metal"}
 # Templates: a typical LWIR metal (ε_n ≈ 0.04) and dielectric (ε_n ≈ 0.96). Only their shapes matter.
 TEMPLATE_METAL_NK = (20.0, 35.0)
 TEMPLATE_DIELECTRIC_NK = (1.5, 0.1)
+DEFAULT_POOL_SIZE = 3  # window of the evidence pooling of undecided pixels (see classify_materials)
+DEFAULT_MAJORITY_SIZE = 3  # window of the majority vote
 _MIN_VIEWS = 3
-_CHUNK_PIXELS = 2048  # pixels per chunk: the (F, chunk) temporaries stay in cache
 _T_REF_K = 300.0
-
-
-def run_chunks(fn: Callable[[int], None], starts: Iterable[int], workers: int | None) -> None:
-    """Call ``fn(start)`` for every chunk start, on ``workers`` threads (numpy releases the GIL).
-
-    ``None`` uses one thread per CPU, at most 4; 1 runs in the calling thread.
-    """
-    n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
-    if n < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if n == 1:
-        for start in starts:
-            fn(start)
-        return
-    with ThreadPoolExecutor(max_workers=n) as pool:
-        for future in [pool.submit(fn, start) for start in starts]:
-            future.result()
-
-
-def check_stack(
-    apparent_k: npt.ArrayLike, theta_rad: npt.ArrayLike
-) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
-    """Validate a registered stack and flatten it to (F, P).
-
-    Parameters
-    ----------
-    apparent_k
-        (F, P) or (F, H, W) apparent temperatures in kelvin of ``F`` registered views; NaN where a
-        pixel is not seen in a view.
-    theta_rad
-        Viewing angles in radians, same shape; NaN where unknown.
-
-    Returns
-    -------
-    apparent, theta, pixel_shape
-        (F, P) float64 arrays, with NaN in *both* wherever either is missing or the angle lies
-        outside [0, π/2); ``pixel_shape`` is ``(P,)`` or ``(H, W)``.
-
-    Raises
-    ------
-    ValueError
-        If the arrays are not 2-D or 3-D, their shapes differ, or there is no view.
-    """
-    T = np.array(apparent_k, dtype=np.float64)
-    th = np.array(theta_rad, dtype=np.float64)
-    if T.ndim not in (2, 3) or T.shape[0] == 0:
-        raise ValueError(f"apparent_k must have shape (F, P) or (F, H, W) with F >= 1, got {T.shape}")
-    if th.shape != T.shape:
-        raise ValueError(f"theta_rad must have the shape of apparent_k {T.shape}, got {th.shape}")
-    pixel_shape = T.shape[1:]
-    T = T.reshape(T.shape[0], -1)
-    th = th.reshape(th.shape[0], -1)
-    bad = ~(np.isfinite(T) & (T > 0) & np.isfinite(th) & (th >= 0) & (th < np.pi / 2))
-    T[bad] = np.nan
-    th[bad] = np.nan
-    return T, th, pixel_shape
 
 
 @dataclass(frozen=True)
@@ -229,8 +173,8 @@ def classify_materials(
     min_score: float = 5.0,
     hotter_than_ambient: bool = True,
     mask: npt.ArrayLike | None = None,
-    pool_size: int = 3,
-    majority_size: int = 3,
+    pool_size: int = DEFAULT_POOL_SIZE,
+    majority_size: int = DEFAULT_MAJORITY_SIZE,
     workers: int | None = None,
 ) -> Classification:
     """Classify every pixel as metal, dielectric or unknown from its angular signal change.
@@ -287,36 +231,39 @@ def classify_materials(
 
 
 def classify_checked(
-    T: FloatArray,
-    th: FloatArray,
-    shape: tuple[int, ...],
+    apparent_k: FloatArray,
+    theta_rad: FloatArray,
+    pixel_shape: tuple[int, ...],
     *,
-    netd_k: float = 0.0,
-    min_score: float = 5.0,
-    hotter_than_ambient: bool = True,
-    mask: npt.ArrayLike | None = None,
-    pool_size: int = 3,
-    majority_size: int = 3,
-    workers: int | None = None,
+    netd_k: float,
+    min_score: float,
+    hotter_than_ambient: bool,
+    mask: npt.ArrayLike | None,
+    pool_size: int,
+    majority_size: int,
+    workers: int | None,
 ) -> Classification:
-    """:func:`classify_materials` on a stack already checked and flattened by :func:`check_stack`."""
+    """:func:`classify_materials` on a stack already checked and flattened by :func:`check_stack`.
+
+    ``apparent_k`` and ``theta_rad`` are (F, P), ``pixel_shape`` is ``(P,)`` or ``(H, W)``; the
+    settings are those of :func:`classify_materials` (which holds their defaults).
+    """
     if not (np.isfinite(netd_k) and netd_k >= 0):
         raise ValueError(f"netd_k must be >= 0, got {netd_k}")
     if not (np.isfinite(min_score) and min_score > 0):
         raise ValueError(f"min_score must be > 0, got {min_score}")
-    inside = _check_mask(mask, shape).reshape(-1)
+    inside = _check_mask(mask, pixel_shape).reshape(-1)
     sign = 1.0 if hotter_than_ambient else -1.0
     tables = list(_templates())
-    P = T.shape[1]
+    P = apparent_k.shape[1]
     score = np.full(P, np.nan)
     rms = np.full(P, np.nan)
     intercept = np.full(P, np.nan)
 
-    def run(start: int) -> None:
-        cols = slice(start, min(start + _CHUNK_PIXELS, P))
-        lookup = AngleLookup(th[:, cols])
+    def run(cols: slice) -> None:
+        lookup = AngleLookup(theta_rad[:, cols])
         (c_m, b_m, s_m, r_m), (c_d, b_d, s_d, r_d) = template_fits(
-            T[:, cols], [lookup(table) for table in tables], lookup.valid
+            apparent_k[:, cols], [lookup(table) for table in tables], lookup.valid
         )
         use_metal = ~(r_d < r_m)
         # both templates grow towards grazing: a rising signal (β > 0) is metal evidence
@@ -327,7 +274,7 @@ def classify_checked(
         rms[cols] = np.where(use_metal, r_m, r_d)
         intercept[cols] = np.where(use_metal, c_m, c_d)
 
-    run_chunks(run, range(0, P, _CHUNK_PIXELS), workers)
+    run_chunks(run, P, workers)
     outside = ~inside
     score[outside] = np.nan
     rms[outside] = np.nan
@@ -336,21 +283,23 @@ def classify_checked(
     labels = np.full(P, UNKNOWN, dtype=np.int8)
     labels[score >= min_score] = METAL
     labels[score <= -min_score] = DIELECTRIC
-    labels_img = labels.reshape(shape)
-    if len(shape) == 2 and pool_size > 1:
+    labels_img = labels.reshape(pixel_shape)
+    if len(pixel_shape) == 2 and pool_size > 1:
         # undecided pixels pool the evidence of the undecided pixels around them (independent noise
         # adds in quadrature); decided pixels, e.g. the strong dielectric across a border, do not vote
-        weak = (labels_img == UNKNOWN) & inside.reshape(shape) & np.isfinite(score.reshape(shape))
-        z = np.where(weak, score.reshape(shape), 0.0)
+        weak = (labels_img == UNKNOWN) & inside.reshape(pixel_shape) & np.isfinite(score.reshape(pixel_shape))
+        z = np.where(weak, score.reshape(pixel_shape), 0.0)
         area = float(pool_size * pool_size)
         n_weak = uniform_filter(weak.astype(np.float64), pool_size, mode="constant") * area
         with np.errstate(invalid="ignore", divide="ignore"):
             pooled = uniform_filter(z, pool_size, mode="constant") * area / np.sqrt(n_weak)
         labels_img[weak & (pooled >= min_score)] = METAL
         labels_img[weak & (pooled <= -min_score)] = DIELECTRIC
-    if len(shape) == 2 and majority_size > 1:
-        labels_img = majority_filter(labels_img, majority_size, inside.reshape(shape))
-    return Classification(labels_img, score.reshape(shape), rms.reshape(shape), intercept.reshape(shape))
+    if len(pixel_shape) == 2 and majority_size > 1:
+        labels_img = majority_filter(labels_img, majority_size, inside.reshape(pixel_shape))
+    return Classification(
+        labels_img, score.reshape(pixel_shape), rms.reshape(pixel_shape), intercept.reshape(pixel_shape)
+    )
 
 
 def majority_filter(labels: npt.ArrayLike, size: int = 3, mask: npt.ArrayLike | None = None) -> LabelArray:

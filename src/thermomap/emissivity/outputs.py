@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.emissivity.classify import DIELECTRIC, LABEL_NAMES, METAL, UNKNOWN
-from thermomap.emissivity.fit import EmissivityResult
+from thermomap.emissivity.result import EmissivityResult
 
 __all__ = ["MATERIAL_COLOURS_BGR", "material_image", "output_arrays", "render_before_after", "summary"]
 

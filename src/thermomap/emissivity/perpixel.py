@@ -17,10 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.emissivity.classify import DIELECTRIC, METAL, check_stack
-from thermomap.emissivity.fit import DEFAULT_PRIORS, MaterialPrior, estimate_ambient
+from thermomap.emissivity.ambient import estimate_ambient
+from thermomap.emissivity.classify import DIELECTRIC, METAL
 from thermomap.emissivity.lm import batched_least_squares
 from thermomap.emissivity.model import emissivity_and_gradient
+from thermomap.emissivity.options import DEFAULT_PRIORS, MaterialPrior
+from thermomap.emissivity.stack import check_stack
 from thermomap.errors import CalibrationError
 from thermomap.radiometry import (
     DEFAULT_CONSTANTS,
@@ -30,7 +32,7 @@ from thermomap.radiometry import (
     temperature_from_signal,
 )
 
-__all__ = ["PerPixelFit", "fit_per_pixel"]
+__all__ = ["PerPixelFit", "PixelResiduals", "fit_per_pixel", "starting_points"]
 
 FloatArray = npt.NDArray[np.float64]
 _LOG_BOUND = 12.0
@@ -69,30 +71,43 @@ class PerPixelFit:
     n_iter: IntArray
 
 
-class _Residuals:
-    """Residuals (kelvin) and Jacobian of equation 9 for a chunk of pixels, pixel-major (Q, F)."""
+class PixelResiduals:
+    """Residuals (kelvin) and Jacobian of equation 9 for a chunk of pixels, pixel-major (Q, F).
 
-    def __init__(self, T: FloatArray, th: FloatArray, constants: PlanckConstants) -> None:
-        valid = np.isfinite(T) & np.isfinite(th)
-        T0 = np.where(valid, T, 300.0)
+    The parameters of a pixel are ``x = (ln n, ln k, T_obj, T_amb)``; an instance is the residual
+    function of :func:`~thermomap.emissivity.lm.batched_least_squares`.
+
+    Parameters
+    ----------
+    apparent_k, theta_rad
+        (Q, F) apparent temperatures (kelvin) and viewing angles (radians) of each pixel's views;
+        NaN in either: no view.
+    constants
+        Camera signal constants.
+    """
+
+    def __init__(self, apparent_k: FloatArray, theta_rad: FloatArray, constants: PlanckConstants) -> None:
+        valid = np.isfinite(apparent_k) & np.isfinite(theta_rad)
+        T0 = np.where(valid, apparent_k, 300.0)
         self.signal = signal_from_temperature(T0, constants)
         self.weight = np.where(valid, 1.0 / signal_derivative(T0, constants), 0.0)
-        self.cos_theta = np.cos(np.where(valid, th, 0.0))
+        self.cos_theta = np.cos(np.where(valid, theta_rad, 0.0))
         self.constants = constants
 
-    def __call__(self, x: FloatArray, idx: IntArray) -> tuple[FloatArray, FloatArray]:
+    def __call__(self, params: FloatArray, pixels: IntArray) -> tuple[FloatArray, FloatArray]:
+        """Residuals (Q, F) and Jacobian (Q, F, 4) of the pixels ``pixels`` (Q,) at ``params`` (Q, 4)."""
         c = self.constants
         # outside the box (n or k beyond e^±12, temperatures below 1 K) the step is rejected
-        outside = np.any(np.abs(x[:, :2]) > _LOG_BOUND, axis=1) | np.any(x[:, 2:] < 1.0, axis=1)
-        xb = np.where(outside[:, None], _SAFE_POINT, x)
+        outside = np.any(np.abs(params[:, :2]) > _LOG_BOUND, axis=1) | np.any(params[:, 2:] < 1.0, axis=1)
+        xb = np.where(outside[:, None], _SAFE_POINT, params)
         n, k = np.exp(xb[:, 0:1]), np.exp(xb[:, 1:2])
         T_o, T_a = xb[:, 2:3], xb[:, 3:4]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            eps, dn, dk = emissivity_and_gradient(self.cos_theta[idx], n, k)
+            eps, dn, dk = emissivity_and_gradient(self.cos_theta[pixels], n, k)
             S_o = signal_from_temperature(T_o, c)
             S_a = signal_from_temperature(T_a, c)
-            w = self.weight[idx]
-            r = w * (self.signal[idx] - eps * S_o - (1.0 - eps) * S_a)
+            w = self.weight[pixels]
+            r = w * (self.signal[pixels] - eps * S_o - (1.0 - eps) * S_a)
             delta = S_o - S_a
             J = np.empty((*r.shape, 4))
             J[..., 0] = -w * delta * dn * n
@@ -176,8 +191,8 @@ def fit_per_pixel(
     )
 
     def solve(cols: IntArray) -> None:
-        fun = _Residuals(T[:, cols].T.copy(), th[:, cols].T.copy(), constants)
-        x0 = _start(fun, lab[cols], start, T_amb0, constants)
+        fun = PixelResiduals(T[:, cols].T.copy(), th[:, cols].T.copy(), constants)
+        x0 = starting_points(fun, lab[cols], start, T_amb0, constants)
         res = batched_least_squares(fun, x0, max_iter=max_iter)
         m = (fun.weight > 0).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -209,38 +224,58 @@ def fit_per_pixel(
     )
 
 
-def _start(
-    fun: _Residuals,
+def starting_points(
+    residuals: PixelResiduals,
     labels: npt.NDArray[np.generic],
     priors: dict[int, MaterialPrior],
-    T_amb0: float,
+    ambient_k: float,
     constants: PlanckConstants,
 ) -> FloatArray:
-    """Per-pixel starting point: the material's prior ``n, k``, the scene's ``T_amb`` and closed-form ``T_obj``."""
+    """Per-pixel starting point: the material's prior ``n, k``, the scene's ``T_amb`` and closed-form ``T_obj``.
+
+    Parameters
+    ----------
+    residuals
+        The pixels' residual function (its signals, weights and angles are used).
+    labels
+        (Q,) ``METAL`` or ``DIELECTRIC`` of each pixel.
+    priors
+        Starting ``n, k`` per material (the medians).
+    ambient_k
+        Starting reflected temperature, kelvin.
+    constants
+        Camera signal constants.
+
+    Returns
+    -------
+    numpy.ndarray
+        (Q, 4) ``(ln n, ln k, T_obj, T_amb)``; ``T_obj`` is the brightest view where the closed form
+        fails.
+    """
     Q = labels.size
     x0 = np.empty((Q, 4))
     for L in (METAL, DIELECTRIC):
         sel = labels == L
         x0[sel, 0], x0[sel, 1] = math.log(priors[L].n), math.log(priors[L].k)
-    x0[:, 3] = T_amb0
-    eps = emissivity_and_gradient(fun.cos_theta, np.exp(x0[:, 0:1]), np.exp(x0[:, 1:2]))[0]
-    S_a = float(signal_from_temperature(T_amb0, constants))
-    W = fun.weight**2
+    x0[:, 3] = ambient_k
+    eps = emissivity_and_gradient(residuals.cos_theta, np.exp(x0[:, 0:1]), np.exp(x0[:, 1:2]))[0]
+    S_a = float(signal_from_temperature(ambient_k, constants))
+    W = residuals.weight**2
     with np.errstate(invalid="ignore", divide="ignore"):
-        delta = np.einsum("qf,qf->q", W * eps, fun.signal - S_a) / np.einsum("qf,qf->q", W * eps, eps)
+        delta = np.einsum("qf,qf->q", W * eps, residuals.signal - S_a) / np.einsum("qf,qf->q", W * eps, eps)
     t = temperature_from_signal(S_a + delta, constants)
     brightest = np.nanmax(
-        np.where(fun.weight > 0, temperature_from_signal(fun.signal, constants), np.nan), axis=1
+        np.where(residuals.weight > 0, temperature_from_signal(residuals.signal, constants), np.nan), axis=1
     )
     x0[:, 2] = np.where(np.isfinite(t), t, brightest)
     return x0
 
 
-def _inverse_diagonal(H: FloatArray) -> FloatArray:
-    """Diagonal of each (D, D) inverse; inf where the matrix is singular."""
-    out = np.full(H.shape[:2], np.inf)
-    det_ok = np.abs(np.linalg.det(H)) > 0
+def _inverse_diagonal(matrices: FloatArray) -> FloatArray:
+    """Diagonal of each (D, D) inverse of ``matrices`` (P, D, D); inf where the matrix is singular."""
+    out = np.full(matrices.shape[:2], np.inf)
+    det_ok = np.abs(np.linalg.det(matrices)) > 0
     if det_ok.any():
-        inv = np.linalg.inv(H[det_ok])
+        inv = np.linalg.inv(matrices[det_ok])
         out[det_ok] = np.einsum("pii->pi", inv)
     return out

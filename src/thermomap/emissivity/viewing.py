@@ -163,6 +163,26 @@ def plate_points(camera: CameraModel, T_cam_plate: PoseLike, uv: npt.ArrayLike |
     return points_plate.reshape(*shape, 3)
 
 
+def _reference_points(
+    camera: CameraModel,
+    T_cam_plate: Sequence[PoseLike] | npt.ArrayLike,
+    reference: int,
+    uv: npt.ArrayLike | None,
+) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """Checked (F, 4, 4) poses, the reference pixels' plate points (N, 3) and the pixel shape.
+
+    Raises
+    ------
+    ValueError
+        On a bad pose or a reference index out of range.
+    """
+    poses = check_poses(T_cam_plate)
+    if not -poses.shape[0] <= reference < poses.shape[0]:
+        raise ValueError(f"reference must index one of the {poses.shape[0]} views, got {reference}")
+    points_plate = plate_points(camera, poses[reference], uv)
+    return poses, points_plate.reshape(-1, 3), points_plate.shape[:-1]
+
+
 def viewing_angles_from_poses(
     camera: CameraModel,
     T_cam_plate: Sequence[PoseLike] | npt.ArrayLike,
@@ -195,12 +215,7 @@ def viewing_angles_from_poses(
     ValueError
         On a bad pose or a reference index out of range.
     """
-    poses = check_poses(T_cam_plate)
-    if not -poses.shape[0] <= reference < poses.shape[0]:
-        raise ValueError(f"reference must index one of the {poses.shape[0]} views, got {reference}")
-    X = plate_points(camera, poses[reference], uv)
-    shape = X.shape[:-1]
-    X = X.reshape(-1, 3)
+    poses, X, shape = _reference_points(camera, T_cam_plate, reference, uv)
     out = np.empty((poses.shape[0], X.shape[0]))
     for f, T in enumerate(poses):  # one vectorised pass per view
         p = X @ T[:3, :3].T + T[:3, 3]
@@ -233,12 +248,7 @@ def reference_pixels_in_frames(
         (F, N, 2) or (F, H, W, 2) pixel coordinates ``(u, v)`` in each view; NaN where the point is
         not visible (behind the camera, outside the image or the model's field of view).
     """
-    poses = check_poses(T_cam_plate)
-    if not -poses.shape[0] <= reference < poses.shape[0]:
-        raise ValueError(f"reference must index one of the {poses.shape[0]} views, got {reference}")
-    X = plate_points(camera, poses[reference], uv)
-    shape = X.shape[:-1]
-    X = X.reshape(-1, 3)
+    poses, X, shape = _reference_points(camera, T_cam_plate, reference, uv)
     out = np.full((poses.shape[0], X.shape[0], 2), np.nan)
     seen = np.all(np.isfinite(X), axis=1)
     for f, T in enumerate(poses):
