@@ -27,7 +27,8 @@ from thermomap.calib.ring_offsets import (
 from thermomap.errors import InputError
 from thermomap.geometry import Transform, so3_exp
 from thermomap.sim.lidar import VLP16, VLP16_ELEVATIONS_DEG
-from thermomap.sim.scene import Rectangle, Scene
+from thermomap.sim.primitives import Rectangle
+from thermomap.sim.scene import Scene
 
 Array = npt.NDArray[np.float64]
 R_CAM_LIDAR_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])

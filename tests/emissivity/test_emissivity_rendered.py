@@ -27,7 +27,9 @@ from thermomap.emissivity import (
 from thermomap.emissivity.viewing import plate_plane
 from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.materials import BARE_ALUMINIUM, DUCT_TAPE, Material
-from thermomap.sim.scene import Box, Rectangle, Scene, Texture, disc_mask, rectangle_mask
+from thermomap.sim.primitives import Box, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture, disc_mask, rectangle_mask
 from thermomap.sim.thermal import render_thermal
 
 Array = npt.NDArray[np.float64]

@@ -19,7 +19,9 @@ from thermomap.geometry import Transform, so3_exp
 from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.materials import Material
-from thermomap.sim.scene import Box, Cylinder, Rectangle, Scene, Texture
+from thermomap.sim.primitives import Box, Cylinder, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import render_thermal
 
 Array = npt.NDArray[np.float64]

@@ -12,7 +12,9 @@ from thermomap.geometry import Transform
 from thermomap.mapping import OcclusionConfig, Silhouettes, map_temperatures
 from thermomap.mapping.occlusion import extend_silhouettes, silhouette_fractions
 from thermomap.sim.lidar import VLP16
-from thermomap.sim.scene import Box, Rectangle, Scene, Texture
+from thermomap.sim.primitives import Box, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 
 Array = npt.NDArray[np.float64]
 R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])

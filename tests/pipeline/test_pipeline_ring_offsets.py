@@ -25,8 +25,10 @@ from thermomap.pipeline.mapping import MapRunOptions, map_recording
 from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.materials import Material
+from thermomap.sim.primitives import Box
 from thermomap.sim.rig import random_T_cam_lidar
-from thermomap.sim.scene import Box, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import render_thermal
 from thermomap.types import PointCloud, ThermalFrame
 

@@ -6,7 +6,9 @@ import pytest
 
 from thermomap.sim.lidar import VLP16, VLP16_FIRING_INTERVAL_S
 from thermomap.sim.materials import PVC, WALL_PAINT, Material
-from thermomap.sim.scene import Box, Rectangle, Scene, Texture
+from thermomap.sim.primitives import Box, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 
 Array = npt.NDArray[np.float64]
 ROOM = np.array([6.0, 5.0, 3.0])

@@ -21,20 +21,10 @@ from thermomap.sim.materials import (
     Material,
     material_index,
 )
-from thermomap.sim.scene import (
-    Box,
-    Cylinder,
-    Disc,
-    Group,
-    Rectangle,
-    Scene,
-    Texture,
-    check_pose,
-    disc_mask,
-    polygon_mask,
-    polyline_mask,
-    rectangle_mask,
-)
+from thermomap.sim.poses import check_pose
+from thermomap.sim.primitives import Box, Cylinder, Disc, Group, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture, disc_mask, polygon_mask, polyline_mask, rectangle_mask
 
 Array = npt.NDArray[np.float64]
 

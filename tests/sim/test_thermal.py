@@ -16,7 +16,9 @@ from thermomap.radiometry import (
     temperature_from_signal,
 )
 from thermomap.sim.materials import ALUMINIUM_PAINT, BARE_ALUMINIUM, PVC, Material
-from thermomap.sim.scene import Box, Cylinder, Disc, Rectangle, Scene, Texture
+from thermomap.sim.primitives import Box, Cylinder, Disc, Rectangle
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import render_thermal, sample_offsets, shade_rays
 
 Array = npt.NDArray[np.float64]

@@ -8,8 +8,10 @@ See ``docs/simulator.md``. Entry points: :func:`thermomap.sim.scenarios.simulate
 
 from thermomap.sim.lidar import VLP16, ScanResult
 from thermomap.sim.materials import DEFAULT_MATERIALS, Material
+from thermomap.sim.primitives import Box, Cylinder, Disc, Group, Rectangle
 from thermomap.sim.rig import Clock, Rig, lens_intrinsics, random_T_cam_lidar
-from thermomap.sim.scene import Box, Cylinder, Disc, Group, Rectangle, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import RenderResult, render_thermal
 
 __all__ = [

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.sim.scene import PoseLike, Scene, check_pose
+from thermomap.sim.poses import PoseLike, check_pose
+from thermomap.sim.scene import Scene
 from thermomap.types import PointCloud
 
 __all__ = ["VLP16", "VLP16_ELEVATIONS_DEG", "VLP16_FIRING_INTERVAL_S", "ScanResult"]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -50,7 +51,8 @@ from thermomap.radiometry import (
     signal_from_temperature,
     temperature_from_signal,
 )
-from thermomap.sim.scene import Hits, PoseLike, Scene, check_pose, check_rays
+from thermomap.sim.poses import PoseLike, check_pose
+from thermomap.sim.scene import Hits, Scene, check_rays
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
 __all__ = [
@@ -168,12 +170,14 @@ class _Shaded:
     reflected_direction: FloatArray
 
 
-def _emissivity_at(scene: Scene, hits: Hits, idx: IntArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Directional emissivity and ``cos θ`` at the hits ``idx`` of rays with unit directions ``d`` (3, M)."""
-    normal = np.take(hits.normal.T, idx, axis=1)
-    cos_theta = np.clip(-np.einsum("ij,ij->j", d, normal), 0.0, 1.0)
-    mat = np.take(hits.material_id, idx)
-    eps = np.empty(idx.size)
+def _emissivity_at(
+    scene: Scene, hits: Hits, rays: IntArray, directions: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Directional emissivity and ``cos θ`` at the hits of ``rays`` (M,) with unit ``directions`` (3, M)."""
+    normal = np.take(hits.normal.T, rays, axis=1)
+    cos_theta = np.clip(-np.einsum("ij,ij->j", directions, normal), 0.0, 1.0)
+    mat = np.take(hits.material_id, rays)
+    eps = np.empty(rays.size)
     order = np.argsort(mat.astype(np.int16) if len(scene.materials) < 32767 else mat, kind="stable")
     bounds = np.searchsorted(mat, np.arange(len(scene.materials) + 1), sorter=order)
     for m, material in enumerate(scene.materials):
@@ -216,18 +220,18 @@ def shade_rays(
 
 def _shade(
     scene: Scene,
-    o: FloatArray,
-    d: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
     constants: PlanckConstants,
     reflections: bool,
     packet_size: int,
 ) -> _Shaded:
-    """Shade coordinate-major rays: origins (3, 1 or N), unit directions (3, N)."""
-    n = d.shape[1]
+    """Shade coordinate-major rays: ``origins`` (3, 1 or N), unit ``directions`` (3, N)."""
+    n = directions.shape[1]
     S_amb = float(signal_from_temperature(scene.ambient_temperature_k, constants))
-    hits = scene.cast_columns(o, d, packet_size=packet_size)
+    hits = scene.cast_columns(origins, directions, packet_size=packet_size)
     idx = np.flatnonzero(hits.hit)
-    d_hit = np.take(d, idx, axis=1)
+    d_hit = np.take(directions, idx, axis=1)
     eps_hit, cos_hit = _emissivity_at(scene, hits, idx, d_hit)
     S_refl_hit = np.full(idx.size, S_amb)
     refl_prim = np.full(n, -1, dtype=np.intp)
@@ -263,23 +267,20 @@ def _shade(
 
 
 def _shade_chunked(
-    scene: Scene,
-    o: FloatArray,
-    d: FloatArray,
-    constants: PlanckConstants,
-    reflections: bool,
-    packet_size: int,
+    shade: Callable[[FloatArray, FloatArray], _Shaded], origins: FloatArray, directions: FloatArray
 ) -> _Shaded:
-    """:func:`_shade` in cache-sized chunks of rays (a large speed-up over one pass on big arrays)."""
-    n = d.shape[1]
+    """``shade(origins, directions)`` (:func:`_shade` with its settings) in cache-sized chunks of rays.
+
+    Chunks are much faster than one pass over big arrays; ``origins`` may be (3, 1) for rays sharing
+    one origin.
+    """
+    n = directions.shape[1]
     if n <= _CHUNK_RAYS:
-        return _shade(scene, o, d, constants, reflections, packet_size)
+        return shade(origins, directions)
     parts = []
     for a in range(0, n, _CHUNK_RAYS):
         b = min(n, a + _CHUNK_RAYS)
-        parts.append(
-            _shade(scene, o if o.shape[1] == 1 else o[:, a:b], d[:, a:b], constants, reflections, packet_size)
-        )
+        parts.append(shade(origins if origins.shape[1] == 1 else origins[:, a:b], directions[:, a:b]))
     fields: dict[str, Any] = {}
     for f in dataclasses.fields(_Shaded):
         arrays = [getattr(p, f.name) for p in parts]
@@ -463,8 +464,11 @@ def render_thermal(
     order, valid = rays.order, rays.centre_valid
     packet = _TILE_PX * _TILE_PX
 
+    def shade(origins: FloatArray, directions: FloatArray) -> _Shaded:
+        return _shade(scene, origins, directions, constants, reflections, packet)
+
     d_centre = R @ rays.centre
-    centre = _shade_chunked(scene, origin, d_centre, constants, reflections, packet)
+    centre = _shade_chunked(shade, origin, d_centre)
     S_amb = float(signal_from_temperature(scene.ambient_temperature_k, constants))
 
     def image(values: npt.NDArray[np.generic], fill: float) -> npt.NDArray[np.generic]:
@@ -504,7 +508,7 @@ def render_thermal(
     need_tiled = need.ravel()[order]  # in tile order, so the sub-sample rays stay coherent
     if need_tiled.any():
         sub_rays, valid_sub = rays.sub(need_tiled)
-        shaded = _shade_chunked(scene, origin, R @ sub_rays, constants, reflections, packet)
+        shaded = _shade_chunked(shade, origin, R @ sub_rays)
         S_sub = np.where(valid_sub, shaded.signal, np.nan).reshape(-1, rays.offsets.shape[0])
         total = np.nansum(S_sub, axis=1)
         count = np.sum(np.isfinite(S_sub), axis=1)

@@ -20,6 +20,7 @@ import numpy as np
 from thermomap.camera import camera_from_intrinsics
 from thermomap.geometry import Plane, Transform
 from thermomap.sim.lidar import VLP16
+from thermomap.sim.primitives import Box, Primitive
 from thermomap.sim.recording import Recording
 from thermomap.sim.rig import Lens, Rig, lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios.common import (
@@ -34,7 +35,8 @@ from thermomap.sim.scenarios.common import (
     render_sequence,
     target_primitives,
 )
-from thermomap.sim.scene import Box, Primitive, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.targets import CheckerboardPattern, CircleGridPattern, PlateTarget, Target, TrihedronTarget
 
 __all__ = ["CalibrationOptions", "default_target", "simulate_calibration"]

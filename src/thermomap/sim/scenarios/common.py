@@ -15,8 +15,10 @@ from thermomap.geometry import Transform, so3_exp
 from thermomap.radiometry import counts_from_kelvin
 from thermomap.sim.materials import DEFAULT_MATERIALS, material_index
 from thermomap.sim.parallel import parallel_map
+from thermomap.sim.primitives import Primitive, Rectangle
 from thermomap.sim.rig import Rig
-from thermomap.sim.scene import Primitive, Rectangle, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import RenderResult, render_thermal
 from thermomap.targets import MarkedPlateTarget, PlateTarget, Target, TrihedronTarget
 from thermomap.types import ThermalFrame

@@ -29,10 +29,12 @@ from thermomap.geometry import Transform, so3_exp
 from thermomap.io.ros_messages import TransformRecord
 from thermomap.radiometry import temperature_from_signal
 from thermomap.sim.lidar import VLP16
+from thermomap.sim.primitives import Box, Cylinder, Primitive, Rectangle
 from thermomap.sim.recording import Recording
 from thermomap.sim.rig import Lens, Rig, lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios.common import MATERIAL, PoseTimeline, Room, noisy_frame, render_sequence
-from thermomap.sim.scene import Box, Cylinder, Primitive, Rectangle, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.sim.thermal import shade_rays
 
 __all__ = ["SceneOptions", "scene_primitives", "simulate_scene"]

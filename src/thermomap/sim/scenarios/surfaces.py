@@ -28,6 +28,7 @@ from thermomap.camera import camera_from_intrinsics
 from thermomap.geometry import Transform
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.parallel import parallel_map
+from thermomap.sim.primitives import Cylinder, Primitive
 from thermomap.sim.recording import Recording
 from thermomap.sim.rig import Lens, Rig, lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios.common import (
@@ -38,7 +39,8 @@ from thermomap.sim.scenarios.common import (
     render,
     target_primitives,
 )
-from thermomap.sim.scene import Cylinder, Primitive, Scene, Texture
+from thermomap.sim.scene import Scene
+from thermomap.sim.textures import Texture
 from thermomap.targets import CircleShape, MarkedPlateTarget, PolygonShape
 
 __all__ = ["SurfaceOptions", "marked_plate", "simulate_surfaces"]
