@@ -37,6 +37,10 @@ propagated through the closed form.
 
 Residuals are expressed in kelvin (signal residual divided by ``dS/dT`` at the measurement) so that
 the camera's NETD is the noise of every view.
+
+This module holds the entry points and runs the two stages; the pieces live in :mod:`.options`
+(settings and priors), :mod:`.profile` (view sums, ``T_obj`` profiled out), :mod:`.ambient` (the
+starting ``T_amb``), :mod:`.shared` (stage 1), :mod:`.closed_form` (stage 2) and :mod:`.result`.
 """
 
 from __future__ import annotations
