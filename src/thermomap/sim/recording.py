@@ -37,12 +37,11 @@ from thermomap.io.ros_messages import TransformRecord
 from thermomap.radiometry import constants_to_dict
 from thermomap.sim.rig import Rig
 from thermomap.targets import Target, save_target
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
-__all__ = ["CLOUD_TOPIC", "IMAGE_TOPIC", "Recording", "write_recording"]
+__all__ = ["Recording", "write_recording"]
 
-IMAGE_TOPIC = "/camnode/image_raw"
-CLOUD_TOPIC = "/velodyne_points"
 # What the drivers add between acquisition and the bag's receive time.
 IMAGE_LATENCY_NS = 12_000_000
 CLOUD_LATENCY_NS = 25_000_000
@@ -100,7 +99,7 @@ def _truth_header(rec: Recording) -> dict[str, Any]:
         "generator": f"thermomap {__version__}",
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "frames": {"camera": rec.rig.image_frame_id, "lidar": rec.rig.cloud_frame_id},
-        "topics": {"image": IMAGE_TOPIC, "cloud": None if rec.camera_only else CLOUD_TOPIC},
+        "topics": {"image": DEFAULT_IMAGE_TOPIC, "cloud": None if rec.camera_only else DEFAULT_CLOUD_TOPIC},
         "T_cam_lidar": rec.rig.T_cam_lidar.matrix,
         "intrinsics": {
             "model": intr.model,
@@ -135,9 +134,9 @@ def _write_bag(path: Path, rec: Recording, storage: str) -> None:
                 rec.images[0].stamp_ns if rec.images else 0, rec.static_transforms, static=True
             )
         for frame in rec.images:
-            bag.write_image(IMAGE_TOPIC, frame, receive_ns=frame.stamp_ns + IMAGE_LATENCY_NS)
+            bag.write_image(DEFAULT_IMAGE_TOPIC, frame, receive_ns=frame.stamp_ns + IMAGE_LATENCY_NS)
         for cloud in rec.clouds:
-            bag.write_cloud(CLOUD_TOPIC, cloud, receive_ns=cloud.stamp_ns + CLOUD_LATENCY_NS)
+            bag.write_cloud(DEFAULT_CLOUD_TOPIC, cloud, receive_ns=cloud.stamp_ns + CLOUD_LATENCY_NS)
         for stamp_ns, records in rec.transforms:
             bag.write_transforms(stamp_ns, records)
 
