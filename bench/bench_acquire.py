@@ -29,7 +29,7 @@ from typing import TypeVar
 import numpy as np
 
 from thermomap.acquisition import AcquireOptions, acquire, open_source
-from thermomap.acquisition.pipeline import Acquisition
+from thermomap.acquisition.results import Acquisition
 from thermomap.acquisition.sources import BagSource, load_intrinsics
 from thermomap.calib.dataset_solve import PosePlanes, calibrate_pairs, errors_to
 from thermomap.geometry import Transform, rotation_from_rpy

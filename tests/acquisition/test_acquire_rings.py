@@ -14,7 +14,8 @@ from scipy.spatial import cKDTree
 
 from thermomap.acquisition.candidates import permute, scan_rings, search_cloud
 from thermomap.acquisition.dataset import read_dataset, write_dataset
-from thermomap.acquisition.pipeline import AcquireOptions, acquire
+from thermomap.acquisition.options import AcquireOptions
+from thermomap.acquisition.pipeline import acquire
 from thermomap.acquisition.sources import BagSource, StreamItem, load_intrinsics
 from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.errors import InputError

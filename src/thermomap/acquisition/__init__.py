@@ -9,8 +9,11 @@ from thermomap.acquisition.candidates import (
     scan_rings,
     search_cloud,
 )
+from thermomap.acquisition.dataset import read_dataset, write_dataset
+from thermomap.acquisition.options import AcquireOptions
 from thermomap.acquisition.pattern import Agreement, PatternView, detect_pattern, view_agreement
-from thermomap.acquisition.pipeline import AcquireOptions, Acquisition, PairRecord, PosePair, acquire
+from thermomap.acquisition.pipeline import acquire
+from thermomap.acquisition.results import Acquisition, PairRecord, PosePair
 from thermomap.acquisition.sources import BagSource, FolderSource, open_source
 from thermomap.acquisition.sync import nearest_stamps
 
@@ -30,7 +33,9 @@ __all__ = [
     "detect_pattern",
     "nearest_stamps",
     "open_source",
+    "read_dataset",
     "scan_rings",
     "search_cloud",
     "view_agreement",
+    "write_dataset",
 ]

@@ -4,7 +4,7 @@ A whole scan often holds more than one target-like surface (a table's side is th
 the segmentation's own ranking can pick the wrong one. Acquisition therefore keeps every candidate of a
 scan (:func:`search_cloud`) and decides later, with two pieces of evidence the cloud alone lacks: time
 (the target is still while the camera sees it still, the furniture is still all the time) and the
-camera's view of the target (:mod:`thermomap.acquisition.consistency`).
+camera's view of the target (:func:`~thermomap.acquisition.pattern.view_agreement`).
 """
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ import numpy.typing as npt
 import yaml
 
 from thermomap._version import __version__
-from thermomap.acquisition.pipeline import Acquisition, PosePair
+from thermomap.acquisition.results import Acquisition, PosePair
 from thermomap.acquisition.sources import RecordingSource
 from thermomap.calib.dataset_solve import PosePlanes
 from thermomap.camera import Intrinsics
