@@ -1,9 +1,8 @@
-"""What :func:`~thermomap.acquisition.pipeline.acquire` is told: its settings and its progress callback."""
+"""The settings of :func:`~thermomap.acquisition.pipeline.acquire`."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from thermomap.acquisition.candidates import MatchTolerance, PlatePoints
@@ -11,10 +10,7 @@ from thermomap.acquisition.motion import ChangeOptions
 from thermomap.acquisition.sync import check_max_dt_ns
 from thermomap.geometry import Transform
 
-__all__ = ["AcquireOptions", "Progress"]
-
-Progress = Callable[[int, int], None]
-"""``progress(done, total)``: called once per cloud and per image examined."""
+__all__ = ["AcquireOptions"]
 
 
 @dataclass(frozen=True)

@@ -41,13 +41,14 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.acquisition.candidates import CloudSearch, search_cloud
-from thermomap.acquisition.options import AcquireOptions, Progress
+from thermomap.acquisition.options import AcquireOptions
 from thermomap.acquisition.results import Acquisition, PairRecord, PosePair
-from thermomap.acquisition.scans import Scan, Stage
+from thermomap.acquisition.run import AcquireRun, Progress
+from thermomap.acquisition.scans import ImageTimes, Scan, Stage
 from thermomap.acquisition.snapshots import snapshot_pairs
 from thermomap.acquisition.sources import RecordingSource
 from thermomap.acquisition.static_poses import track_pairs
-from thermomap.acquisition.sync import nearest_stamps
+from thermomap.acquisition.sync import median_period_ns, nearest_stamps
 from thermomap.acquisition.tracks import link_tracks, reject_track_ends
 from thermomap.camera import Intrinsics
 from thermomap.targets import PlateTarget, Target, TrihedronTarget
@@ -102,24 +103,17 @@ def acquire(
     if not isinstance(target, (PlateTarget, TrihedronTarget)):
         raise ValueError(f"acquisition needs a plate or trihedron target, got {type(target).__name__}")
     opts = options or AcquireOptions()
-    tick = progress or (lambda done, total: None)
+    run = AcquireRun(source, target, intrinsics, opts, progress or (lambda done, total: None))
     started = time.perf_counter()
     timings: dict[str, float] = {}
 
     # 1. scans and image stamps
-    searched, image_stamps, frame_ids, seg_time = _search_clouds(source, target, opts, tick, total_clouds)
+    searched, image_stamps, frame_ids, seg_time = _search_clouds(run, total_clouds)
     timings["segmentation"] = seg_time
     timings["segmentation_per_scan"] = seg_time / max(len(searched), 1)
     n_clouds = len(searched)
     scans, stamps, period_ns = _scans(searched)
-    img_idx = np.array(sorted(image_stamps), dtype=np.int64)
-    img_ns = np.array([image_stamps[int(i)] for i in img_idx], dtype=np.int64)
-    image_period_ns = _median_period_ns(img_ns, 40_000_000)
-    margin_ns = (
-        opts.motion_margin_ns
-        if opts.motion_margin_ns is not None
-        else max(opts.max_dt_ns, int(1.5 * image_period_ns))
-    )
+    images = ImageTimes.of(image_stamps, opts)
 
     # 2. synchronisation
     given = source.given_pairs()
@@ -129,10 +123,10 @@ def acquire(
             i, key = by_cloud[s.index]
             s.image_index, s.dt_ns, s.key = i, image_stamps[i] - s.stamp_ns, key
     else:
-        nearest, dt = nearest_stamps(stamps, img_ns, opts.max_dt_ns)
+        nearest, dt = nearest_stamps(stamps, images.stamps_ns, opts.max_dt_ns)
         for s, k, d in zip(scans, nearest.tolist(), dt.tolist(), strict=True):
             if k >= 0:
-                s.image_index, s.dt_ns = int(img_idx[k]), int(d)
+                s.image_index, s.dt_ns = int(images.indices[k]), int(d)
     for s in scans:
         if not s.search.found:
             s.reject(Stage.SEGMENT, f"target not found in the scan: {s.search.reason}")
@@ -143,13 +137,11 @@ def acquire(
     pose_pairs: list[PosePair] = []
     t_detect = time.perf_counter()
     if source.snapshots:
-        pose_pairs = snapshot_pairs(source, scans, target, intrinsics, opts, tick, n_clouds)
+        pose_pairs = snapshot_pairs(run, scans, n_clouds)
     else:
         tracks = link_tracks(scans, opts.match, period_ns)
         reject_track_ends(tracks, scans)
-        pose_pairs = track_pairs(
-            source, scans, tracks, target, intrinsics, opts, img_idx, img_ns, margin_ns, tick, n_clouds
-        )
+        pose_pairs = track_pairs(run, scans, tracks, images, n_clouds)
     timings["detection"] = time.perf_counter() - t_detect
 
     image_frame = next((p.image.frame_id for p in pose_pairs if p.image.frame_id), "")
@@ -173,13 +165,10 @@ def acquire(
 
 
 def _search_clouds(
-    source: RecordingSource,
-    target: Target,
-    options: AcquireOptions,
-    progress: Progress,
-    total_clouds: int | None,
+    run: AcquireRun, total_clouds: int | None
 ) -> tuple[list[_SearchedCloud], dict[int, int], dict[str, str], float]:
-    """The first pass over the recording: every cloud searched, every image's stamp.
+    """The first pass over the recording: every cloud searched, every image's stamp (``total_clouds``, if
+    known, for the progress total).
 
     Returns
     -------
@@ -196,7 +185,8 @@ def _search_clouds(
     image_stamps: dict[int, int] = {}
     seg_time = 0.0
     frame_ids: dict[str, str] = {}
-    for item in source.stream():
+    options = run.options
+    for item in run.source.stream():
         if item.kind == "image":
             image_stamps[item.index] = item.stamp_ns
             continue
@@ -207,7 +197,7 @@ def _search_clouds(
         rng = np.random.default_rng([options.seed, item.index])
         search = search_cloud(
             item.cloud,
-            target,
+            run.target,
             rng=rng,
             max_candidates=options.max_candidates,
             plate_points=options.plate_points,
@@ -215,7 +205,7 @@ def _search_clouds(
         )
         seg_time += time.perf_counter() - t0
         searched.append((item.index, item.stamp_ns, search, _sweep_ns(item.cloud)))
-        progress(len(searched), max(total_clouds or 0, len(searched)))
+        run.progress(len(searched), max(total_clouds or 0, len(searched)))
     return searched, image_stamps, frame_ids, seg_time
 
 
@@ -235,21 +225,13 @@ def _scans(searched: list[_SearchedCloud]) -> tuple[list[Scan], IntArray, int]:
     """The scans in time order, their stamps (ns) and the median scan period (ns; 0.1 s for one scan)."""
     searched.sort(key=lambda r: (r[1], r[0]))
     stamps = np.array([r[1] for r in searched], dtype=np.int64)
-    period_ns = _median_period_ns(stamps, 100_000_000)
+    period_ns = median_period_ns(stamps, 100_000_000)
     scans = []
     for index, stamp, search, sweep in searched:
         # Without per-point times the stamp may mark the sweep's start or its end: allow both.
         lo, hi = sweep if sweep is not None else (-period_ns, period_ns)
         scans.append(Scan(index, stamp, (stamp + lo, stamp + hi), search))
     return scans, stamps, period_ns
-
-
-def _median_period_ns(stamps_ns: IntArray, default_ns: int) -> int:
-    """The median interval between the stamps, nanoseconds; ``default_ns`` with fewer than two."""
-    if stamps_ns.size < 2:
-        return default_ns
-    in_order: IntArray = np.sort(stamps_ns)
-    return int(np.median(np.diff(in_order)))
 
 
 def _records(

@@ -1,7 +1,8 @@
-"""The working records of one acquisition: a scan on its way through the steps, and a track of scans.
+"""The working records of one acquisition: a scan on its way through the steps, the images' times, a track.
 
 A :class:`Scan` keeps the reason of the furthest :class:`Stage` at which it was rejected (the report's
-``category: details``); a :class:`Track` is one surface seen unmoved in consecutive scans.
+``category: details``); :class:`ImageTimes` says when the images were taken; a :class:`Track` is one
+surface seen unmoved in consecutive scans.
 """
 
 from __future__ import annotations
@@ -10,10 +11,17 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from thermomap.acquisition.candidates import CloudCandidate, CloudSearch
-from thermomap.acquisition.pattern import Agreement, PatternView
+import numpy as np
+import numpy.typing as npt
 
-__all__ = ["Scan", "Stage", "Track", "reject_interior"]
+from thermomap.acquisition.candidates import CloudCandidate, CloudSearch
+from thermomap.acquisition.options import AcquireOptions
+from thermomap.acquisition.pattern import Agreement, PatternView
+from thermomap.acquisition.sync import median_period_ns
+
+__all__ = ["ImageTimes", "Scan", "Stage", "Track", "reject_interior"]
+
+IntArray = npt.NDArray[np.int64]
 
 
 class Stage(IntEnum):
@@ -72,6 +80,38 @@ class Scan:
         """Record ``reason`` unless an earlier rejection came from a later stage."""
         if stage >= self.stage:
             self.stage, self.reason = stage, reason
+
+
+@dataclass(frozen=True)
+class ImageTimes:
+    """When the recording's images were taken, and how long before and after a sweep they must be still.
+
+    Attributes
+    ----------
+    indices
+        (M,) every image's number, ascending.
+    stamps_ns
+        (M,) its stamp, nanoseconds.
+    margin_ns
+        Images this long before and after a sweep must show the target still, nanoseconds.
+    """
+
+    indices: IntArray
+    stamps_ns: IntArray
+    margin_ns: int
+
+    @classmethod
+    def of(cls, stamps_ns: dict[int, int], options: AcquireOptions) -> ImageTimes:
+        """The images' times from their stamps by number; the margin from ``options.motion_margin_ns``, or
+        1.5 image periods or ``options.max_dt_ns``, whichever is longer."""
+        indices = np.array(sorted(stamps_ns), dtype=np.int64)
+        stamps = np.array([stamps_ns[int(i)] for i in indices], dtype=np.int64)
+        margin_ns = (
+            options.motion_margin_ns
+            if options.motion_margin_ns is not None
+            else max(options.max_dt_ns, int(1.5 * median_period_ns(stamps, 40_000_000)))
+        )
+        return cls(indices, stamps, margin_ns)
 
 
 @dataclass

@@ -11,57 +11,42 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from thermomap.acquisition.candidates import CloudCandidate
-from thermomap.acquisition.options import AcquireOptions, Progress
+from thermomap.acquisition.options import AcquireOptions
 from thermomap.acquisition.pairs import MIN_PLANE_POINTS, face_correspondence, plane_points
 from thermomap.acquisition.pattern import Agreement, PatternView, detect_pattern, view_agreement
 from thermomap.acquisition.results import PosePair
+from thermomap.acquisition.run import AcquireRun
 from thermomap.acquisition.scans import Scan, Stage
-from thermomap.acquisition.sources import RecordingSource
-from thermomap.camera import Intrinsics
-from thermomap.targets import Target
 
 __all__ = ["snapshot_pairs"]
 
 
-def snapshot_pairs(
-    source: RecordingSource,
-    scans: list[Scan],
-    target: Target,
-    intrinsics: Intrinsics,
-    options: AcquireOptions,
-    progress: Progress,
-    n_clouds: int,
-) -> list[PosePair]:
-    """One calibration pair per synchronised scan whose image and scan both show the target.
+def snapshot_pairs(run: AcquireRun, scans: list[Scan], n_clouds: int) -> list[PosePair]:
+    """One calibration pair per given scan/image pair whose image and scan both show the target.
 
     Parameters
     ----------
-    source
-        The folder source (its images are read here).
+    run
+        The folder source, target, camera and settings; progress is reported once per image read.
     scans
-        Every scan, synchronised; a scan that makes no pair gets the reason.
-    target, intrinsics
-        What is looked for, and the camera.
-    options
-        Settings.
-    progress
-        ``progress(done, total)``, called once per image, counting on from the ``n_clouds`` clouds.
+        Every scan, with its given image; a scan that makes no pair gets the reason.
     n_clouds
-        The number of clouds already reported.
+        The number of clouds already reported to ``run.progress``.
 
     Returns
     -------
     list of PosePair
         Named by the folder key (``pose_000``, ... without one).
     """
+    options = run.options
     wanted = {s.image_index: s for s in scans if s.search.found and s.image_index is not None}
     out: list[PosePair] = []
     done = 0
-    for image_index, frame in source.images_at(list(wanted)):
+    for image_index, frame in run.source.images_at(list(wanted)):
         scan = wanted[image_index]
         done += 1
-        progress(n_clouds + done, n_clouds + len(wanted))
-        view = detect_pattern(frame.image, target, intrinsics, radiometric=frame.is_radiometric)
+        run.progress(n_clouds + done, n_clouds + len(wanted))
+        view = detect_pattern(frame.image, run.target, run.intrinsics, radiometric=frame.is_radiometric)
         if isinstance(view, str):
             scan.reject(Stage.VIEW, f"pattern not found in the image: {view}")
             continue

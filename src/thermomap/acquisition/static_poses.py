@@ -26,15 +26,13 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.acquisition.motion import image_change
-from thermomap.acquisition.options import AcquireOptions, Progress
+from thermomap.acquisition.options import AcquireOptions
 from thermomap.acquisition.pairs import MIN_PLANE_POINTS, face_correspondence, plane_points
 from thermomap.acquisition.pattern import PatternView, detect_pattern, view_agreement
 from thermomap.acquisition.results import PosePair
-from thermomap.acquisition.scans import Scan, Stage, Track, reject_interior
-from thermomap.acquisition.sources import RecordingSource
+from thermomap.acquisition.run import AcquireRun
+from thermomap.acquisition.scans import ImageTimes, Scan, Stage, Track, reject_interior
 from thermomap.acquisition.tracks import track_middle
-from thermomap.camera import Intrinsics
-from thermomap.targets import Target
 from thermomap.types import ThermalFrame
 
 __all__ = ["track_pairs"]
@@ -75,40 +73,26 @@ class _CameraWatch:
 
 
 def track_pairs(
-    source: RecordingSource,
+    run: AcquireRun,
     scans: list[Scan],
     tracks: list[Track],
-    target: Target,
-    intrinsics: Intrinsics,
-    options: AcquireOptions,
-    image_indices: IntArray,
-    image_stamps_ns: IntArray,
-    margin_ns: int,
-    progress: Progress,
+    images: ImageTimes,
     n_clouds: int,
 ) -> list[PosePair]:
     """The calibration pairs of a recording's tracks (steps 4 to 7 of the module docstring).
 
     Parameters
     ----------
-    source
-        The recording (its images are read here).
+    run
+        The recording, target, camera and settings; progress is reported once per image read.
     scans
-        Every scan, in time order, synchronised; a scan that makes no pair gets the reason.
+        Every scan in time order, synchronised; a scan that makes no pair gets the reason.
     tracks
         The LiDAR's tracks of the scans, their ends already rejected.
-    target, intrinsics
-        What is looked for, and the camera.
-    options
-        Settings.
-    image_indices, image_stamps_ns
-        (M,) every image's number, ascending, and its stamp, nanoseconds.
-    margin_ns
-        Images this long before and after a sweep must show the target still, nanoseconds.
-    progress
-        ``progress(done, total)``, called once per image read, counting on from the ``n_clouds`` clouds.
+    images
+        Every image's number and stamp, and the motion margin.
     n_clouds
-        The number of clouds already reported.
+        The number of clouds already reported to ``run.progress``.
 
     Returns
     -------
@@ -121,41 +105,31 @@ def track_pairs(
         assert k is not None
         track.reference_image = scans[track.positions[k]].image_index
 
+    options = run.options
     # 4. the camera's view at each track's middle
     wanted = {t.reference_image for t in live if t.reference_image is not None}
-    references, views = _detect_references(source, wanted, target, intrinsics, progress, n_clouds)
+    references, views = _detect_references(run, wanted, n_clouds)
     accepted = _identify_targets(live, scans, views, options)
     kept = _resolve_overlaps(accepted, scans, options.ambiguity_ratio)
 
     # 5. still in the camera; sums of the still images
     kept.sort(key=lambda t: t.positions[0])
-    watches, own_images = _watch_tracks(
-        source,
-        scans,
-        kept,
-        references,
-        target,
-        intrinsics,
-        options,
-        image_indices,
-        image_stamps_ns,
-        margin_ns,
-        progress,
-        n_clouds + len(wanted),
-    )
+    watches, own_images = _watch_tracks(run, scans, kept, references, images, n_clouds + len(wanted))
 
     # 6./7. the calibration pairs
-    stamp_of = dict(zip(image_indices.tolist(), image_stamps_ns.tolist(), strict=True))
+    stamp_of = dict(zip(images.indices.tolist(), images.stamps_ns.tolist(), strict=True))
     out: list[PosePair] = []
     for track, watch in zip(kept, watches, strict=True):
         assert track.view is not None and track.agreement is not None and track.reference_image is not None
-        valid = _still_scans(track, scans, watch.changes, stamp_of, margin_ns, options.max_changed_fraction)
+        valid = _still_scans(
+            track, scans, watch.changes, stamp_of, images.margin_ns, options.max_changed_fraction
+        )
         if not valid:
             continue
         reference = references[track.reference_image]
         if options.aggregate:
             mean = watch.mean_image()
-            pose_view = _mean_view(mean, track.view, reference, target, intrinsics)
+            pose_view = _mean_view(mean, track.view, reference, run)
             group = _track_pair(
                 f"pose_{len(out):03d}",
                 track,
@@ -187,21 +161,19 @@ def track_pairs(
 
 
 def _detect_references(
-    source: RecordingSource,
-    wanted: Collection[int],
-    target: Target,
-    intrinsics: Intrinsics,
-    progress: Progress,
-    n_clouds: int,
+    run: AcquireRun, wanted: Collection[int], n_clouds: int
 ) -> tuple[dict[int, ThermalFrame], dict[int, PatternView | str]]:
-    """The reference images of the tracks and the pattern detected in each (or why it was not found)."""
+    """The tracks' reference images (numbers ``wanted``) and the pattern detected in each (or why it was
+    not found)."""
     references: dict[int, ThermalFrame] = {}
     views: dict[int, PatternView | str] = {}
     total = n_clouds + len(wanted)
-    for done, (image_index, frame) in enumerate(source.images_at(wanted), start=1):
-        progress(n_clouds + done, total)
+    for done, (image_index, frame) in enumerate(run.source.images_at(wanted), start=1):
+        run.progress(n_clouds + done, total)
         references[image_index] = frame
-        views[image_index] = detect_pattern(frame.image, target, intrinsics, radiometric=frame.is_radiometric)
+        views[image_index] = detect_pattern(
+            frame.image, run.target, run.intrinsics, radiometric=frame.is_radiometric
+        )
     return references, views
 
 
@@ -264,20 +236,16 @@ def _resolve_overlaps(accepted: list[Track], scans: list[Scan], ambiguity_ratio:
 
 
 def _watch_tracks(
-    source: RecordingSource,
+    run: AcquireRun,
     scans: list[Scan],
     kept: list[Track],
     references: dict[int, ThermalFrame],
-    target: Target,
-    intrinsics: Intrinsics,
-    options: AcquireOptions,
-    image_indices: IntArray,
-    image_stamps_ns: IntArray,
-    margin_ns: int,
-    progress: Progress,
+    images: ImageTimes,
     images_done: int,
 ) -> tuple[list[_CameraWatch], dict[int, tuple[ThermalFrame, PatternView | str]]]:
     """Compare every image around each track with its reference and sum the still ones.
+
+    ``images_done`` is the count already reported to ``run.progress``.
 
     Returns
     -------
@@ -287,6 +255,7 @@ def _watch_tracks(
         Without ``options.aggregate``: per image paired with an interior scan, the frame and the pattern
         detected in it (or why it was not found); else empty.
     """
+    options, margin_ns = run.options, images.margin_ns
     windows = []
     for track in kept:
         interior = [scans[track.positions[k]] for k in track.interior]
@@ -298,7 +267,7 @@ def _watch_tracks(
         )
     needed: dict[int, list[int]] = {}
     for track_id, (lo, hi) in enumerate(windows):
-        for i in image_indices[(image_stamps_ns >= lo) & (image_stamps_ns <= hi)].tolist():
+        for i in images.indices[(images.stamps_ns >= lo) & (images.stamps_ns <= hi)].tolist():
             needed.setdefault(int(i), []).append(track_id)
     watches = [_CameraWatch() for _ in kept]
     pair_images = {
@@ -306,8 +275,8 @@ def _watch_tracks(
     }
     own_images: dict[int, tuple[ThermalFrame, PatternView | str]] = {}
     total = images_done + len(needed)
-    for done, (image_index, frame) in enumerate(source.images_at(needed), start=1):
-        progress(images_done + done, total)
+    for done, (image_index, frame) in enumerate(run.source.images_at(needed), start=1):
+        run.progress(images_done + done, total)
         for track_id in needed[image_index]:
             track, watch = kept[track_id], watches[track_id]
             assert track.view is not None and track.reference_image is not None
@@ -328,7 +297,11 @@ def _watch_tracks(
             own_images[image_index] = (
                 frame,
                 detect_pattern(
-                    frame.image, target, intrinsics, radiometric=frame.is_radiometric, search_roi_px=roi
+                    frame.image,
+                    run.target,
+                    run.intrinsics,
+                    radiometric=frame.is_radiometric,
+                    search_roi_px=roi,
                 ),
             )
     return watches, own_images
@@ -365,11 +338,7 @@ def _still_scans(
 
 
 def _mean_view(
-    mean_image: FloatArray | None,
-    reference_view: PatternView,
-    reference: ThermalFrame,
-    target: Target,
-    intrinsics: Intrinsics,
+    mean_image: FloatArray | None, reference_view: PatternView, reference: ThermalFrame, run: AcquireRun
 ) -> PatternView:
     """The pattern detected again in the mean image, inside the reference view's region; the reference
     view when there is no mean image or the pattern is not found in it."""
@@ -377,8 +346,8 @@ def _mean_view(
         return reference_view
     mean_view = detect_pattern(
         mean_image,
-        target,
-        intrinsics,
+        run.target,
+        run.intrinsics,
         radiometric=reference.is_radiometric,
         search_roi_px=reference_view.roi_px,
     )

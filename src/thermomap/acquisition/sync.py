@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MAX_DT_NS_LIMIT", "check_max_dt_ns", "check_stamps_ns", "nearest_stamps"]
+__all__ = ["MAX_DT_NS_LIMIT", "check_max_dt_ns", "check_stamps_ns", "median_period_ns", "nearest_stamps"]
 
 MAX_DT_NS_LIMIT = 1_000_000_000
 """Largest accepted synchronisation tolerance: beyond a second, "nearest" pairs are not simultaneous."""
@@ -84,3 +84,11 @@ def nearest_stamps(
     index[ok] = order[pick[ok]]
     dt[ok] = stamps[index[ok]] - query[ok]
     return index, dt
+
+
+def median_period_ns(stamps_ns: IntArray, default_ns: int) -> int:
+    """The median interval between the stamps (any order), nanoseconds; ``default_ns`` with fewer than two."""
+    if stamps_ns.size < 2:
+        return default_ns
+    in_order: IntArray = np.sort(stamps_ns)
+    return int(np.median(np.diff(in_order)))
