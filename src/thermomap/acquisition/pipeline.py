@@ -113,25 +113,11 @@ def acquire(
     timings["segmentation_per_scan"] = seg_time / max(len(searched), 1)
     n_clouds = len(searched)
     scans, stamps, period_ns = _scans(searched)
-    images = ImageTimes.of(image_stamps, opts)
+    images = ImageTimes.from_stamps(image_stamps, opts)
 
     # 2. synchronisation
     given = source.given_pairs()
-    if given is not None:
-        by_cloud = {c: (i, key) for c, i, key in given}
-        for s in scans:
-            i, key = by_cloud[s.index]
-            s.image_index, s.dt_ns, s.key = i, image_stamps[i] - s.stamp_ns, key
-    else:
-        nearest, dt = nearest_stamps(stamps, images.stamps_ns, opts.max_dt_ns)
-        for s, k, d in zip(scans, nearest.tolist(), dt.tolist(), strict=True):
-            if k >= 0:
-                s.image_index, s.dt_ns = int(images.indices[k]), int(d)
-    for s in scans:
-        if not s.search.found:
-            s.reject(Stage.SEGMENT, f"target not found in the scan: {s.search.reason}")
-        elif s.image_index is None:
-            s.reject(Stage.SYNC, f"no image within {opts.max_dt_ns / 1e6:g} ms of the scan")
+    _synchronise(scans, stamps, given, image_stamps, images, opts.max_dt_ns)
 
     # 3.-7.
     pose_pairs: list[PosePair] = []
@@ -234,25 +220,68 @@ def _scans(searched: list[_SearchedCloud]) -> tuple[list[Scan], IntArray, int]:
     return scans, stamps, period_ns
 
 
+def _synchronise(
+    scans: list[Scan],
+    stamps_ns: IntArray,
+    given: list[tuple[int, int, str]] | None,
+    image_stamps: dict[int, int],
+    images: ImageTimes,
+    max_dt_ns: int,
+) -> None:
+    """Give every scan its image: the given pair's, else the nearest within ``max_dt_ns``; reject the scans
+    without a target or without an image.
+
+    Parameters
+    ----------
+    scans
+        Every scan, in time order.
+    stamps_ns
+        (N,) the scans' stamps, nanoseconds.
+    given
+        The source's ``(cloud index, image index, key)`` pairs (snapshots), or None.
+    image_stamps
+        Per image index, its stamp, nanoseconds.
+    images
+        The same stamps by ascending image number.
+    max_dt_ns
+        Largest time difference between a cloud and its image, nanoseconds.
+    """
+    if given is not None:
+        by_cloud = {c: (i, key) for c, i, key in given}
+        for scan in scans:
+            i, key = by_cloud[scan.index]
+            scan.image_index, scan.dt_ns, scan.key = i, image_stamps[i] - scan.stamp_ns, key
+    else:
+        nearest, dt = nearest_stamps(stamps_ns, images.stamps_ns, max_dt_ns)
+        for scan, k, d in zip(scans, nearest.tolist(), dt.tolist(), strict=True):
+            if k >= 0:
+                scan.image_index, scan.dt_ns = int(images.indices[k]), int(d)
+    for scan in scans:
+        if not scan.search.found:
+            scan.reject(Stage.SEGMENT, f"target not found in the scan: {scan.search.reason}")
+        elif scan.image_index is None:
+            scan.reject(Stage.SYNC, f"no image within {max_dt_ns / 1e6:g} ms of the scan")
+
+
 def _records(
     scans: list[Scan], pose_pairs: list[PosePair], image_stamps: dict[int, int]
 ) -> tuple[PairRecord, ...]:
     """Every scan's record: valid in the pair that holds it, else rejected with its reason."""
     members = {c: p.pair_id for p in pose_pairs for c in p.cloud_indices}
     records = []
-    for s in scans:
-        valid = s.index in members
+    for scan in scans:
+        valid = scan.index in members
         records.append(
             PairRecord(
-                cloud_index=s.index,
-                cloud_stamp_ns=s.stamp_ns,
-                image_index=s.image_index,
-                image_stamp_ns=None if s.image_index is None else image_stamps[s.image_index],
-                dt_ns=s.dt_ns,
+                cloud_index=scan.index,
+                cloud_stamp_ns=scan.stamp_ns,
+                image_index=scan.image_index,
+                image_stamp_ns=None if scan.image_index is None else image_stamps[scan.image_index],
+                dt_ns=scan.dt_ns,
                 status="valid" if valid else "rejected",
-                reason="" if valid else (s.reason or "rejected: no reason recorded"),
-                pair_id=members.get(s.index),
-                key=s.key,
+                reason="" if valid else (scan.reason or "rejected: no reason recorded"),
+                pair_id=members.get(scan.index),
+                key=scan.key,
             )
         )
     return tuple(records)

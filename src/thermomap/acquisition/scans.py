@@ -101,7 +101,7 @@ class ImageTimes:
     margin_ns: int
 
     @classmethod
-    def of(cls, stamps_ns: dict[int, int], options: AcquireOptions) -> ImageTimes:
+    def from_stamps(cls, stamps_ns: dict[int, int], options: AcquireOptions) -> ImageTimes:
         """The images' times from their stamps by number; the margin from ``options.motion_margin_ns``, or
         1.5 image periods or ``options.max_dt_ns``, whichever is longer."""
         indices = np.array(sorted(stamps_ns), dtype=np.int64)

@@ -40,7 +40,6 @@ __all__ = ["track_pairs"]
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 
 @dataclass
