@@ -15,18 +15,16 @@ from typing import Protocol
 
 from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
-from thermomap.io.bags import CLOUD_MSGTYPE, IMAGE_MSGTYPE, BagReader
+from thermomap.io.bags import CLOUD_MSGTYPE, IMAGE_MSGTYPE, BagReader, is_bag
 from thermomap.io.calibration_file import read_intrinsics
 from thermomap.io.camera_info import read_camera_info
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import FolderPair, pair_folder
 from thermomap.io.images import read_image
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame
 
 __all__ = ["BagSource", "FolderSource", "RecordingSource", "StreamItem", "load_intrinsics", "open_source"]
-
-DEFAULT_IMAGE_TOPIC = "/camnode/image_raw"
-DEFAULT_CLOUD_TOPIC = "/velodyne_points"
 
 
 @dataclass(frozen=True)
@@ -262,7 +260,7 @@ def open_source(
     p = Path(path)
     if not p.exists():
         raise InputError("no such file or folder", p)
-    if p.is_dir() and not (p / "metadata.yaml").is_file():
+    if p.is_dir() and not is_bag(p):
         return FolderSource(p, cloud_suffix, max_dt_ns, kelvin_per_count)
     return BagSource(p, image_topic, cloud_topic, kelvin_per_count)
 
