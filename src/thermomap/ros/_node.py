@@ -14,6 +14,7 @@ from thermomap.errors import ThermomapError
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import stamp_ns_of
 from thermomap.ros.sync import ApproximatePairer, Pair
+from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
 __all__ = ["Ros", "SyncedInputs", "Worker", "param", "spin_node", "start_node"]
 
@@ -206,6 +207,19 @@ class SyncedInputs:
                 image_topic, msgs.Image, self._image, queue_size=queue_size, buff_size=_BUFF_SIZE
             ),
             rospy.Subscriber(cloud_topic, msgs.PointCloud2, self._cloud, queue_size=2, buff_size=_BUFF_SIZE),
+        )
+
+    @classmethod
+    def from_params(cls, ros: Ros, on_pair: Callable[[Pair[Any, Any]], None]) -> SyncedInputs:
+        """The subscriptions the node's parameters ask for: ``~image_topic``, ``~cloud_topic``,
+        ``~sync_slop_s`` (0.05 s) and ``~queue_size`` (10)."""
+        return cls(
+            ros,
+            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
+            str(param(ros, "cloud_topic", DEFAULT_CLOUD_TOPIC)),
+            float(param(ros, "sync_slop_s", 0.05)),
+            int(param(ros, "queue_size", 10)),
+            on_pair,
         )
 
     @property

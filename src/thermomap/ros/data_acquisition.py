@@ -25,7 +25,6 @@ from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import cloud_from_genpy, image_from_genpy
 from thermomap.ros.record import PairRecorder
 from thermomap.ros.sync import Pair
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
 __all__ = ["DataAcquisitionNode", "main"]
 
@@ -41,14 +40,7 @@ class DataAcquisitionNode:
         self.kelvin_per_count = float(param(ros, "kelvin_per_count", 0.01))
         self._latest: Pair[Any, Any] | None = None
         self._lock = threading.Lock()
-        self.inputs = SyncedInputs(
-            ros,
-            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
-            str(param(ros, "cloud_topic", DEFAULT_CLOUD_TOPIC)),
-            float(param(ros, "sync_slop_s", 0.05)),
-            int(param(ros, "queue_size", 10)),
-            self._on_pair,
-        )
+        self.inputs = SyncedInputs.from_params(ros, self._on_pair)
         self.services = (
             ros.rospy.Service("~take", srv.Trigger, lambda _req: self._reply(self.take)),
             ros.rospy.Service("~save", srv.Trigger, lambda _req: self._reply(self.save)),

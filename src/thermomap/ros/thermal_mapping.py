@@ -42,7 +42,7 @@ from thermomap.ros._node import Ros, SyncedInputs, param, spin_node
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_from_genpy
 from thermomap.ros.pipeline import MappingParams, MappingPipeline
 from thermomap.ros.sync import Pair
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
+from thermomap.topics import INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 
 __all__ = ["PairHandler", "PairTiming", "ThermalMappingNode", "main", "summarise"]
 
@@ -198,14 +198,7 @@ class ThermalMappingNode:
             lambda stamp_ns: self.inputs.receive_s.get(stamp_ns),
         )
         self._reported_skips = 0
-        self.inputs = SyncedInputs(
-            ros,
-            str(param(ros, "image_topic", DEFAULT_IMAGE_TOPIC)),
-            str(param(ros, "cloud_topic", DEFAULT_CLOUD_TOPIC)),
-            float(param(ros, "sync_slop_s", 0.05)),
-            int(param(ros, "queue_size", 10)),
-            self.on_pair,
-        )
+        self.inputs = SyncedInputs.from_params(ros, self.on_pair)
         calibration = pipeline.calibration
         rospy.loginfo(
             "thermal_mapping: calibration %s%s, publishing %s and %s",
