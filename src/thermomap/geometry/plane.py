@@ -98,17 +98,8 @@ class Plane:
         return self.distance * self.normal
 
     def signed_distance(self, points: npt.ArrayLike) -> Array:
-        """Signed distances of points from the plane, positive on the side the normal points to.
-
-        Parameters
-        ----------
-        points
-            (N, 3) points, metres.
-
-        Returns
-        -------
-        (N,) distances, metres.
-        """
+        """Signed distances of (N, 3) points (metres) from the plane, positive on the side the normal
+        points to: (N,) metres; non-finite points give non-finite distances."""
         P = check_points(points, finite=False)
         return P @ self.normal - self.distance
 
@@ -124,17 +115,7 @@ class Plane:
         return float(np.sqrt(np.mean(self.signed_distance(P) ** 2)))
 
     def project(self, points: npt.ArrayLike) -> Array:
-        """Orthogonal projection of points onto the plane.
-
-        Parameters
-        ----------
-        points
-            (N, 3) points, metres.
-
-        Returns
-        -------
-        (N, 3) projected points, metres.
-        """
+        """The (N, 3) points (metres) projected orthogonally onto the plane: (N, 3) metres."""
         P = check_points(points, finite=False)
         return P - np.outer(self.signed_distance(P), self.normal)
 

@@ -61,17 +61,8 @@ def so3_left_jacobian(phi: npt.ArrayLike) -> Array:
 
 
 def so3_left_jacobian_inverse(phi: npt.ArrayLike) -> Array:
-    """Inverse of :func:`so3_left_jacobian`, ``J⁻¹ = I − ½ [φ]× + D [φ]×²``, for ``|φ| < 2π``.
-
-    Parameters
-    ----------
-    phi
-        (3,) rotation vector, radians.
-
-    Returns
-    -------
-    (3, 3) matrix.
-    """
+    """The (3, 3) inverse of :func:`so3_left_jacobian` at the (3,) rotation vector ``phi`` (radians),
+    ``J⁻¹ = I − ½ [φ]× + D [φ]×²``, for ``|φ| < 2π``."""
     p = check_vector(phi, 3, "phi")
     _, _, D = _coefficients(float(np.linalg.norm(p)))
     W = hat(p)

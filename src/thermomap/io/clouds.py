@@ -30,6 +30,7 @@ from pypcd4.pypcd4 import PointCloud as PcdCloud
 
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
+from thermomap.io.files import existing_file
 from thermomap.io.folders import parse_stamp_ns
 from thermomap.types import PointCloud
 
@@ -85,12 +86,7 @@ def read_cloud(path: str | os.PathLike[str], drop_invalid: bool = True) -> Point
     suffix = file.suffix.lower()
     if suffix not in (".pcd", ".ply"):
         raise InputError(f"unknown point-cloud suffix {file.suffix!r}; expected .pcd or .ply", file)
-    if not file.exists():
-        raise InputError("no such file", file)
-    if not file.is_file():
-        raise InputError("not a file", file)
-    if file.stat().st_size == 0:
-        raise InputError("empty file", file)
+    existing_file(file)
     if suffix == ".pcd":
         points, fields = _read_pcd(file)
         stamp_ns, frame_id = None, ""

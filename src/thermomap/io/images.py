@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
+from thermomap.io.files import existing_file
 from thermomap.io.folders import parse_stamp_ns
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
@@ -75,12 +76,7 @@ def read_image(
     if not (math.isfinite(kelvin_per_count) and kelvin_per_count > 0):
         raise ValueError(f"kelvin_per_count must be a positive finite number, got {kelvin_per_count}")
     file = Path(path)
-    if not file.exists():
-        raise InputError("no such file", file)
-    if not file.is_file():
-        raise InputError("not a file", file)
-    if file.stat().st_size == 0:
-        raise InputError("empty file", file)
+    existing_file(file)
     image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise InputError("unreadable or corrupt image (OpenCV could not decode it)", file)

@@ -43,6 +43,7 @@ from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame
 
 __all__ = [
     "IMAGE_ENCODINGS",
+    "GridMsg",
     "ImageMsg",
     "PointCloud2Msg",
     "TransformRecord",
@@ -84,8 +85,8 @@ class HeaderMsg(Protocol):
     def frame_id(self) -> str: ...
 
 
-class ImageMsg(Protocol):
-    """The fields of ``sensor_msgs/Image`` that decoding reads."""
+class GridMsg(Protocol):
+    """What ``sensor_msgs/Image`` and ``sensor_msgs/PointCloud2`` share: a header, a grid of rows, bytes."""
 
     @property
     def header(self) -> HeaderMsg: ...
@@ -94,13 +95,18 @@ class ImageMsg(Protocol):
     @property
     def width(self) -> int: ...
     @property
-    def encoding(self) -> str: ...
-    @property
     def is_bigendian(self) -> int | bool: ...
     @property
-    def step(self) -> int: ...
-    @property
     def data(self) -> npt.NDArray[np.uint8] | bytes | bytearray | memoryview: ...
+
+
+class ImageMsg(GridMsg, Protocol):
+    """The fields of ``sensor_msgs/Image`` that decoding reads."""
+
+    @property
+    def encoding(self) -> str: ...
+    @property
+    def step(self) -> int: ...
 
 
 class PointFieldMsg(Protocol):
@@ -114,25 +120,15 @@ class PointFieldMsg(Protocol):
     def count(self) -> int: ...
 
 
-class PointCloud2Msg(Protocol):
+class PointCloud2Msg(GridMsg, Protocol):
     """The fields of ``sensor_msgs/PointCloud2`` that decoding reads."""
 
     @property
-    def header(self) -> HeaderMsg: ...
-    @property
-    def height(self) -> int: ...
-    @property
-    def width(self) -> int: ...
-    @property
     def fields(self) -> Sequence[PointFieldMsg]: ...
-    @property
-    def is_bigendian(self) -> int | bool: ...
     @property
     def point_step(self) -> int: ...
     @property
     def row_step(self) -> int: ...
-    @property
-    def data(self) -> npt.NDArray[np.uint8] | bytes | bytearray | memoryview: ...
 
 
 def stamp_to_ns(stamp: TimeMsg) -> int:
