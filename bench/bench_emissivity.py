@@ -1,8 +1,8 @@
 """Emissivity correction: fits per second for a 640×480 frame over 60 views, against SciPy per pixel.
 
 ``python -m bench.bench_emissivity`` from the repository root (``--workers N``, default 2). The frame
-is the synthetic plate of ``tests/emissivity/conftest.py`` seen close enough that every one of the
-307 200 pixels is on it (bare aluminium with duct-tape shapes, 60 views turning 0→70°, 30 mK NETD).
+is the synthetic plate of :mod:`thermomap.testing.emissivity_plate` seen close enough that every one of
+the 307 200 pixels is on it (bare aluminium with duct-tape shapes, 60 views turning 0→70°, 30 mK NETD).
 
 1. The whole pipeline on the whole frame: ``classify_materials`` then ``fit_constrained`` (shared
    ``T_amb``, shared ``n, k`` per material, per-pixel ``T_obj`` in closed form, thermal contact), wall
@@ -48,9 +48,14 @@ from thermomap.radiometry import (
     signal_derivative,
     signal_from_temperature,
 )
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "emissivity"))
-from conftest import METAL_NK, T_AMB_K, TAPE_NK, pinhole, tape_mask, turning_plate_poses
+from thermomap.testing.emissivity_plate import (
+    METAL_NK,
+    T_AMB_K,
+    TAPE_NK,
+    pinhole,
+    tape_mask,
+    turning_plate_poses,
+)
 
 Array = npt.NDArray[np.float64]
 WIDTH, HEIGHT, VIEWS = 640, 480, 60

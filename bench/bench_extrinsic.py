@@ -10,15 +10,13 @@
 3. The Monte-Carlo sweep: over 20 seeds, the RMS of the errors divided by the reported sigmas (two-level model)
    and by the naive iid sigmas.
 
-The synthetic data come from the generator in ``tests/calib/test_extrinsic.py``.
+The synthetic data come from :mod:`thermomap.testing.extrinsic_views`.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,9 +33,7 @@ from thermomap.calib import (
     refine_extrinsic,
 )
 from thermomap.geometry import Transform, so3_log
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "calib"))
-from test_extrinsic import (
+from thermomap.testing.extrinsic_views import (
     Noise,
     make_plate_observations,
     make_trihedron_observations,

@@ -27,7 +27,7 @@
 2. One whole frame (ring mesh, silhouettes, z-buffer, lookup), milliseconds: the simulated room's VLP-16
    scan (0.2° azimuth steps, 28 800 points) and the ROS node's cloud shape (``bench/bench_ros.py``: a
    360° 16-ring scan of 52 632 points, ~10 500 of them in the camera's view).
-3. The issue's numbers on the simulated room (``tests/mapping/mapping_cases.py``), with and without the
+3. The issue's numbers on the simulated room (:mod:`thermomap.testing.parallax_room`), with and without the
    occlusion handling, over three rig draws.
 
 Thread pools are limited to one thread before NumPy loads (numba's loops here are serial anyway).
@@ -40,11 +40,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from functools import partial  # noqa: E402
-from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import cv2  # noqa: E402
@@ -74,9 +72,8 @@ from thermomap.mapping.backends import (  # noqa: E402
     texel_table,
 )
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mapping"))
-from mapping_cases import ParallaxCase, make_case, parallax_scene  # type: ignore[import-not-found]  # noqa: E402
+from thermomap.testing import ros_wall  # noqa: E402
+from thermomap.testing.parallax_room import ParallaxCase, make_case, parallax_scene  # noqa: E402
 
 Array = npt.NDArray[np.float64]
 PointsArray = npt.NDArray[np.float64] | npt.NDArray[np.float32]
@@ -358,15 +355,18 @@ def part_throughput(case: ParallaxCase) -> None:
 
 
 def _ros_cloud() -> tuple[Array, npt.NDArray[np.uint16], Array, PinholeCamera, Transform]:
-    """The cloud, frame, camera and rig of ``bench/bench_ros.py`` (the ROS test fixtures)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
-    import ros_fixtures as fx  # type: ignore[import-not-found]
-
-    front = fx.wall_cloud(fx.T0_NS, np.random.default_rng(0), n_azimuth=1800)
+    """The cloud, frame, camera and rig of ``bench/bench_ros.py`` (:mod:`thermomap.testing.ros_wall`)."""
+    front = ros_wall.wall_cloud(ros_wall.T0_NS, np.random.default_rng(0), n_azimuth=1800)
     points = np.concatenate([front.points, front.points * np.array([-1.0, -1.0, 1.0])])
     ring = np.concatenate([front.fields["ring"]] * 2)
-    frame_k = fx.frame(0, fx.T0_NS).temperature_k()
-    return points, ring, frame_k, PinholeCamera(fx.intrinsics()), Transform.from_matrix(fx.T_CAM_LIDAR)
+    frame_k = ros_wall.frame(0, ros_wall.T0_NS).temperature_k()
+    return (
+        points,
+        ring,
+        frame_k,
+        PinholeCamera(ros_wall.intrinsics()),
+        Transform.from_matrix(ros_wall.T_CAM_LIDAR),
+    )
 
 
 def part_frame(case: ParallaxCase) -> None:

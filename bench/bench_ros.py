@@ -20,22 +20,17 @@ from __future__ import annotations
 
 import argparse
 import io
-import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
-
-import ros_fixtures as fx
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.ros import ApproximatePairer, MappingParams, MappingPipeline, ros_available
 from thermomap.ros._node import Worker
 from thermomap.ros.sync import Pair
+from thermomap.testing import ros_wall as fx
 from thermomap.types import PointCloud
 
 _CLOUD_PERIOD_S, _IMAGE_PERIOD_S = 0.1, 0.04

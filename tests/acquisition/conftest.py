@@ -1,9 +1,11 @@
-"""Simulated calibration recordings, acquired through the CLI once per session (see acquire_sim.py)."""
+"""Simulated calibration recordings, acquired through the CLI once per session
+(:mod:`thermomap.testing.acquire_runs`)."""
 
 from __future__ import annotations
 
 import pytest
-from acquire_sim import SimRun, run_scenario
+
+from thermomap.testing.acquire_runs import SimRun, run_scenario
 
 
 @pytest.fixture(scope="session")

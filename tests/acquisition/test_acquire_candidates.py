@@ -24,9 +24,7 @@ from thermomap.types import PointCloud
 Array = np.ndarray
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(5)
+RNG_SEED = 5  # seeds the rng fixture of tests/conftest.py
 
 
 def _square(T: Transform, size: float, rng: np.random.Generator, n: int = 300, noise: float = 0.01) -> Array:

@@ -21,9 +21,7 @@ from thermomap.geometry import Plane, Transform, rotation_from_quat_xyzw, so3_ex
 R_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(21)
+RNG_SEED = 21  # seeds the rng fixture of tests/conftest.py
 
 
 def _truth(rng: np.random.Generator) -> Transform:

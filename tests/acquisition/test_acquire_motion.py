@@ -11,9 +11,7 @@ from thermomap.acquisition.motion import ChangeOptions, check_roi, image_change
 ROI = (100, 80, 260, 200)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(3)
+RNG_SEED = 3  # seeds the rng fixture of tests/conftest.py
 
 
 def _board(shift_px: float, rng: np.random.Generator, offset: float = 0.0) -> np.ndarray:

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from acquire_sim import SimRun
 from scipy.spatial import cKDTree
 
 from thermomap.acquisition.candidates import permute, scan_rings, search_cloud
@@ -20,12 +19,10 @@ from thermomap.calib.dataset_solve import calibrate_pairs
 from thermomap.errors import InputError
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.targets import load_target
+from thermomap.testing.acquire_runs import SimRun
 from thermomap.types import PointCloud, ThermalFrame
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(5)
+RNG_SEED = 5  # seeds the rng fixture of tests/conftest.py
 
 
 def _scans(run: SimRun, indices: Collection[int]) -> dict[int, PointCloud]:

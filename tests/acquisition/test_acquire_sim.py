@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from acquire_sim import SimRun, acquire_cli
 
 from thermomap.acquisition.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
@@ -21,6 +20,7 @@ from thermomap.cli.main import main
 from thermomap.geometry import Plane, Transform, rotation_from_quat_xyzw
 from thermomap.io.calibration_file import CalibrationFile, read_calibration
 from thermomap.io.clouds import read_cloud
+from thermomap.testing.acquire_runs import SimRun, acquire_cli
 
 
 def _pattern(run: SimRun, entry: dict[str, Any]) -> dict[str, Any]:

@@ -7,10 +7,7 @@ import pytest
 
 from thermomap.acquisition.sync import MAX_DT_NS_LIMIT, check_max_dt_ns, nearest_stamps
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def _brute_force(query: np.ndarray, stamps: np.ndarray, max_dt: int) -> np.ndarray:

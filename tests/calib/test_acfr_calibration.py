@@ -7,9 +7,10 @@ runs the whole chain). The authors' camera plane of pose 1 is 26° from ours and
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-from test_extrinsic import acfr_data
 
 from thermomap.calib import ExtrinsicResult, PlaneObservation
 from thermomap.detect.cloud_planes import segment_plate
@@ -20,8 +21,8 @@ BOARD_SIZE_M = (0.61, 0.85)
 
 
 @pytest.fixture(scope="module")
-def planes() -> list[PlaneObservation]:
-    folder = acfr_data()
+def planes(acfr_data: Path) -> list[PlaneObservation]:
+    folder = acfr_data
     blocks = np.loadtxt(folder / "poses.csv", delimiter=",").reshape(-1, 19, 3)
     out = []
     for k in range(2, 21):
@@ -37,20 +38,20 @@ def planes() -> list[PlaneObservation]:
     return out
 
 
-def authors_T_cam_lidar() -> Transform:
+def authors_T_cam_lidar(folder: Path) -> Transform:
     """The mean of the authors' 50 results (camera → LiDAR, ``R = Rz(yaw) Ry(pitch) Rx(roll)``), inverted."""
-    authors = np.loadtxt(acfr_data() / "calibration_quickstart.csv", delimiter=",", skiprows=1)
+    authors = np.loadtxt(folder / "calibration_quickstart.csv", delimiter=",", skiprows=1)
     roll, pitch, yaw = authors[:, :3].mean(axis=0)
     return Transform(rotation_from_rpy(roll, pitch, yaw), authors[:, 3:].mean(axis=0)).inverse()
 
 
 def test_uncertainty_weighting_brings_the_rotation_within_half_a_degree(
-    planes: list[PlaneObservation],
+    planes: list[PlaneObservation], acfr_data: Path
 ) -> None:
     """Measured: 0.37° (GLS, the default) against 0.47° with every plane weighted equally and 0.54° with
     every point counted once; the camera position differs by (2, 10, 29) mm, the authors' own spread across
     pose subsets being (4, 18, 30) mm."""
-    reference = authors_T_cam_lidar()
+    reference = authors_T_cam_lidar(acfr_data)
     angle_deg = {}
     for weighting in ("gls", "planes"):
         result = ExtrinsicResult.from_estimate(planes, weighting=weighting)  # type: ignore[arg-type]

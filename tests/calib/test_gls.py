@@ -5,18 +5,16 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from test_extrinsic import EXACT, Noise, make_plate_observations, true_transform
 
 from thermomap.calib import ExtrinsicProblem, NoiseModel, PlaneObservation, refine_extrinsic
 from thermomap.calib.uncertainty import _affine_maps, gls_influence
 from thermomap.geometry import Transform, so3_log
+from thermomap.testing.extrinsic_views import EXACT, Noise, make_plate_observations, true_transform
 
 Array = npt.NDArray[np.float64]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(61)
+RNG_SEED = 61  # seeds the rng fixture of tests/conftest.py
 
 
 def with_range_noise(

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_extrinsic import (
+
+from thermomap.calib import PlaneObservation, initial_from_planes, initial_from_trihedron, solve_translation
+from thermomap.errors import DegenerateError
+from thermomap.geometry import so3_exp
+from thermomap.testing.extrinsic_views import (
     EXACT,
     Noise,
     errors,
@@ -13,14 +17,7 @@ from test_extrinsic import (
     true_transform,
 )
 
-from thermomap.calib import PlaneObservation, initial_from_planes, initial_from_trihedron, solve_translation
-from thermomap.errors import DegenerateError
-from thermomap.geometry import so3_exp
-
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def test_trihedron_closed_form_is_exact_on_one_exact_pair(rng: np.random.Generator) -> None:

@@ -35,9 +35,7 @@ FISHEYE_DIST = np.array([-0.02, 0.004, -0.001, 0.0002])
 OBJECT = CheckerboardPattern((7, 9), 0.06, (0.1, 0.08)).object_points()
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(1234)
+RNG_SEED = 1234  # seeds the rng fixture of tests/conftest.py
 
 
 def synthetic_views(

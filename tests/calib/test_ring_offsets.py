@@ -1,9 +1,6 @@
 """Per-laser range offsets estimated with the extrinsic (calib.ring_offsets), against simulated truth.
 
-The plate sets are scanned by :class:`thermomap.sim.lidar.VLP16` (exact ray casting, 1.5 cm range noise)
-with known per-laser offsets; the camera planes carry a small PnP-like error. Offsets are only determined
-up to the gauge (no common offset, no linear trend in elevation over the points), so the simulated truth
-is drawn free of that trend: ±1 cm per ring minus its count-weighted line in elevation.
+The plate sets and their truth are those of :mod:`thermomap.testing.ring_offset_plates`.
 """
 
 from __future__ import annotations
@@ -11,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 
 from thermomap.calib import PlaneObservation
@@ -25,81 +21,9 @@ from thermomap.calib.ring_offsets import (
     solve_with_ring_offsets,
 )
 from thermomap.errors import InputError
-from thermomap.geometry import Transform, so3_exp
 from thermomap.sim.lidar import VLP16, VLP16_ELEVATIONS_DEG
 from thermomap.sim.scene import Rectangle, Scene
-
-Array = npt.NDArray[np.float64]
-R_CAM_LIDAR_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-PLATE_SIZE_M = (0.8, 1.0)
-ELEVATIONS = np.array(VLP16_RING_ELEVATIONS_DEG)
-
-
-@dataclass(frozen=True)
-class PlateSet:
-    """Plane observations, the rings of their points (the clouds' ring field) and the truth."""
-
-    observations: list[PlaneObservation]
-    rings: list[npt.NDArray[np.intp]]
-    T_true: Transform
-    offsets_by_ring_m: Array
-
-
-def simulate_plates(
-    rng: np.random.Generator,
-    offsets_by_ring_m: npt.ArrayLike,
-    num_plates: int = 16,
-    cam_offset_m: float = 0.002,
-    cam_tilt_rad: float = 0.002,
-) -> PlateSet:
-    """Plates 0.8 × 1.0 m at 1.5–3.5 m, centres from −9° to +9° elevation, tilted up to 35°, one scan each.
-
-    The same ``rng`` state gives the same plates, rays and noise whatever the offsets.
-    """
-    R = so3_exp(rng.normal(scale=np.radians(2.0), size=3)) @ R_CAM_LIDAR_NOMINAL
-    T = Transform(R, -R @ (np.array([0.05, 0.0, 0.10]) + rng.normal(scale=0.02, size=3)))
-    truth = np.asarray(offsets_by_ring_m, dtype=np.float64)
-    lidar = VLP16(range_offsets_m=tuple(float(v) for v in truth[VLP16().rings]))
-    obs: list[PlaneObservation] = []
-    rings: list[npt.NDArray[np.intp]] = []
-    for k, height in enumerate(np.linspace(-0.16, 0.16, num_plates)):
-        range_m = rng.uniform(1.5, 3.5)
-        az, el = rng.uniform(-0.4, 0.4), height + rng.uniform(-0.02, 0.02)
-        centre = range_m * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        facing = centre / np.linalg.norm(centre)
-        n = so3_exp(rng.normal(size=3) * np.radians(20.0)) @ facing
-        if n @ facing < np.cos(np.radians(35.0)):
-            n = facing
-        u = np.cross(n, [0.0, 0.0, 1.0])
-        u /= np.linalg.norm(u)
-        v = np.cross(n, u)
-        su, sv = PLATE_SIZE_M
-        plate = Rectangle.from_corner(centre - su / 2 * u - sv / 2 * v, u, v, (su, sv))
-        scan = lidar.scan(Scene([plate]), np.eye(4), rng=rng)
-        n_c = T.R @ n
-        d_c = float(n @ centre + n_c @ T.t)
-        obs.append(
-            PlaneObservation(
-                so3_exp(cam_tilt_rad * rng.normal(size=3)) @ n_c,
-                d_c + cam_offset_m * float(rng.normal()),
-                scan.points_lidar.astype(np.float64),
-                pair_id=f"plate{k:02d}",
-                sigma_cam_m=cam_offset_m,
-                sigma_cam_rad=cam_tilt_rad,
-            )
-        )
-        rings.append(scan.ring.astype(np.intp))
-    return PlateSet(obs, rings, T, truth)
-
-
-def gauge_free_truth(rng: np.random.Generator, plates: PlateSet, amplitude_m: float = 0.01) -> Array:
-    """±``amplitude_m`` per ring minus its least-squares line in elevation weighted by the point counts."""
-    counts = np.bincount(np.concatenate(plates.rings), minlength=ELEVATIONS.size).astype(np.float64)
-    raw = amplitude_m * rng.choice([-1.0, 1.0], ELEVATIONS.size)
-    V = np.column_stack([np.ones(ELEVATIONS.size), ELEVATIONS]) * np.sqrt(counts)[:, None]
-    coef = np.linalg.lstsq(V, raw * np.sqrt(counts), rcond=None)[0]
-    out: Array = raw - np.column_stack([np.ones(ELEVATIONS.size), ELEVATIONS]) @ coef
-    return out
+from thermomap.testing.ring_offset_plates import ELEVATIONS, PlateSet, gauge_free_truth, simulate_plates
 
 
 @dataclass(frozen=True)
@@ -244,6 +168,4 @@ def test_rings_of_the_wrong_shape_are_refused(with_offsets: Case) -> None:
         solve_with_ring_offsets(plates.observations, bad)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(5)
+RNG_SEED = 5  # seeds the rng fixture of tests/conftest.py

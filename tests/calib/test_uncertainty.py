@@ -8,14 +8,6 @@ import re
 import numpy as np
 import numpy.typing as npt
 import pytest
-from test_extrinsic import (
-    EXACT,
-    Noise,
-    make_plate_observations,
-    make_trihedron_observations,
-    perturbed,
-    true_transform,
-)
 
 from thermomap.calib import (
     ExtrinsicProblem,
@@ -31,6 +23,14 @@ from thermomap.calib import (
 from thermomap.calib.uncertainty import MIN_OBSERVABILITY_RATIO, name_direction
 from thermomap.errors import DegenerateError
 from thermomap.geometry import Transform, so3_exp, so3_log
+from thermomap.testing.extrinsic_views import (
+    EXACT,
+    Noise,
+    make_plate_observations,
+    make_trihedron_observations,
+    perturbed,
+    true_transform,
+)
 
 Array = npt.NDArray[np.float64]
 
@@ -38,9 +38,7 @@ Array = npt.NDArray[np.float64]
 MC_NOISE = Noise(cam_tilt_rad=float(np.radians(0.3)), cam_offset_m=0.003)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(11)
+RNG_SEED = 11  # seeds the rng fixture of tests/conftest.py
 
 
 def normalised_errors(result: ExtrinsicResult, truth: Transform) -> tuple[Array, Array, Array]:

@@ -15,9 +15,7 @@ ACFR = Intrinsics("fisheye", ACFR_K, ACFR_D, 1920, 1208)
 TIGHT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(1208)
+RNG_SEED = 1208  # seeds the rng fixture of tests/conftest.py
 
 
 def opencv_project(intr: Intrinsics, points: np.ndarray) -> np.ndarray:

@@ -35,9 +35,7 @@ OVERSCAN = {"seed": 0.1, "mild": 0.0}
 TIGHT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(2016)
+RNG_SEED = 2016  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.fixture(params=sorted(CASES))

@@ -17,9 +17,7 @@ from thermomap.types import PointCloud, ThermalFrame
 CAMERA = Intrinsics("pinhole", np.array([[40.0, 0, 15.5], [0, 40.0, 11.5], [0, 0, 1]]), np.zeros(5), 32, 24)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(2)
+RNG_SEED = 2  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.fixture

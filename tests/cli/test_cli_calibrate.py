@@ -28,9 +28,7 @@ CAMERA = Intrinsics("pinhole", np.array([[80.0, 0, 31.5], [0, 80.0, 23.5], [0, 0
 TARGET = PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(9)
+RNG_SEED = 9  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.fixture

@@ -1,21 +1,19 @@
 """``thermomap calibrate --ring-offsets``: per-laser range offsets in the summary and in calibration_file.yml.
 
 The dataset is written by hand in the documented format (docs/acquisition.md) from simulated VLP-16 plate
-scans with known offsets (``simulate_plates`` of tests/calib/test_ring_offsets.py, loaded by path).
+scans with known offsets (:mod:`thermomap.testing.ring_offset_plates`).
 """
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 import pytest
 import yaml
 
+from thermomap.calib import PlaneObservation
 from thermomap.calib.dataset_solve import errors_to
 from thermomap.camera import Intrinsics
 from thermomap.cli.main import main
@@ -24,23 +22,11 @@ from thermomap.io.calibration_file import read_calibration
 from thermomap.io.clouds import write_cloud
 from thermomap.io.images import write_image
 from thermomap.targets import CheckerboardPattern, PlateTarget, target_to_dict
+from thermomap.testing.ring_offset_plates import gauge_free_truth, simulate_plates
 from thermomap.types import PointCloud, ThermalFrame
 
 CAMERA = Intrinsics("pinhole", np.array([[80.0, 0, 31.5], [0, 80.0, 23.5], [0, 0, 1]]), np.zeros(5), 64, 48)
 TARGET = PlateTarget((0.8, 1.0), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
-
-
-def _ring_sim() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "calib" / "test_ring_offsets.py"
-    spec = importlib.util.spec_from_file_location("ring_offsets_sim_for_cli", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-SIM = _ring_sim()
 
 
 def write_dataset(root: Path, observations: list[Any]) -> Path:
@@ -83,9 +69,9 @@ def write_dataset(root: Path, observations: list[Any]) -> Path:
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
     seed = 4
-    zero = SIM.simulate_plates(np.random.default_rng(seed), np.zeros(16))
-    truth = SIM.gauge_free_truth(np.random.default_rng(2000 + seed), zero)
-    plates = SIM.simulate_plates(np.random.default_rng(seed), truth)
+    zero = simulate_plates(np.random.default_rng(seed), np.zeros(16))
+    truth = gauge_free_truth(np.random.default_rng(2000 + seed), zero)
+    plates = simulate_plates(np.random.default_rng(seed), truth)
     return write_dataset(tmp_path_factory.mktemp("ring_ds"), plates.observations), plates
 
 
@@ -147,7 +133,7 @@ def test_points_that_are_not_vlp16_returns_are_refused(
 ) -> None:
     _, plates = simulated
     tilted = [
-        SIM.PlaneObservation(
+        PlaneObservation(
             o.normal_cam,
             o.distance_cam_m,
             o.points_lidar * np.array([1.0, 1.0, 1.06]),  # 6 % taller: 0.5° off at 9° elevation
@@ -171,7 +157,7 @@ def test_too_few_rings_are_refused(
         for o in plates.observations
     ]
     narrow = [
-        SIM.PlaneObservation(o.normal_cam, o.distance_cam_m, o.points_lidar[np.abs(e) < 2], pair_id=o.pair_id)
+        PlaneObservation(o.normal_cam, o.distance_cam_m, o.points_lidar[np.abs(e) < 2], pair_id=o.pair_id)
         for o, e in zip(plates.observations, elevation, strict=True)
         if (np.abs(e) < 2).sum() >= 3
     ]

@@ -56,9 +56,7 @@ def _pair(folder: Path, rng: np.random.Generator, elevations_deg: npt.NDArray[np
     return folder
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(31)
+RNG_SEED = 31  # seeds the rng fixture of tests/conftest.py
 
 
 def test_map_says_it_applies_the_ring_offsets(tmp_path: Path, rng: np.random.Generator) -> None:

@@ -7,31 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from thermomap.acquisition.dataset import MANIFEST
 from thermomap.cli.main import main
-
-
-def build_dataset(base: Path) -> Path:
-    """The 6-pose plate dataset of tests/verification (same seed; cached in the session's temp folder)."""
-    folder = base / "verify_dataset" / "d"
-    if (folder / MANIFEST).is_file():
-        return folder
-    from thermomap.acquisition import acquire, open_source
-    from thermomap.acquisition.dataset import write_dataset
-    from thermomap.sim.recording import write_recording
-    from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
-
-    rec = simulate_calibration("plate", CalibrationOptions(poses=6), 11)
-    out = write_recording(rec, base / "verify_recording", overwrite=True)
-    source = open_source(out / "plate.bag")
-    assert rec.target is not None
-    acq = acquire(source, rec.target, rec.rig.intrinsics)
-    return write_dataset(acq, base / "verify_dataset", source, folder_name="d")
+from thermomap.testing.acquire_runs import plate_dataset
 
 
 @pytest.fixture
 def dataset(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> Path:
-    return Path(shutil.copytree(build_dataset(tmp_path_factory.getbasetemp()), tmp_path / "ds"))
+    return Path(shutil.copytree(plate_dataset(tmp_path_factory.getbasetemp()), tmp_path / "ds"))
 
 
 def test_verify_prints_every_pair_and_writes_the_report(

@@ -24,9 +24,7 @@ K = np.array([[260.0, 0.0, 119.5], [0.0, 260.0, 89.5], [0.0, 0.0, 1.0]])
 T_BACKGROUND_K, T_PAINT_K, T_BASE_K = 295.0, 301.0, 316.0
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(31)
+RNG_SEED = 31  # seeds the rng fixture of tests/conftest.py
 
 
 def homography(

@@ -16,10 +16,7 @@ from thermomap.detect.preprocess import (
 )
 from thermomap.types import ThermalFrame
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20261213)
+RNG_SEED = 20261213  # seeds the rng fixture of tests/conftest.py
 
 
 def low_contrast_frame(rng: np.random.Generator) -> ThermalFrame:

@@ -13,6 +13,7 @@ from thermomap.emissivity import (
     majority_filter,
 )
 from thermomap.radiometry import apparent_temperature, directional_emissivity
+from thermomap.testing.emissivity_plate import make_stack
 
 
 def _accuracy(labels: np.ndarray, truth: np.ndarray, where: np.ndarray) -> float:
@@ -40,11 +41,9 @@ def test_robust_classification_is_right_on_98_percent_of_the_plate(plate_stack: 
     assert classify_paper(s.apparent_k, s.theta_rad)[plate].size == plate.sum()  # type: ignore[attr-defined]
 
 
-def test_robust_rule_beats_the_papers_rule_on_noisy_data(
-    stack_factory: object, rng: np.random.Generator
-) -> None:
+def test_robust_rule_beats_the_papers_rule_on_noisy_data(rng: np.random.Generator) -> None:
     """At 0.25 K noise the sum of differences (last − first view) flips; the template fit does not."""
-    s = stack_factory(rng, width=96, height=72, n_views=40, netd_k=0.25)  # type: ignore[operator]
+    s = make_stack(rng, width=96, height=72, n_views=40, netd_k=0.25)
     inner = binary_erosion(s.plate, iterations=2)
     paper = classify_paper(s.apparent_k, s.theta_rad)
     robust = classify_materials(s.apparent_k, s.theta_rad, netd_k=0.25, mask=s.plate)

@@ -1,4 +1,5 @@
-"""The constrained multi-view fit against the truth of synthetic plate stacks (see conftest)."""
+"""The constrained multi-view fit against the truth of synthetic plate stacks
+(:mod:`thermomap.testing.emissivity_plate`)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from thermomap.emissivity import (
     fit_per_pixel,
 )
 from thermomap.errors import CalibrationError
+from thermomap.testing.emissivity_plate import make_stack
 
 BORDER_PX = 2  # pixels this close to another material or the plate edge are not scored
 
@@ -81,11 +83,11 @@ def test_a_known_reflected_temperature_pins_the_metal(plate_stack: object) -> No
     assert np.median(r.sigma_k[metal]) < 1.0
 
 
-def test_uncertainties_are_honest(stack_factory: object) -> None:
+def test_uncertainties_are_honest() -> None:
     """Per-pixel errors scale with σ_noise; region-wide errors with the shared part, over 6 noise draws."""
     z_pixel, z_shared = [], []
     for seed in range(6):
-        s = stack_factory(np.random.default_rng(seed), width=64, height=48)  # type: ignore[operator]
+        s = make_stack(np.random.default_rng(seed), width=64, height=48)
         opts = FitOptions(ambient_k=295.0, ambient_sigma_k=0.002)
         r = fit_constrained(s.apparent_k, s.theta_rad, s.labels, mask=s.plate, options=opts)
         metal = _interior(s.labels, METAL)
@@ -98,9 +100,9 @@ def test_uncertainties_are_honest(stack_factory: object) -> None:
     assert 0.3 < math.sqrt(np.mean(np.square(z_shared))) < 1.7
 
 
-def test_per_pixel_baseline_fails_on_bare_metal(stack_factory: object) -> None:
+def test_per_pixel_baseline_fails_on_bare_metal() -> None:
     """The seed's per-pixel {n, k, T_obj, T_amb} fit, measured on the same data as the constrained fit."""
-    s = stack_factory(np.random.default_rng(5), width=64, height=48)  # type: ignore[operator]
+    s = make_stack(np.random.default_rng(5), width=64, height=48)
     base = fit_per_pixel(s.apparent_k, s.theta_rad, s.labels, mask=s.plate, max_iter=30)
     ours = fit_constrained(
         s.apparent_k, s.theta_rad, s.labels, mask=s.plate, options=FitOptions(contact_sigma_k=1.0)
@@ -115,8 +117,8 @@ def test_per_pixel_baseline_fails_on_bare_metal(stack_factory: object) -> None:
     assert np.median(base.sigma_k[metal]) > 5.0
 
 
-def test_missing_views_and_unknown_pixels(stack_factory: object, rng: np.random.Generator) -> None:
-    s = stack_factory(rng, width=64, height=48, n_views=40)  # type: ignore[operator]
+def test_missing_views_and_unknown_pixels(rng: np.random.Generator) -> None:
+    s = make_stack(rng, width=64, height=48, n_views=40)
     T = s.apparent_k.copy()
     drop = rng.random(T.shape) < 0.2  # a fifth of the views lost at random
     T[drop] = np.nan

@@ -16,11 +16,12 @@ from thermomap.emissivity import (
     render_before_after,
     summary,
 )
+from thermomap.testing.emissivity_plate import make_stack
 
 
 @pytest.fixture(scope="module")
-def result(stack_factory: object) -> object:
-    s = stack_factory(np.random.default_rng(3), width=64, height=48, n_views=30)  # type: ignore[operator]
+def result() -> object:
+    s = make_stack(np.random.default_rng(3), width=64, height=48, n_views=30)
     return fit_constrained(
         s.apparent_k, s.theta_rad, s.labels, mask=s.plate, options=FitOptions(contact_sigma_k=1.0)
     )

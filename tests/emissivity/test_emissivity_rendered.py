@@ -29,6 +29,7 @@ from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.materials import BARE_ALUMINIUM, DUCT_TAPE, Material
 from thermomap.sim.scene import Box, Rectangle, Scene, Texture, disc_mask, rectangle_mask
 from thermomap.sim.thermal import render_thermal
+from thermomap.testing.emissivity_plate import pinhole
 
 Array = npt.NDArray[np.float64]
 BLACK = Material("black", n=1.0, k=0.0, lidar_reflectivity=0.5)
@@ -64,8 +65,8 @@ def _T_world_cam(angle_rad: float, distance_m: float = 1.4) -> Array:
 
 
 @pytest.fixture(scope="module")
-def rendered(camera_factory: object) -> dict[str, object]:
-    camera = camera_factory(160, 120)  # type: ignore[operator]
+def rendered() -> dict[str, object]:
+    camera = pinhole(160, 120)
     scene = _scene()
     rng = np.random.default_rng(5)
     frames, poses, first = [], [], None

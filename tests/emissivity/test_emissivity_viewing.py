@@ -16,12 +16,13 @@ from thermomap.emissivity import (
     viewing_angles_from_poses,
 )
 from thermomap.geometry import Plane
+from thermomap.testing.emissivity_plate import pinhole, turning_plate_poses
 
 Array = npt.NDArray[np.float64]
 
 
-def test_frontal_plane_angles_are_the_ray_angles_from_the_axis(camera_factory: object) -> None:
-    camera = camera_factory(64, 48)  # type: ignore[operator]
+def test_frontal_plane_angles_are_the_ray_angles_from_the_axis() -> None:
+    camera = pinhole(64, 48)
     theta = viewing_angles(Plane(np.array([0.0, 0.0, 1.0]), 2.0), camera)
     assert theta.shape == (48, 64)
     v, u = np.mgrid[0:48, 0:64]
@@ -32,8 +33,8 @@ def test_frontal_plane_angles_are_the_ray_angles_from_the_axis(camera_factory: o
     np.testing.assert_allclose(viewing_angles(((0.0, 0.0, -3.0), -2.0), camera), theta, atol=1e-12)
 
 
-def test_tilted_plane_angle_at_the_principal_point_is_the_tilt(camera_factory: object) -> None:
-    camera = camera_factory(64, 48)  # type: ignore[operator]
+def test_tilted_plane_angle_at_the_principal_point_is_the_tilt() -> None:
+    camera = pinhole(64, 48)
     tilt = np.radians(35.0)
     plane = Plane(np.array([np.sin(tilt), 0.0, np.cos(tilt)]), 1.5)
     uv = np.array([[camera.intrinsics.cx, camera.intrinsics.cy], [0.0, 0.0]])
@@ -43,8 +44,8 @@ def test_tilted_plane_angle_at_the_principal_point_is_the_tilt(camera_factory: o
     assert theta[1] == pytest.approx(np.arccos(ray @ plane.normal), abs=1e-12)
 
 
-def test_rays_that_miss_the_plane_get_nan(camera_factory: object) -> None:
-    camera = camera_factory(64, 48)  # type: ignore[operator]
+def test_rays_that_miss_the_plane_get_nan() -> None:
+    camera = pinhole(64, 48)
     # a plane containing the optical axis direction: half the rays run away from it
     plane = Plane(np.array([1.0, 0.0, 0.0]), 0.5)
     theta = viewing_angles(plane, camera)
@@ -52,9 +53,9 @@ def test_rays_that_miss_the_plane_get_nan(camera_factory: object) -> None:
     assert np.all(np.isnan(viewing_angles(Plane(np.array([0.0, 0.0, 1.0]), 0.0), camera)))
 
 
-def test_plate_points_round_trip_through_the_pose(camera_factory: object, poses_factory: object) -> None:
-    camera = camera_factory(64, 48)  # type: ignore[operator]
-    T = poses_factory(3, 50.0)[2]  # type: ignore[operator]
+def test_plate_points_round_trip_through_the_pose() -> None:
+    camera = pinhole(64, 48)
+    T = turning_plate_poses(3, 50.0)[2]
     X = plate_points(camera, T)
     np.testing.assert_array_equal(X[..., 2][np.isfinite(X[..., 0])], 0.0)
     p_cam = X.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
@@ -66,9 +67,9 @@ def test_plate_points_round_trip_through_the_pose(camera_factory: object, poses_
     np.testing.assert_allclose(plane.signed_distance(p_cam[valid]), 0.0, atol=1e-12)
 
 
-def test_pose_stack_angles_agree_with_per_frame_planes(camera_factory: object, poses_factory: object) -> None:
-    camera = camera_factory(48, 36)  # type: ignore[operator]
-    poses = poses_factory(5, 60.0)  # type: ignore[operator]
+def test_pose_stack_angles_agree_with_per_frame_planes() -> None:
+    camera = pinhole(48, 36)
+    poses = turning_plate_poses(5, 60.0)
     theta = viewing_angles_from_poses(camera, poses)
     uv = reference_pixels_in_frames(camera, poses)
     assert theta.shape == (5, 36, 48) and uv.shape == (5, 36, 48, 2)
@@ -83,9 +84,9 @@ def test_pose_stack_angles_agree_with_per_frame_planes(camera_factory: object, p
     np.testing.assert_allclose(theta[:, 18, 24], np.radians(np.linspace(0, 60, 5)), atol=np.radians(1.0))
 
 
-def test_homography_registration_gives_the_pose_angles(camera_factory: object, poses_factory: object) -> None:
-    camera = camera_factory(48, 36)  # type: ignore[operator]
-    poses = poses_factory(4, 45.0)  # type: ignore[operator]
+def test_homography_registration_gives_the_pose_angles() -> None:
+    camera = pinhole(48, 36)
+    poses = turning_plate_poses(4, 45.0)
     K = camera.intrinsics.K
 
     def plate_homography(T: Array) -> Array:
@@ -131,8 +132,8 @@ def test_resampling_onto_the_reference_grid(rng: np.random.Generator) -> None:
         resample_to_reference(images, pixels[:1])
 
 
-def test_bad_poses_are_rejected(camera_factory: object) -> None:
-    camera = camera_factory(16, 12)  # type: ignore[operator]
+def test_bad_poses_are_rejected() -> None:
+    camera = pinhole(16, 12)
     with pytest.raises(ValueError, match="at least one"):
         viewing_angles_from_poses(camera, [])
     T = np.eye(4)
@@ -143,9 +144,9 @@ def test_bad_poses_are_rejected(camera_factory: object) -> None:
         viewing_angles_from_poses(camera, [np.eye(4)], reference=3)
 
 
-def test_border_distance_shrinks_with_foreshortening(camera_factory: object, poses_factory: object) -> None:
-    camera = camera_factory(48, 36)  # type: ignore[operator]
-    poses = poses_factory(2, 60.0)  # type: ignore[operator]
+def test_border_distance_shrinks_with_foreshortening() -> None:
+    camera = pinhole(48, 36)
+    poses = turning_plate_poses(2, 60.0)
     labels = np.zeros((36, 48), dtype=np.int8)
     labels[:, 24:] = 1  # a vertical border: the plate turns about its vertical axis
     dist = border_distance_in_views(labels, reference_pixels_in_frames(camera, poses))

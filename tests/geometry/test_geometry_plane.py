@@ -9,10 +9,7 @@ from thermomap.geometry.plane import Plane
 from thermomap.geometry.so3 import so3_exp
 from thermomap.geometry.transform import Transform
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(99)
+RNG_SEED = 99  # seeds the rng fixture of tests/conftest.py
 
 
 def points_on(plane: Plane, rng: np.random.Generator, n: int, half_size_m: float = 1.0) -> np.ndarray:

@@ -10,10 +10,7 @@ import pytest
 
 from thermomap.geometry.plane import Plane, _distinct_triples, fit_plane_ransac
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(314)
+RNG_SEED = 314  # seeds the rng fixture of tests/conftest.py
 
 
 def scene(

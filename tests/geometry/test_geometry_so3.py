@@ -20,10 +20,7 @@ from thermomap.geometry.so3 import (
     vee,
 )
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20240611)
+RNG_SEED = 20240611  # seeds the rng fixture of tests/conftest.py
 
 
 def random_unit(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -11,10 +11,7 @@ from scipy.linalg import expm
 from thermomap.geometry.so3 import hat, so3_exp
 from thermomap.geometry.transform import Transform, so3_left_jacobian, so3_left_jacobian_inverse
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def random_transform(rng: np.random.Generator, max_angle: float = 3.0) -> Transform:

@@ -23,9 +23,7 @@ STORAGES: list[tuple[Storage, str]] = [
 ]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(4242)
+RNG_SEED = 4242  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.fixture(params=STORAGES, ids=[s for s, _ in STORAGES])

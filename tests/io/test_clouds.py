@@ -27,9 +27,7 @@ ENCODINGS = [
 ]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20240613)
+RNG_SEED = 20240613  # seeds the rng fixture of tests/conftest.py
 
 
 def velodyne_like(rng: np.random.Generator, n: int = 400) -> PointCloud:

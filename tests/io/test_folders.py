@@ -17,9 +17,7 @@ needs_acfr = pytest.mark.skipif(
 )
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(11)
+RNG_SEED = 11  # seeds the rng fixture of tests/conftest.py
 
 
 def touch(root: Path, *names: str) -> None:

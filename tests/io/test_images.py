@@ -16,9 +16,7 @@ DATA = Path(os.environ.get("THERMOMAP_DATA", ROOT.parent / "shared" / "data"))
 ACFR_IMAGES = DATA / "acfr-vlp16" / "images"
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def assert_input_error(path: Path, match: str) -> None:

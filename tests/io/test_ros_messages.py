@@ -30,9 +30,7 @@ from thermomap.types import PointCloud, ThermalFrame
 STAMP_NS = 1_465_831_209_123_456_789  # 2016-06-13, nanoseconds not a round number
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20160613)
+RNG_SEED = 20160613  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.fixture(params=[1, 2], ids=["ros1", "ros2"])

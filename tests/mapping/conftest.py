@@ -1,14 +1,13 @@
-"""Fixtures of the mapping tests; the scene and its helpers are in ``mapping_cases.py`` (a module of its own
-name, so that `from mapping_cases import ...` works whatever other test folders are collected with this one)."""
+"""Fixtures of the mapping tests; the scene and its helpers are in :mod:`thermomap.testing.parallax_room`."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from mapping_cases import ParallaxCase, make_case, parallax_scene
 
 from thermomap.camera import PinholeCamera
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar
+from thermomap.testing.parallax_room import ParallaxCase, make_case, parallax_scene
 
 
 @pytest.fixture(scope="session")

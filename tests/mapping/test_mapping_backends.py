@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform, so3_exp
@@ -16,14 +15,13 @@ from thermomap.mapping import OcclusionConfig, map_temperatures
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import _camera_vector, lookup, map_points, project, rasterize, resolve_backend
 from thermomap.sim.rig import lens_intrinsics
+from thermomap.testing.parallax_room import ParallaxCase
 
 Array = npt.NDArray[np.float64]
 R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(123)
+RNG_SEED = 123  # seeds the rng fixture of tests/conftest.py
 
 
 def _cameras() -> dict[str, CameraModel]:

@@ -8,10 +8,7 @@ from matplotlib import colormaps
 
 from thermomap.mapping.colormap import NAN_RGB, colorize, colormap_lut, unpack_rgb
 
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(3)
+RNG_SEED = 3  # seeds the rng fixture of tests/conftest.py
 
 
 def test_fixed_range_maps_ends_and_clips() -> None:

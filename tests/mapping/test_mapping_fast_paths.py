@@ -8,21 +8,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase, random_cloud, random_rig
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, scan_depth_image
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import Backend, _camera_vector, map_points, texel_table
 from thermomap.sim.rig import lens_intrinsics
+from thermomap.testing.parallax_room import ParallaxCase, random_cloud, random_rig
 
 Array = npt.NDArray[np.float64]
 CONFIGS = (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1))
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def _frame(rng: np.random.Generator, width: int, height: int) -> tuple[Array, Array]:

@@ -3,19 +3,17 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import make_case, parallax_scene, small_camera
 
 from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import map_temperatures
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.sim.rig import random_T_cam_lidar
+from thermomap.testing.parallax_room import make_case, parallax_scene, small_camera
 
 Array = npt.NDArray[np.float64]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(11)
+RNG_SEED = 11  # seeds the rng fixture of tests/conftest.py
 
 
 def _observations(rng: np.random.Generator, n: int, voxels: int = 12) -> tuple[Array, Array, Array, Array]:

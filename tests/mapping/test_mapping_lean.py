@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase, random_cloud, random_rig
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform
@@ -21,6 +20,7 @@ from thermomap.mapping.backends import (
     map_points_lean,
 )
 from thermomap.sim.rig import lens_intrinsics
+from thermomap.testing.parallax_room import ParallaxCase, random_cloud, random_rig
 
 Array = npt.NDArray[np.float64]
 CONFIGS = (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1))
@@ -31,9 +31,7 @@ MAX_CODE_FRACTION = 1e-4
 OK = LEAN_CODES["ok"]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(11)
+RNG_SEED = 11  # seeds the rng fixture of tests/conftest.py
 
 
 def _frame(rng: np.random.Generator, width: int, height: int) -> tuple[Array, Array]:

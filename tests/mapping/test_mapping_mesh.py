@@ -167,9 +167,7 @@ def test_check_ring() -> None:
         MeshOptions(max_incidence_deg=90.0)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(77)
+RNG_SEED = 77  # seeds the rng fixture of tests/conftest.py
 
 
 def test_closed_form_eigenvectors_match_lapack(rng: np.random.Generator) -> None:

@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from mapping_cases import ParallaxCase
 
 from thermomap.mapping import OcclusionConfig, RangeImage
 from thermomap.mapping import _kernels as kernels
 from thermomap.mapping.backends import silhouette_fractions
+from thermomap.testing.parallax_room import ParallaxCase
 
 
 def _plain(fn: Callable[..., Any]) -> Callable[..., Any]:

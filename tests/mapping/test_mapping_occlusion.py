@@ -5,7 +5,6 @@ import math
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import BLACK, small_camera
 
 from thermomap.camera import CameraModel, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform
@@ -13,14 +12,13 @@ from thermomap.mapping import OcclusionConfig, Silhouettes, map_temperatures
 from thermomap.mapping.occlusion import extend_silhouettes, silhouette_fractions
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.scene import Box, Rectangle, Scene, Texture
+from thermomap.testing.parallax_room import BLACK, small_camera
 
 Array = npt.NDArray[np.float64]
 R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(5)
+RNG_SEED = 5  # seeds the rng fixture of tests/conftest.py
 
 
 def _rig(camera_in_lidar_m: tuple[float, float, float]) -> Transform:

@@ -3,7 +3,6 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from mapping_cases import ParallaxCase
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.errors import InputError
@@ -16,15 +15,14 @@ from thermomap.mapping import (
     scan_depth_image,
 )
 from thermomap.sim.rig import lens_intrinsics
+from thermomap.testing.parallax_room import ParallaxCase
 from thermomap.types import ThermalFrame
 
 Array = npt.NDArray[np.float64]
 R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(4242)
+RNG_SEED = 4242  # seeds the rng fixture of tests/conftest.py
 
 
 def _rig(rng: np.random.Generator) -> Transform:

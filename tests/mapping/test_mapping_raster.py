@@ -12,9 +12,7 @@ Array = npt.NDArray[np.float64]
 WIDTH, HEIGHT = 64, 48
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(9)
+RNG_SEED = 9  # seeds the rng fixture of tests/conftest.py
 
 
 def _brute_force(uv: Array, w: Array, tri: npt.NDArray[np.intp]) -> tuple[Array, npt.NDArray[np.bool_]]:

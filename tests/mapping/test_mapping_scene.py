@@ -1,18 +1,18 @@
 """The issue's acceptance numbers on a simulated room: a hot panel behind a pillar and a pipe near the rig.
 
-Truth comes from exact ray casts (see ``conftest.py``): a point is *seen* when the camera's ray to it first
-meets its own surface, *hidden* when it projects into the image but is not seen.
+Truth comes from exact ray casts (see :mod:`thermomap.testing.parallax_room`): a point is *seen* when the
+camera's ray to it first meets its own surface, *hidden* when it projects into the image but is not seen.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from mapping_cases import ParallaxCase, make_case, parallax_scene
 
 from thermomap.camera import PinholeCamera
 from thermomap.mapping import OcclusionConfig, map_temperatures
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar
+from thermomap.testing.parallax_room import ParallaxCase, make_case, parallax_scene
 
 TOLERANCE_K = 0.5
 

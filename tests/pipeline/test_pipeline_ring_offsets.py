@@ -50,9 +50,7 @@ def rays_on_rings(rng: np.random.Generator, n: int) -> tuple[npt.NDArray[np.uint
     return ring, np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20260601)
+RNG_SEED = 20260601  # seeds the rng fixture of tests/conftest.py
 
 
 def test_corrected_exactly_along_the_rays(rng: np.random.Generator) -> None:

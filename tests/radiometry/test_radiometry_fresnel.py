@@ -24,9 +24,7 @@ def _reference_reflectance(theta: float, n: float, k: float) -> tuple[float, flo
     return abs(r_s) ** 2, abs(r_p) ** 2
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(4242)
+RNG_SEED = 4242  # seeds the rng fixture of tests/conftest.py
 
 
 def test_normal_incidence_formula() -> None:

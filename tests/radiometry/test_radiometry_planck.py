@@ -27,9 +27,7 @@ _C = 299792458.0
 _KB = 1.380649e-23
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20261)
+RNG_SEED = 20261  # seeds the rng fixture of tests/conftest.py
 
 
 @pytest.mark.parametrize(

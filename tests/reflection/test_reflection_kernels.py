@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reflection_synth import plate_homography, render, target
 
 from thermomap.reflection import EnvelopeRemover, ReflectionPipeline
 from thermomap.reflection._kernels import threshold_map, window_blobs
 from thermomap.reflection.markers import _blobs
 from thermomap.reflection.remover import edge_threshold, expected_min_normal
+from thermomap.testing.reflection_frames import plate_homography, render, target
 
 
 def test_envelope_is_the_sliding_fmin_over_the_window() -> None:

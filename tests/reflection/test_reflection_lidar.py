@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reflection_synth import target
 
 from thermomap.geometry import Transform
 from thermomap.reflection import PlatePose, PoseTrack, plate_pose_from_cloud, reference_m_per_px
+from thermomap.testing.reflection_frames import target
 from thermomap.types import PointCloud
 
 # LiDAR x forward, y left, z up -> camera x right, y down, z forward; camera 10 cm above the LiDAR.

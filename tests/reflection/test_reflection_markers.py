@@ -2,10 +2,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reflection_synth import plate_homography, render, target
 
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker, detect_markers
 from thermomap.reflection.markers import check_image_k
+from thermomap.testing.reflection_frames import plate_homography, render, target
 
 
 def _project(H: np.ndarray, xy: np.ndarray) -> np.ndarray:

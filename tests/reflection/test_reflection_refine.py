@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 import pytest
-from reflection_synth import plate_homography, render, target
 
 from thermomap.reflection import ReflectionPipeline, TextureAligner, make_remover
 from thermomap.reflection.refine import texture_clip_k
+from thermomap.testing.reflection_frames import plate_homography, render, target
 
 Array = npt.NDArray[np.float64]
 M_PER_PX = 1 / 400.0

@@ -2,7 +2,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reflection_synth import plate_homography, render, target
 
 from thermomap.reflection import (
     AverageRemover,
@@ -11,6 +10,7 @@ from thermomap.reflection import (
     make_remover,
     score_removal,
 )
+from thermomap.testing.reflection_frames import plate_homography, render, target
 
 
 def _sequence(rng: np.random.Generator, frames: int, speed_px: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,5 +1,5 @@
 """Fixtures of the live ROS tests: a roscore on a free 127.0.0.1 port per test module, processes stopped by
-PID; the helpers are in ``ros_procs.py``."""
+PID; the helpers are in :mod:`thermomap.testing.ros_processes`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from ros_procs import Master, Processes, free_port, wait_for
+
+from thermomap.testing.ros_processes import Master, Processes, free_port, wait_for
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,10 @@ import shutil
 from pathlib import Path
 
 import pytest
-from ros_procs import Master, Processes, roslaunch, wait_for
 
 from thermomap.ros import ros_available
 from thermomap.ros._rospy import ros_package_path
+from thermomap.testing.ros_processes import Master, Processes, roslaunch, wait_for
 
 pytestmark = pytest.mark.ros
 

@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import ros_fixtures as fx
-from ros_procs import Master, Processes, roslaunch, wait_for
 
 from thermomap.camera import camera_from_intrinsics
 from thermomap.io.bags import BagReader
 from thermomap.mapping import map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.ros import ros_available
+from thermomap.testing import ros_wall as fx
+from thermomap.testing.ros_processes import Master, Processes, roslaunch, wait_for
 
 pytestmark = pytest.mark.ros
 

@@ -7,7 +7,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import ros_fixtures as fx
 import yaml
 
 from thermomap.camera import camera_from_intrinsics
@@ -18,6 +17,7 @@ from thermomap.mapping import map_temperatures
 from thermomap.mapping.colormap import NAN_RGB, unpack_rgb
 from thermomap.ros import MappingParams, MappingPipeline, PairRecorder
 from thermomap.ros.convert import cloud_from_genpy, image_from_genpy, stamp_ns_of
+from thermomap.testing import ros_wall as fx
 
 
 def test_pipeline_clouds_carry_the_mapped_temperatures(tmp_path: Path) -> None:

@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-import ros_fixtures as fx
 
 from thermomap.io.calibration_file import CalibrationFile, RingRangeOffsets
 from thermomap.pipeline.lidar_corrections import correct_ring_offsets, ring_offset_corrector
 from thermomap.ros import MappingParams, MappingPipeline, ros_available
 from thermomap.ros.convert import cloud_from_genpy, cloud_to_genpy, image_to_genpy
 from thermomap.ros.sync import Pair
+from thermomap.testing import ros_wall as fx
 
 if not ros_available():
     pytest.skip("ROS 1 Python packages (rospy, sensor_msgs) are not installed", allow_module_level=True)

@@ -14,9 +14,7 @@ ROOM_CORNER = np.array([-2.0, -2.5, -1.2])
 MATERIALS = (WALL_PAINT, PVC, Material("retro", 1.5, 0.0, 1.0))
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(11)
+RNG_SEED = 11  # seeds the rng fixture of tests/conftest.py
 
 
 def _translation(t: npt.ArrayLike) -> Array:

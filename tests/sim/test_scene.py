@@ -39,9 +39,7 @@ from thermomap.sim.scene import (
 Array = npt.NDArray[np.float64]
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
+RNG_SEED = 7  # seeds the rng fixture of tests/conftest.py
 
 
 def _pose(rng: np.random.Generator, spread_m: float = 1.0) -> Array:

@@ -25,9 +25,7 @@ MATERIALS = (BLACK, PVC, ALUMINIUM_PAINT, BARE_ALUMINIUM)
 I_BLACK, I_PVC, I_PAINT, I_ALU = range(4)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(31)
+RNG_SEED = 31  # seeds the rng fixture of tests/conftest.py
 
 
 def _camera(width: int = 160, height: int = 120, f: float = 200.0) -> PinholeCamera:

@@ -25,6 +25,7 @@ from thermomap.camera import Intrinsics, camera_from_intrinsics
 from thermomap.geometry import Plane
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.report.verify_html import REPORT_NAME, cloud_view, stretch_to_u8, write_verify_html
+from thermomap.testing.acquire_runs import plate_dataset
 from thermomap.types import PointCloud
 from thermomap.verification import (
     VerifyThresholds,
@@ -40,28 +41,9 @@ from thermomap.verification.serve import HOST, ReviewServer, serve_review
 CHROMIUM = Path("/usr/bin/chromium")
 
 
-def build_dataset(base: Path) -> Path:
-    """A 6-pose plate dataset, built once per session (cached in ``base``)."""
-    folder = base / "verify_dataset" / "d"
-    if (folder / MANIFEST).is_file():
-        return folder
-    from thermomap.acquisition import acquire, open_source
-    from thermomap.acquisition.dataset import write_dataset
-    from thermomap.sim.recording import write_recording
-    from thermomap.sim.scenarios import CalibrationOptions, simulate_calibration
-
-    rec = simulate_calibration("plate", CalibrationOptions(poses=6), 11)
-    out = write_recording(rec, base / "verify_recording", overwrite=True)
-    source = open_source(out / "plate.bag")
-    assert rec.target is not None
-    acq = acquire(source, rec.target, rec.rig.intrinsics)
-    assert len(acq.poses) == 6, acq.summary()
-    return write_dataset(acq, base / "verify_dataset", source, folder_name="d")
-
-
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_dataset(tmp_path_factory.getbasetemp())
+    return plate_dataset(tmp_path_factory.getbasetemp())
 
 
 @pytest.fixture

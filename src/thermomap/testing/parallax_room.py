@@ -19,6 +19,7 @@ from thermomap.geometry import Transform, so3_exp
 from thermomap.radiometry import DEFAULT_CONSTANTS
 from thermomap.sim.lidar import VLP16
 from thermomap.sim.materials import Material
+from thermomap.sim.rig import R_CAM_LIDAR_NOMINAL
 from thermomap.sim.scene import Box, Cylinder, Rectangle, Scene, Texture
 from thermomap.sim.thermal import render_thermal
 
@@ -130,13 +131,10 @@ def small_camera() -> PinholeCamera:
     return PinholeCamera(Intrinsics("pinhole", K, np.array([-0.08, 0.12, 0.0005, -0.0004, 0.0]), 320, 240))
 
 
-R_CAM_LIDAR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-
-
 def random_rig(rng: np.random.Generator) -> Transform:
     """A LiDAR→camera transform near the standard mount (camera looking along the LiDAR's +x), ~3° off."""
     return Transform(
-        so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, np.array([0.02, 0.1, -0.03])
+        so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR_NOMINAL, np.array([0.02, 0.1, -0.03])
     )
 
 

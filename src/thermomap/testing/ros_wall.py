@@ -7,8 +7,10 @@ with the wrong image changes every mapped temperature.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from thermomap.camera.intrinsics import Intrinsics
 from thermomap.io.bags import BagWriter
@@ -28,6 +30,7 @@ T_CAM_LIDAR = np.array(
 
 
 def intrinsics() -> Intrinsics:
+    """The thermal camera: 640×480 pixels, f = 500 px, mild barrel distortion."""
     K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
     return Intrinsics("pinhole", K, np.array([-0.05, 0.01, 0.0, 0.0, 0.0]), WIDTH, HEIGHT)
 
@@ -45,7 +48,7 @@ def wall_cloud(stamp_ns: int, rng: np.random.Generator, n_azimuth: int = 1800) -
     keep = np.isfinite(t) & (t < 30.0)
     points = (d * t[:, None])[keep] + rng.normal(0.0, 0.005, (int(keep.sum()), 3))
     ring = np.broadcast_to(np.arange(16, dtype=np.uint16)[:, None], el.shape).reshape(-1)[keep]
-    fields = {
+    fields: dict[str, npt.NDArray[Any]] = {
         "intensity": rng.uniform(0, 100, ring.size).astype(np.float32),
         "ring": ring.astype(np.uint16),
         "time": np.zeros(ring.size, dtype=np.float32),

@@ -1,8 +1,9 @@
-"""Helpers of the acquisition tests: simulated recordings acquired through the CLI.
+"""Simulated calibration recordings, acquired through the CLI or the library, with their truth.
 
-Small scenarios keep the whole part fast: a plate at 4 static poses and a trihedron at 3, each held for
-0.6 s (6 scans, 15 images) and moved in 0.4 s. The truth (``ground_truth.yml``/``.npz``) says which
-stamps are static and where the target was.
+Small scenarios keep the acquisition tests fast: a plate at 4 static poses and a trihedron at 3, each held
+for 0.6 s (6 scans, 15 images) and moved in 0.4 s (:func:`run_scenario`). The truth
+(``ground_truth.yml``/``.npz``) says which stamps are static and where the target was. The verification
+and ``thermomap verify`` tests share one 6-pose plate dataset (:func:`plate_dataset`).
 """
 
 from __future__ import annotations
@@ -14,8 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
+from thermomap.acquisition import acquire, open_source
+from thermomap.acquisition.dataset import MANIFEST, write_dataset
 from thermomap.cli.main import main
 from thermomap.geometry import Transform
 from thermomap.io.calibration_file import read_calibration
@@ -32,7 +36,7 @@ class SimRun:
     dataset: Path
     stdout: str
     truth: dict[str, Any]
-    arrays: dict[str, np.ndarray]
+    arrays: dict[str, npt.NDArray[Any]]
 
     @property
     def T_true(self) -> Transform:
@@ -72,9 +76,36 @@ def acquire_cli(folder: Path, kind: str, out: Path, *extra: str) -> tuple[Path, 
 
 
 def run_scenario(kind: str, poses: int, seed: int, tmp: Path, *extra: str) -> SimRun:
+    """Simulate ``kind`` ("plate" or "trihedron") at ``poses`` poses into ``tmp`` and acquire it (CLI)."""
     folder = _simulate(kind, poses, seed, tmp)
     dataset, stdout = acquire_cli(folder, kind, tmp / f"{kind}_dataset", *extra)
     truth = yaml.safe_load((folder / "ground_truth.yml").read_text())
     with np.load(folder / "ground_truth.npz") as npz:
         arrays = {k: npz[k] for k in npz.files}
     return SimRun(folder, folder / f"{kind}.bag", dataset, stdout, truth, arrays)
+
+
+def plate_dataset(base: Path) -> Path:
+    """The dataset of a simulated 6-pose plate recording (seed 11), built once and reused from ``base``.
+
+    Parameters
+    ----------
+    base : Path
+        The folder that holds ``verify_recording`` and ``verify_dataset/d``; pytest's session temp folder,
+        so that every test of the session shares one build.
+
+    Returns
+    -------
+    Path
+        The dataset folder ``base / "verify_dataset" / "d"``.
+    """
+    folder = base / "verify_dataset" / "d"
+    if (folder / MANIFEST).is_file():
+        return folder
+    rec = simulate_calibration("plate", CalibrationOptions(poses=6), 11)
+    out = write_recording(rec, base / "verify_recording", overwrite=True)
+    source = open_source(out / "plate.bag")
+    assert rec.target is not None
+    acq = acquire(source, rec.target, rec.rig.intrinsics)
+    assert len(acq.poses) == 6, acq.summary()
+    return write_dataset(acq, base / "verify_dataset", source, folder_name="d")

@@ -18,7 +18,8 @@ def plate_raster(target: MarkedPlateTarget, m_per_px: float = 0.001) -> npt.NDAr
     key = (id(target), m_per_px)
     if key not in _RASTERS or _RASTERS[key][0] is not target:
         _RASTERS[key] = (target, _raster(target, m_per_px))
-    return _RASTERS[key][1].copy()
+    raster: npt.NDArray[np.float32] = _RASTERS[key][1].copy()
+    return raster
 
 
 def _raster(target: MarkedPlateTarget, m_per_px: float) -> npt.NDArray[np.float32]:

@@ -1,4 +1,8 @@
-"""Live ROS helpers: a roscore on a free 127.0.0.1 port per test module, processes stopped by PID."""
+"""The processes of the live ROS tests: roscore on a free 127.0.0.1 port, nodes, all stopped by PID.
+
+The fixtures that start them (one roscore per test module) are in ``tests/ros/conftest.py``. Nothing here
+imports rospy; :func:`wait_for` needs pytest (imported when it fails).
+"""
 
 from __future__ import annotations
 
@@ -11,11 +15,11 @@ import time
 import xmlrpc.client
 from collections.abc import Callable
 from pathlib import Path
-
-import pytest
+from typing import Any, cast
 
 
 def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -67,10 +71,11 @@ class Master:
         """``[publishers, subscribers, services]`` as ``(name, nodes)`` lists, or None when unreachable."""
         try:
             with xmlrpc.client.ServerProxy(self.uri) as master:
-                code, _msg, state = master.getSystemState("/thermomap_test")  # type: ignore[misc]
+                reply: Any = master.getSystemState("/thermomap_test")
         except OSError:
             return None
-        return state if code == 1 else None  # type: ignore[no-any-return]
+        code, _msg, state = reply
+        return cast("list[list[tuple[str, list[str]]]]", state) if code == 1 else None
 
     def nodes_on(self, kind: int, name: str) -> list[str]:
         """Nodes publishing (0), subscribing (1) or serving (2) ``name``."""
@@ -85,6 +90,8 @@ def wait_for(condition: Callable[[], object], timeout_s: float, what: str, log: 
         if condition():
             return
         time.sleep(0.1)
+    import pytest
+
     tail = log.read_text(errors="replace")[-3000:] if log.exists() else ""
     pytest.fail(f"{what} within {timeout_s} s; {log.name}:\n{tail}")
 
