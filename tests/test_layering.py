@@ -1,4 +1,4 @@
-"""The layering rule: algorithms import nothing from io, cli, ros or sim."""
+"""The layering rules: algorithms import nothing from io, cli, ros or sim; nothing imports thermomap.testing."""
 
 from __future__ import annotations
 
@@ -76,5 +76,16 @@ def test_rospy_only_inside_thermomap_ros() -> None:
         if path.is_relative_to(SRC / "ros"):
             continue
         if any(n.split(".")[0] in {"rospy", "rosbag", "roslib"} for n in imported_modules(path)):
+            offenders.append(str(path.relative_to(SRC.parent)))
+    assert offenders == []
+
+
+def test_nothing_in_thermomap_imports_thermomap_testing() -> None:
+    """thermomap.testing is for the tests and the benchmarks only."""
+    offenders = []
+    for path in sorted(SRC.rglob("*.py")):
+        if path.is_relative_to(SRC / "testing"):
+            continue
+        if any(n == "thermomap.testing" or n.startswith("thermomap.testing.") for n in imported_modules(path)):
             offenders.append(str(path.relative_to(SRC.parent)))
     assert offenders == []
