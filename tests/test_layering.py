@@ -86,6 +86,8 @@ def test_nothing_in_thermomap_imports_thermomap_testing() -> None:
     for path in sorted(SRC.rglob("*.py")):
         if path.is_relative_to(SRC / "testing"):
             continue
-        if any(n == "thermomap.testing" or n.startswith("thermomap.testing.") for n in imported_modules(path)):
+        if any(
+            n == "thermomap.testing" or n.startswith("thermomap.testing.") for n in imported_modules(path)
+        ):
             offenders.append(str(path.relative_to(SRC.parent)))
     assert offenders == []
