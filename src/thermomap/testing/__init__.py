@@ -10,6 +10,7 @@ benchmark can compare what thermomap computes with the truth:
 - :mod:`~thermomap.testing.extrinsic_views`: plate and trihedron observations for the extrinsic solver;
 - :mod:`~thermomap.testing.parallax_room`: a room with occluders close to the rig, for the mapping;
 - :mod:`~thermomap.testing.reflection_frames`: marked-plate frames with a known homography;
+- :mod:`~thermomap.testing.ring_offset_plates`: plates scanned by a VLP-16 with known per-laser range offsets;
 - :mod:`~thermomap.testing.ros_wall`: a wall recording for the ROS nodes;
 - :mod:`~thermomap.testing.ros_processes`: roscore and the processes of the live ROS tests.
 
@@ -24,6 +25,7 @@ __all__: list[str] = [
     "extrinsic_views",
     "parallax_room",
     "reflection_frames",
+    "ring_offset_plates",
     "ros_processes",
     "ros_wall",
 ]
