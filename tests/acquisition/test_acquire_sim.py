@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from acquire_sim import SimRun, acquire_cli
 
 from thermomap.acquisition.dataset import read_dataset
 from thermomap.calib.dataset_solve import errors_to
@@ -21,6 +20,7 @@ from thermomap.cli.main import main
 from thermomap.geometry import Plane, Transform, rotation_from_quat_xyzw
 from thermomap.io.calibration_file import CalibrationFile, read_calibration
 from thermomap.io.clouds import read_cloud
+from thermomap.testing.acquire_runs import SimRun
 
 
 def _pattern(run: SimRun, entry: dict[str, Any]) -> dict[str, Any]:
@@ -192,7 +192,7 @@ def test_dataset_reads_back(plate_run: SimRun) -> None:
         assert scan is not None and len(scan) > 10_000
 
 
-def test_per_scan_pairs(plate_run: SimRun, tmp_path: Path) -> None:
+def test_per_scan_pairs(plate_run: SimRun, tmp_path: Path, acquire_cli: Any) -> None:
     dataset, _ = acquire_cli(plate_run.folder, "plate", tmp_path, "--per-scan")
     manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
     aggregated = plate_run.manifest()
