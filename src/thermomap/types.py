@@ -20,11 +20,44 @@ __all__ = [
     "ImageEncoding",
     "PointCloud",
     "ThermalFrame",
+    "ring_numbers",
 ]
 
 ImageEncoding = Literal["mono8", "mono16", "32FC1", "bgr8", "rgb8"]
 RADIOMETRIC_ENCODINGS: frozenset[str] = frozenset({"mono16", "32FC1"})
 DEFAULT_KELVIN_PER_COUNT = 0.01
+
+
+def ring_numbers(ring_field: npt.ArrayLike, num_points: int) -> npt.NDArray[np.intp]:
+    """A cloud's ``ring`` field as (N,) laser numbers (ring 0 the lowest beam), checked once for every stage.
+
+    Parameters
+    ----------
+    ring_field
+        The field as read (any integer dtype, or floats holding whole numbers).
+    num_points
+        N, the cloud's number of points.
+
+    Raises
+    ------
+    ValueError
+        The shape is not ``(N,)``, or a value is not a whole number >= 0 (NaN included).
+
+    >>> ring_numbers(np.array([0.0, 15.0]), 2).tolist()
+    [0, 15]
+    """
+    ring = np.asarray(ring_field)
+    if ring.shape != (num_points,):
+        raise ValueError(f"ring must have shape ({num_points},), got {ring.shape}")
+    if ring.dtype.kind in "iu":
+        whole = ring.size == 0 or int(ring.min()) >= 0
+    elif ring.dtype.kind == "f":
+        whole = bool(np.all(np.isfinite(ring) & (ring == np.round(ring)) & (ring >= 0)))
+    else:
+        whole = False
+    if not whole:
+        raise ValueError(f"ring must hold laser numbers (whole numbers >= 0), got dtype {ring.dtype}")
+    return ring.astype(np.intp)
 
 
 @dataclass(frozen=True)

@@ -106,7 +106,7 @@ def test_unknown_rings_are_refused_naming_the_input(rng: np.random.Generator) ->
         correct(PointCloud(4.0 * off, stamp_ns=5), "scan.pcd")
     with pytest.raises(InputError, match=r"scan\.pcd: .*rings 0 … 31, but the calibration's offsets cover"):
         correct(PointCloud(4.0 * rays, {"ring": np.arange(50) % 32}), "scan.pcd")
-    with pytest.raises(InputError, match="integer ring numbers"):
+    with pytest.raises(InputError, match=r"scan\.pcd: .*ring must hold laser numbers \(whole numbers >= 0\)"):
         correct(PointCloud(4.0 * rays, {"ring": ring + 0.5}), "scan.pcd")
 
 

@@ -23,7 +23,7 @@ from thermomap.detect.cloud_planes import AmbiguousTargetError, PlateSegment, fi
 from thermomap.detect.cloud_trihedron import TrihedronSegment, segment_trihedron
 from thermomap.geometry import Plane
 from thermomap.targets import PlateTarget, Target, TrihedronTarget
-from thermomap.types import PointCloud
+from thermomap.types import PointCloud, ring_numbers
 
 __all__ = [
     "CandidateMatch",
@@ -118,14 +118,12 @@ def scan_rings(cloud: PointCloud) -> RingArray | None:
     field = cloud.fields.get("ring")
     if field is None:
         return None
-    ring = np.asarray(field)
-    n = len(cloud)
-    if ring.shape != (n,) or not np.issubdtype(ring.dtype, np.number):
-        logger.warning(
-            "ignoring the scan's ring field: expected (%d,) numbers, got %s %s", n, ring.shape, ring.dtype
-        )
+    try:
+        ring = ring_numbers(field, len(cloud))
+    except ValueError as err:
+        logger.warning("ignoring the scan's ring field: %s", err)
         return None
-    if ring.size and not (np.all(ring == np.round(ring)) and ring.min() >= 0 and ring.max() <= 65535):
+    if ring.size and ring.max() > 65535:
         logger.warning("ignoring the scan's ring field: not laser numbers in [0, 65535]")
         return None
     return ring.astype(np.uint16)

@@ -40,7 +40,7 @@ from thermomap.io.calibration_file import write_intrinsics
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.io.images import read_image, write_image
 from thermomap.targets import Target, save_target, target_from_dict, target_to_dict
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, ring_numbers
 
 __all__ = ["DATASET_FORMAT", "Dataset", "DatasetPair", "find_dataset", "read_dataset", "write_dataset"]
 
@@ -452,12 +452,10 @@ def _plane_rings(cloud: PointCloud, path: Path) -> npt.NDArray[np.intp] | None:
     field = cloud.fields.get("ring")
     if field is None:
         return None
-    ring = np.asarray(field)
-    if ring.shape != (len(cloud),) or not np.issubdtype(ring.dtype, np.number):
-        raise InputError(f"ring field must be ({len(cloud)},) numbers, got {ring.shape} {ring.dtype}", path)
-    if ring.size and not (np.all(np.isfinite(ring)) and np.all(ring == np.round(ring)) and ring.min() >= 0):
-        raise InputError("ring field must hold laser numbers (whole numbers >= 0)", path)
-    return ring.astype(np.intp)
+    try:
+        return ring_numbers(field, len(cloud))
+    except ValueError as err:
+        raise InputError(str(err), path) from err
 
 
 def _read_pair(root: Path, entry: Any, manifest_path: Path) -> DatasetPair:

@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.types import PointCloud
+from thermomap.types import PointCloud, ring_numbers
 
 __all__ = [
     "VLP16_ELEVATIONS_RAD",
@@ -193,14 +193,7 @@ def check_cloud(cloud: PointCloud) -> tuple[FloatArray, IntArray | None]:
     ring_field = cloud.fields.get("ring")
     if ring_field is None:
         return cloud.points, None
-    ring = np.asarray(ring_field)
-    if ring.shape != (len(cloud),):
-        raise ValueError(f"ring must have shape ({len(cloud)},), got {ring.shape}")
-    if ring.size and (not np.issubdtype(ring.dtype, np.number) or np.any(ring != np.round(ring))):
-        raise ValueError(f"ring must hold whole numbers, got dtype {ring.dtype}")
-    if ring.size and ring.min() < 0:
-        raise ValueError(f"ring must be >= 0, got minimum {ring.min()}")
-    return cloud.points, ring.astype(np.intp)
+    return cloud.points, ring_numbers(ring_field, len(cloud))
 
 
 def rings_from_elevation(points: FloatArray, elevations_rad: FloatArray = VLP16_ELEVATIONS_RAD) -> IntArray:

@@ -25,7 +25,7 @@ import numpy.typing as npt
 from thermomap.calib.ring_offsets import RING_TOLERANCE_DEG, rings_from_elevation, shift_along_rays
 from thermomap.errors import InputError
 from thermomap.io.calibration_file import RingRangeOffsets
-from thermomap.types import PointCloud
+from thermomap.types import PointCloud, ring_numbers
 
 __all__ = ["CloudCorrection", "RingOffsetCorrector", "correct_ring_offsets", "ring_offset_corrector"]
 
@@ -42,18 +42,13 @@ class CloudCorrection(Protocol):
 
 def _check_ring_field(ring_field: npt.ArrayLike, num_points: int, num_rings: int) -> npt.NDArray[np.intp]:
     """The (N,) ``ring`` field as indices into the (L,) offset table; ValueError naming what is wrong."""
-    ring = np.asarray(ring_field)
-    if ring.shape != (num_points,):
-        raise ValueError(f"ring field must have shape ({num_points},), got {ring.shape}")
-    integral = ring.dtype.kind in "iu" or (ring.dtype.kind == "f" and np.array_equal(ring, np.round(ring)))
-    if not integral:
-        raise ValueError(f"ring field must hold integer ring numbers, got dtype {ring.dtype}")
-    if ring.size and (ring.min() < 0 or ring.max() >= num_rings):
+    ring = ring_numbers(ring_field, num_points)
+    if ring.size and ring.max() >= num_rings:
         raise ValueError(
             f"ring field holds rings {int(ring.min())} … {int(ring.max())}, but the calibration's offsets "
             f"cover rings 0 … {num_rings - 1}"
         )
-    return ring.astype(np.intp, copy=False)
+    return ring
 
 
 class RingOffsetCorrector:
