@@ -15,7 +15,7 @@ from thermomap.camera import camera_from_intrinsics
 from thermomap.geometry import Transform
 from thermomap.io.bags import BagReader
 from thermomap.io.calibration_file import read_calibration
-from thermomap.sim.recording import CLOUD_TOPIC, IMAGE_TOPIC, write_recording
+from thermomap.sim.recording import write_recording
 from thermomap.sim.scenarios import (
     CalibrationOptions,
     IntrinsicsOptions,
@@ -23,6 +23,8 @@ from thermomap.sim.scenarios import (
     simulate_intrinsics,
 )
 from thermomap.targets import PlateTarget, load_target
+from thermomap.topics import DEFAULT_CLOUD_TOPIC as CLOUD_TOPIC
+from thermomap.topics import DEFAULT_IMAGE_TOPIC as IMAGE_TOPIC
 
 
 @pytest.fixture(scope="module")

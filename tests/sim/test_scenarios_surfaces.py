@@ -13,13 +13,15 @@ from thermomap.geometry import Transform
 from thermomap.io.bags import BagReader
 from thermomap.radiometry import apparent_temperature, directional_emissivity
 from thermomap.sim.materials import BARE_ALUMINIUM
-from thermomap.sim.recording import CLOUD_TOPIC, IMAGE_TOPIC, write_recording
+from thermomap.sim.recording import write_recording
 from thermomap.sim.rig import Rig
 from thermomap.sim.scenarios import SceneOptions, SurfaceOptions, simulate_scene, simulate_surfaces
 from thermomap.sim.scenarios.common import Room
 from thermomap.sim.scenarios.scene import scene_primitives
 from thermomap.sim.scene import Scene
 from thermomap.sim.thermal import render_thermal
+from thermomap.topics import DEFAULT_CLOUD_TOPIC as CLOUD_TOPIC
+from thermomap.topics import DEFAULT_IMAGE_TOPIC as IMAGE_TOPIC
 
 
 @pytest.fixture(scope="module")
