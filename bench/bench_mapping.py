@@ -12,7 +12,7 @@
    z-buffer is built once per frame from the frame's VLP-16 scan and is timed in part 2. Rates are
    points per second of *process CPU time* (one thread), which on a shared machine is the per-core
    figure; wall-clock rates are printed too.
-   The compiled pass alone (:func:`thermomap.mapping._kernels.map_points_kernel` into output arrays
+   The compiled pass alone (:func:`thermomap.mapping._kernels.per_point.map_points_kernel` into output arrays
    reused across runs, as a streaming caller would) is printed as well: fresh output arrays cost their
    page faults (~3 ms per 1 M points here), which the API call pays on every run. Also measured: float32
    points (what a VLP-16 driver delivers; read as they are, no widened copy); the per-frame texel table
@@ -60,7 +60,8 @@ from thermomap.mapping import (  # noqa: E402
     map_temperatures,
     scan_depth_image,
 )
-from thermomap.mapping import _kernels as kernels  # noqa: E402
+from thermomap.mapping._kernels import lean, lens, per_point, texel  # noqa: E402
+from thermomap.mapping._kernels.jit import HAVE_NUMBA  # noqa: E402
 from thermomap.mapping.backends import (  # noqa: E402
     LEAN_CODES,
     Backend,
@@ -147,22 +148,22 @@ def _kernel_pass_rate(
 ) -> float:
     """Points per CPU second of the fused compiled pass alone, into output arrays reused across runs.
 
-    With ``table``: the texel pass (:func:`thermomap.mapping._kernels.map_points_texel_kernel`) reading
+    With ``table``: the texel pass (:func:`thermomap.mapping._kernels.texel.map_points_texel_kernel`) reading
     that per-frame table, built beforehand (its build is timed apart).
     """
     n = points.shape[0]
     outputs = (np.empty((n, 2)), np.empty(n, np.int8), np.empty(n), np.empty(n, bool))
-    model = kernels.MODEL_PINHOLE
+    model = lens.MODEL_PINHOLE
     cam = _camera_vector(case.camera, case.T_cam_lidar)
     if table is None:
         arguments = _lookup_arguments(case.frame_k, zbuf, OcclusionConfig())
-        run = partial(kernels.map_points_kernel, model, cam, points, *arguments, *outputs)
+        run = partial(per_point.map_points_kernel, model, cam, points, *arguments, *outputs)
     else:
         height, width = case.frame_k.shape
         cfg = OcclusionConfig()
         noise, rel = float(cfg.tolerance_m(0.0)), cfg.relative_tolerance
         run = partial(
-            kernels.map_points_texel_kernel, model, cam, points, table, width, height, True, False, noise, rel
+            texel.map_points_texel_kernel, model, cam, points, table, width, height, True, False, noise, rel
         )
         run = partial(run, *outputs)
     run()  # compile this dtype's specialisation (or load it from the cache)
@@ -190,35 +191,35 @@ def _lean_frame_ms(case: ParallaxCase, zbuf: Array) -> tuple[float, LeanFrame]:
 
 def _lean_stage_ns(points: PointsArray, case: ParallaxCase, frame: LeanFrame) -> list[float] | None:
     """CPU ns per point of the lean pass cut after each stage (planar copy, projection, gather, mix + write)."""
-    if not kernels.HAVE_NUMBA:
+    if not HAVE_NUMBA:
         return None
     import numba
 
-    block = kernels.LEAN_BLOCK
+    block = lean.LEAN_BLOCK
 
     @numba.njit(cache=False)
     def upto(
         stage: int, cam: Any, pts: Any, img2: Any, zb2: Any, noise: Any, rel: Any, t: Any, c: Any
     ) -> None:
         n = pts.shape[0]
-        width, height = img2.shape[1], img2.shape[0]
+        width = img2.shape[1]
         flat, img, zb = pts.reshape(pts.size), img2.reshape(img2.size), zb2.reshape(zb2.size)
-        bidx, didx = np.empty(block, np.int32), np.empty(block, np.int32)
-        bfu, bfv = np.empty(block, np.float32), np.empty(block, np.float32)
+        readings = (
+            np.empty(block, np.int32), np.empty(block, np.int32), np.empty(block, np.float32),
+            np.empty(block, np.float32),
+        )  # fmt: skip
         bz, bcode = np.empty(block, np.float32), np.empty(block, np.uint8)
         g, planar = np.empty((5, block + 16), np.float32), np.empty((3, block + 16), np.float32)
         for start in range(0, n, block):
             m = min(block, n - start)
-            kernels._lean_planar_block(flat[3 * start : 3 * (start + m)], m, planar)
+            lean.planar_block(flat[3 * start : 3 * (start + m)], m, planar)
             if stage >= 1:
-                kernels._lean_project_block(
-                    cam, planar, m, width, height, False, bidx, didx, bfu, bfv, bz, bcode
-                )
+                lean.project_block(cam, planar, m, False, readings, bz, bcode)
             if stage >= 2:
-                kernels._lean_gather_block(bidx, didx, m, img, width, zb, True, g)
+                lean.gather_block(readings, m, img, width, zb, True, g)
             if stage >= 3:
-                kernels._lean_mix_block(
-                    g, bfu, bfv, bz, bcode, m, True, noise, rel, t[start : start + m], c[start : start + m]
+                lean.mix_block(
+                    g, readings, bz, bcode, m, (True, noise, rel), t[start : start + m], c[start : start + m]
                 )
 
     n = points.shape[0]
@@ -352,7 +353,7 @@ def part_throughput(case: ParallaxCase) -> None:
         del points, points32
     floor_ns = 26 / _write_bandwidth() * 1e9
     print(
-        f"   goal {GOAL_POINTS_PER_S / 1e6:.0f} M points/s per core; numba {'on' if kernels.HAVE_NUMBA else 'off'}; "
+        f"   goal {GOAL_POINTS_PER_S / 1e6:.0f} M points/s per core; numba {'on' if HAVE_NUMBA else 'off'}; "
         f"writing the outputs alone (26 B per point) takes {floor_ns:.1f} ns per point on this core"
     )
 

@@ -13,7 +13,9 @@ from mapping_cases import ParallaxCase
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform, so3_exp
 from thermomap.mapping import OcclusionConfig, map_temperatures
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import bilinear, per_point, surfaces
+from thermomap.mapping._kernels.jit import HAVE_NUMBA
+from thermomap.mapping._kernels.lens import MODEL_FISHEYE, MODEL_PINHOLE
 from thermomap.mapping.backends import _camera_vector, lookup, map_points, project, rasterize, resolve_backend
 from thermomap.sim.rig import lens_intrinsics
 
@@ -57,9 +59,12 @@ def test_projection_kernels_match_the_camera_models(rng: np.random.Generator, le
     uv_k, z_k, status_k = project(points, camera, T, "kernels")
     np.testing.assert_array_equal(status_k, status_np)
     counts = np.bincount(status_np, minlength=5)
-    assert counts[kernels.STATUS_INVALID] == 8
-    assert counts[[kernels.STATUS_BEHIND, kernels.STATUS_OUTSIDE_IMAGE, kernels.STATUS_IN_IMAGE]].min() > 100
-    assert (counts[kernels.STATUS_OUTSIDE_FOV] > 0) == (lens == "folding")  # only that lens folds back
+    assert counts[per_point.STATUS_INVALID] == 8
+    assert (
+        counts[[per_point.STATUS_BEHIND, per_point.STATUS_OUTSIDE_IMAGE, per_point.STATUS_IN_IMAGE]].min()
+        > 100
+    )
+    assert (counts[per_point.STATUS_OUTSIDE_FOV] > 0) == (lens == "folding")  # only that lens folds back
     np.testing.assert_allclose(z_k, z_np, rtol=1e-15, atol=1e-12, equal_nan=True)
     np.testing.assert_allclose(uv_k, uv_np, rtol=1e-12, atol=1e-9, equal_nan=True)  # far off-image: huge
 
@@ -78,8 +83,8 @@ def test_rasterize_and_lookup_kernels_match_numpy(rng: np.random.Generator) -> N
     q_uv = rng.uniform(-0.5, [width - 0.5, height - 0.5], size=(n, 2))
     q_uv[:50, 1] = 10.0  # on the row holding NaN pixels: only zero-weight neighbours may be NaN
     q_z = rng.uniform(0.5, 12.0, n)
-    status = np.full(n, kernels.STATUS_IN_IMAGE, dtype=np.int8)
-    status[::7] = kernels.STATUS_OUTSIDE_IMAGE
+    status = np.full(n, per_point.STATUS_IN_IMAGE, dtype=np.int8)
+    status[::7] = per_point.STATUS_OUTSIDE_IMAGE
     for config in (OcclusionConfig(), OcclusionConfig(footprint="nearest", relative_tolerance=0.1)):
         for depth in (zbuf, None):
             t_np, occ_np = lookup(q_uv, q_z, status, image, depth, config, "numpy")
@@ -105,20 +110,20 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
     tri_uv = rng.uniform(0, [640, 480], size=(9, 2))
     w = rng.uniform(0.2, 1.0, 9)
     zbuf, zbuf_plain = np.zeros((480, 640)), np.zeros((480, 640))
-    kernels.rasterize_kernel(tri_uv, w, tri, zbuf)
-    _plain(kernels.rasterize_kernel)(tri_uv, w, tri, zbuf_plain)
+    surfaces.rasterize_kernel(tri_uv, w, tri, zbuf)
+    _plain(surfaces.rasterize_kernel)(tri_uv, w, tri, zbuf_plain)
     np.testing.assert_array_equal(zbuf_plain, zbuf)
     depth_px, depth_px_plain = np.empty_like(zbuf), np.empty_like(zbuf)
-    kernels.depth_footprint_kernel(zbuf, False, depth_px)
-    _plain(kernels.depth_footprint_kernel)(zbuf, False, depth_px_plain)
+    bilinear.depth_footprint_kernel(zbuf, False, depth_px)
+    _plain(bilinear.depth_footprint_kernel)(zbuf, False, depth_px_plain)
     np.testing.assert_array_equal(depth_px_plain, depth_px)
     lookup_args = (image, depth_px, True, False, 0.06, 0.03)
     for name in ("folding", "fisheye"):
         camera = _cameras()[name]
-        model = kernels.MODEL_PINHOLE if name == "folding" else kernels.MODEL_FISHEYE
+        model = MODEL_PINHOLE if name == "folding" else MODEL_FISHEYE
         cam = _camera_vector(camera, T)
         outputs = []
-        for kernel in (kernels.project_kernel, _plain(kernels.project_kernel)):
+        for kernel in (per_point.project_kernel, _plain(per_point.project_kernel)):
             out = (np.empty((3000, 2)), np.empty(3000), np.empty(3000, np.int8))
             kernel(model, cam, points, *out)
             outputs.append(out)
@@ -126,14 +131,14 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
             np.testing.assert_array_equal(a, b)
         uv, z, status = outputs[0]
         looked = []
-        for kernel in (kernels.lookup_kernel, _plain(kernels.lookup_kernel)):
+        for kernel in (per_point.lookup_kernel, _plain(per_point.lookup_kernel)):
             out2 = (np.empty(3000), np.empty(3000, bool))
             kernel(uv, z, status, *lookup_args, *out2)
             looked.append(out2)
         for a, b in zip(*looked, strict=True):
             np.testing.assert_array_equal(a, b)
         fused = (np.empty((3000, 2)), np.empty(3000, np.int8), np.empty(3000), np.empty(3000, bool))
-        _plain(kernels.map_points_kernel)(model, cam, points, *lookup_args, *fused)
+        _plain(per_point.map_points_kernel)(model, cam, points, *lookup_args, *fused)
         np.testing.assert_array_equal(fused[0], uv)
         np.testing.assert_array_equal(fused[1], status)
         np.testing.assert_array_equal(fused[2], looked[0][0])
@@ -143,11 +148,11 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
 def test_the_depth_footprint_is_the_largest_of_the_four_pixels_read(rng: np.random.Generator) -> None:
     inv_depth = np.where(rng.random((7, 9)) < 0.5, rng.uniform(0.1, 1.0, (7, 9)), 0.0)
     out = np.full((7, 9), np.nan)
-    kernels.depth_footprint_kernel(inv_depth, False, out)
+    bilinear.depth_footprint_kernel(inv_depth, False, out)
     quads = np.stack([inv_depth[:-1, :-1], inv_depth[:-1, 1:], inv_depth[1:, :-1], inv_depth[1:, 1:]])
     np.testing.assert_array_equal(out[:-1, :-1], quads.max(axis=0))
     assert not out[-1].any() and not out[:, -1].any()  # never read: a reading's top-left pixel is inside
-    kernels.depth_footprint_kernel(inv_depth, True, out)
+    bilinear.depth_footprint_kernel(inv_depth, True, out)
     np.testing.assert_array_equal(out, inv_depth)
 
 
@@ -188,6 +193,6 @@ def test_whole_mapping_is_the_same_with_either_backend(parallax_case: ParallaxCa
 def test_backend_names() -> None:
     assert resolve_backend("numpy") == "numpy"
     assert resolve_backend("kernels") == "kernels"
-    assert resolve_backend("auto") == ("kernels" if kernels.HAVE_NUMBA else "numpy")
+    assert resolve_backend("auto") == ("kernels" if HAVE_NUMBA else "numpy")
     with pytest.raises(ValueError, match="backend"):
         resolve_backend("cuda")  # type: ignore[arg-type]

@@ -12,7 +12,8 @@ from mapping_cases import ParallaxCase, random_cloud, random_rig
 
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, scan_depth_image
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import per_point, texel
+from thermomap.mapping._kernels.lens import MODEL_PINHOLE
 from thermomap.mapping.backends import Backend, _camera_vector, map_points, texel_table
 from thermomap.sim.rig import lens_intrinsics
 
@@ -62,7 +63,7 @@ def test_texel_path_equals_the_direct_kernel_and_numpy(rng: np.random.Generator,
             np.testing.assert_allclose(texel[0], uv, rtol=1e-12, atol=1e-9, equal_nan=True)
             np.testing.assert_allclose(texel[2], temperature, rtol=0, atol=1e-6, equal_nan=True)
             assert occluded.any() == (depth is not None)
-            in_image = status == kernels.STATUS_IN_IMAGE
+            in_image = status == per_point.STATUS_IN_IMAGE
             assert 0 < np.isnan(temperature[in_image & ~occluded]).sum() < 0.05 * in_image.sum()  # NaN pixels
 
 
@@ -108,23 +109,24 @@ def test_nearest_depth_pixel_on_ties_and_image_edges(rng: np.random.Generator) -
     u = np.concatenate([np.arange(-0.5, width - 0.5, 0.5), rng.uniform(-0.5, width - 0.5, 200)])
     v = np.concatenate([np.arange(-0.5, height - 0.5, 0.25)[: u.size], rng.uniform(-0.5, height - 0.5, 400)])
     u, v = np.meshgrid(u[:60], v[:60])
-    bu, bv = u.ravel()[: kernels.BLOCK].copy(), v.ravel()[: kernels.BLOCK].copy()
+    bu, bv = u.ravel()[: per_point.BLOCK].copy(), v.ravel()[: per_point.BLOCK].copy()
     m = bu.size
-    bs = np.full(m, kernels.STATUS_IN_IMAGE, dtype=np.int8)
-    bs[::5] = kernels.STATUS_OUTSIDE_IMAGE
+    bs = np.full(m, per_point.STATUS_IN_IMAGE, dtype=np.int8)
+    bs[::5] = per_point.STATUS_OUTSIDE_IMAGE
     row = np.clip(np.rint(bv), 0, height - 1).astype(int)
     col = np.clip(np.rint(bu), 0, width - 1).astype(int)
     bw = 1.0 / zbuf[row, col]
     bw = bw * rng.choice([0.5, 2.0], m)  # half of them well behind their nearest pixel's surface
-    bidx, bfu, bfv = np.empty(m, np.uint64), np.empty(m), np.empty(m)
-    kernels._footprint_block(bu, bv, bs, m, width, height, bidx, bfu, bfv)
+    footprints = (np.empty(m, np.uint64), np.empty(m), np.empty(m))
+    per_point.footprint_block(bu, bv, bs, m, width, height, footprints)
     table = texel_table(image, zbuf, CONFIGS[1])
     direct = (np.empty(m), np.empty(m, bool))
-    texel = (np.empty(m), np.empty(m, bool))
-    kernels._lookup_block(bidx, bfu, bfv, bu, bv, bw, bs, m, image, zbuf, True, True, 0.05, 0.0, *direct)
-    args = (bidx, bfu, bfv, bu, bv, bw, bs, m, table, width, height, True, True, 0.05, 0.0)
-    kernels._texel_lookup_block(*args, *texel)
-    _assert_same(texel, direct)
+    from_texels = (np.empty(m), np.empty(m, bool))
+    depth_test = (True, True, 0.05, 0.0)
+    per_point.lookup_block(footprints, bu, bv, bw, bs, m, image, zbuf, depth_test, *direct)
+    args = (footprints, bu, bv, bw, bs, m, table, (width, height), depth_test)
+    texel.texel_lookup_block(*args, *from_texels)
+    _assert_same(from_texels, direct)
     assert 0.3 < direct[1].mean() < 0.5  # about half of the 4 in 5 that are in the image
 
 
@@ -142,19 +144,19 @@ def test_texel_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.ra
     for config in CONFIGS:
         table = texel_table(image, zbuf, config)
         plain_table = np.zeros_like(table)
-        _plain(kernels.texel_table_kernel)(image, zbuf, True, config.footprint == "nearest", plain_table)
+        _plain(texel.texel_table_kernel)(image, zbuf, True, config.footprint == "nearest", plain_table)
         records = table.reshape(60, 80, 8)[:-1, :-1]
         np.testing.assert_array_equal(plain_table.reshape(60, 80, 8)[:-1, :-1], records)
         compiled = map_points(points, camera, T, image, zbuf, config, "kernels", texels=table)
         plain = (np.empty((2500, 2)), np.empty(2500, np.int8), np.empty(2500), np.empty(2500, bool))
         noise = float(config.tolerance_m(0.0))
         nearest = config.footprint == "nearest"
-        _plain(kernels.map_points_texel_kernel)(
-            kernels.MODEL_PINHOLE, _camera_vector(camera, T), points, table, 80, 60, True, nearest, noise,
+        _plain(texel.map_points_texel_kernel)(
+            MODEL_PINHOLE, _camera_vector(camera, T), points, table, 80, 60, True, nearest, noise,
             config.relative_tolerance, *plain,
         )  # fmt: skip
         _assert_same(plain, compiled)
-        assert (compiled[1] == kernels.STATUS_IN_IMAGE).sum() > 200
+        assert (compiled[1] == per_point.STATUS_IN_IMAGE).sum() > 200
 
 
 def test_texel_path_on_the_simulated_room(parallax_case: ParallaxCase) -> None:

@@ -10,7 +10,7 @@ from mapping_cases import ParallaxCase, random_cloud, random_rig
 from thermomap.camera import CameraModel, FisheyeCamera, Intrinsics, PinholeCamera
 from thermomap.geometry import Transform
 from thermomap.mapping import OcclusionConfig, lookup_temperatures, lookup_temperatures_lean, scan_depth_image
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import lean, per_point
 from thermomap.mapping.backends import (
     LEAN_CODES,
     Backend,
@@ -195,12 +195,12 @@ def test_lookup_temperatures_lean_is_the_lean_pass_of_lookup_temperatures(
 def test_lean_codes_of_the_float64_outcomes() -> None:
     status = np.array(
         [
-            kernels.STATUS_INVALID,
-            kernels.STATUS_BEHIND,
-            kernels.STATUS_OUTSIDE_FOV,
-            kernels.STATUS_OUTSIDE_IMAGE,
+            per_point.STATUS_INVALID,
+            per_point.STATUS_BEHIND,
+            per_point.STATUS_OUTSIDE_FOV,
+            per_point.STATUS_OUTSIDE_IMAGE,
         ]
-        + [kernels.STATUS_IN_IMAGE] * 3,
+        + [per_point.STATUS_IN_IMAGE] * 3,
         dtype=np.int8,
     )
     occluded = np.array([False] * 4 + [True, False, False])
@@ -215,14 +215,14 @@ def test_lean_kernel_as_plain_python_agrees_with_its_compiled_form(rng: np.rando
     """What runs without numba: the same block loop, uncompiled (a small camera, several blocks)."""
     K = np.array([[60.0, 0.0, 40.5], [0.0, 61.0, 29.5], [0.0, 0.0, 1.0]])
     camera = PinholeCamera(Intrinsics("pinhole", K, np.array([-0.1, 0.02, 0.001, -0.001, 0.0]), 80, 60))
-    points, T = random_cloud(rng, 2 * kernels.LEAN_BLOCK + 77, inf_rows=2), random_rig(rng)
+    points, T = random_cloud(rng, 2 * lean.LEAN_BLOCK + 77, inf_rows=2), random_rig(rng)
     image, zbuf = _frame(rng, 80, 60)
     n = points.shape[0]
     for config in CONFIGS:
         frame = lean_frame(image, zbuf, config)
         compiled = map_points_lean(points, camera, T, frame)
         plain = (np.empty(n, np.float32), np.empty(n, np.uint8))
-        kernel = getattr(kernels.map_points_lean_kernel, "py_func", kernels.map_points_lean_kernel)
+        kernel = getattr(lean.map_points_lean_kernel, "py_func", lean.map_points_lean_kernel)
         kernel(
             _camera_vector(camera, T).astype(np.float32), points, frame.image_f32, frame.depth_f32, True,
             config.footprint == "nearest", float(config.tolerance_m(0.0)), config.relative_tolerance, *plain,

@@ -10,7 +10,7 @@ import pytest
 from mapping_cases import ParallaxCase
 
 from thermomap.mapping import OcclusionConfig, RangeImage
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import surfaces
 from thermomap.mapping.backends import silhouette_fractions
 
 
@@ -53,14 +53,14 @@ def test_the_mesh_kernels_as_plain_python_agree(images: tuple[RangeImage, RangeI
     a, b = a[:500], b[:500]
     out, out_plain = np.empty(a.size, bool), np.empty(a.size, bool)
     args = (image.azimuth, image.range_m, image.unit, a, b, image.max_gap_rad, np.deg2rad(80.0), 0.06)
-    kernels.joined_kernel(*args, out)
-    _plain(kernels.joined_kernel)(*args, out_plain)
+    surfaces.joined_kernel(*args, out)
+    _plain(surfaces.joined_kernel)(*args, out_plain)
     np.testing.assert_array_equal(out_plain, out)
     rng = np.random.default_rng(5)
     for matrix in (rng.normal(size=(3, 3)), np.diag([1.0, 1.0, 2.0]), np.zeros((3, 3))):
         A = matrix @ matrix.T
-        values = kernels._smallest_eigenvector(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
-        plain = _plain(kernels._smallest_eigenvector)(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+        values = surfaces.smallest_eigenvector(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+        plain = _plain(surfaces.smallest_eigenvector)(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
         np.testing.assert_array_equal(plain, values)
         np.testing.assert_allclose(values[:3], np.linalg.eigvalsh(A), atol=1e-9)
         vector = np.array(values[3:])

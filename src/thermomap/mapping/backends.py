@@ -2,7 +2,7 @@
 
 Five operations do per-point or per-pixel work and have two implementations:
 
-- ``project``: LiDAR points → camera depth, pixel and status (:data:`thermomap.mapping._kernels`
+- ``project``: LiDAR points → camera depth, pixel and status (:mod:`thermomap.mapping._kernels.per_point`
   status codes: invalid, behind the camera, beyond the valid field of view, outside the image, inside);
 - ``rasterize``: triangles → inverse-depth z-buffer;
 - ``lookup``: the depth test against the z-buffer, then the bilinear temperature lookup;
@@ -37,7 +37,8 @@ import numpy.typing as npt
 
 from thermomap.camera import CameraModel, FisheyeCamera, PinholeCamera
 from thermomap.geometry import Transform
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import bilinear, lean, lens, per_point, surfaces, texel
+from thermomap.mapping._kernels.jit import HAVE_NUMBA
 from thermomap.mapping.occlusion import OcclusionConfig, occluded_points
 from thermomap.mapping.occlusion import silhouette_fractions as _numpy_silhouette_fractions
 from thermomap.mapping.raster import rasterize_triangles
@@ -76,7 +77,7 @@ BACKENDS: tuple[Backend, ...] = ("auto", "numpy", "kernels")
 def resolve_backend(backend: Backend) -> Literal["numpy", "kernels"]:
     """The backend ``"auto"`` stands for here (``"kernels"`` when numba is installed)."""
     if backend == "auto":
-        return "kernels" if kernels.HAVE_NUMBA else "numpy"
+        return "kernels" if HAVE_NUMBA else "numpy"
     if backend in ("numpy", "kernels"):
         return backend
     raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -87,9 +88,9 @@ def _kernel_model(camera: CameraModel, backend: Backend) -> int | None:
     if resolve_backend(backend) != "kernels":
         return None
     if isinstance(camera, PinholeCamera):
-        return kernels.MODEL_PINHOLE
+        return lens.MODEL_PINHOLE
     if isinstance(camera, FisheyeCamera):
-        return kernels.MODEL_FISHEYE
+        return lens.MODEL_FISHEYE
     return None
 
 
@@ -102,9 +103,7 @@ def _camera_vector(camera: CameraModel, T_cam_lidar: Transform) -> FloatArray:
         limit = camera.max_normalised_radius**2
     else:
         limit = camera.max_incidence_rad
-    out: FloatArray = kernels.camera_vector(
-        T_cam_lidar.R, T_cam_lidar.t, intr, i.dist, limit, i.width, i.height
-    )
+    out: FloatArray = lens.camera_vector(T_cam_lidar.R, T_cam_lidar.t, intr, i.dist, limit, i.width, i.height)
     return out
 
 
@@ -139,14 +138,14 @@ def project(
     z_cam
         (N,) depth along the optical axis, metres (NaN for invalid points).
     status
-        (N,) int8 status codes (``_kernels.STATUS_*``).
+        (N,) int8 status codes (``_kernels.per_point.STATUS_*``).
     """
     n = points_lidar.shape[0]
     model = _kernel_model(camera, backend)
     if model is not None:
         uv, z_cam, status = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=np.int8)
         P = _kernel_points(points_lidar)
-        kernels.project_kernel(model, _camera_vector(camera, T_cam_lidar), P, uv, z_cam, status)
+        per_point.project_kernel(model, _camera_vector(camera, T_cam_lidar), P, uv, z_cam, status)
         return uv, z_cam, status
     points_lidar = np.asarray(points_lidar, dtype=np.float64)
     finite = np.isfinite(points_lidar).all(axis=1)
@@ -155,11 +154,11 @@ def project(
     points_cam[finite] = points_lidar[finite] @ np.ascontiguousarray(T_cam_lidar.R.T) + T_cam_lidar.t
     uv, projected = camera.project(points_cam)
     z_cam = points_cam[:, 2]
-    status = np.full(n, kernels.STATUS_INVALID, dtype=np.int8)
-    status[finite & ~(z_cam > 0.0)] = kernels.STATUS_BEHIND
-    status[(z_cam > 0.0) & ~projected] = kernels.STATUS_OUTSIDE_FOV
+    status = np.full(n, per_point.STATUS_INVALID, dtype=np.int8)
+    status[finite & ~(z_cam > 0.0)] = per_point.STATUS_BEHIND
+    status[(z_cam > 0.0) & ~projected] = per_point.STATUS_OUTSIDE_FOV
     status[projected] = np.where(
-        camera.in_image(uv[projected]), kernels.STATUS_IN_IMAGE, kernels.STATUS_OUTSIDE_IMAGE
+        camera.in_image(uv[projected]), per_point.STATUS_IN_IMAGE, per_point.STATUS_OUTSIDE_IMAGE
     )
     return uv, z_cam, status
 
@@ -179,7 +178,7 @@ def rasterize(
     tri = np.ascontiguousarray(triangles, dtype=np.intp).reshape(-1, 3)
     if tri.size and (tri.min() < 0 or tri.max() >= uv.shape[0]):
         raise ValueError(f"triangle indices must lie in [0, {uv.shape[0]}), got [{tri.min()}, {tri.max()}]")
-    kernels.rasterize_kernel(np.ascontiguousarray(uv), np.ascontiguousarray(inv_depth), tri, buf)
+    surfaces.rasterize_kernel(np.ascontiguousarray(uv), np.ascontiguousarray(inv_depth), tri, buf)
     return buf
 
 
@@ -193,7 +192,7 @@ def _lookup_arguments(
         depth_px = np.zeros((2, 2))
     else:
         depth_px = np.empty(inv_depth.shape)
-        kernels.depth_footprint_kernel(np.ascontiguousarray(inv_depth, dtype=np.float64), nearest, depth_px)
+        bilinear.depth_footprint_kernel(np.ascontiguousarray(inv_depth, dtype=np.float64), nearest, depth_px)
     noise = float(cfg.tolerance_m(0.0))
     return image, depth_px, inv_depth is not None, nearest, noise, cfg.relative_tolerance
 
@@ -217,11 +216,11 @@ def lookup(
         (N,) hidden behind the z-buffer by more than the tolerance.
     """
     n = uv.shape[0]
-    in_image = status == kernels.STATUS_IN_IMAGE
+    in_image = status == per_point.STATUS_IN_IMAGE
     cfg = config or OcclusionConfig()
     if resolve_backend(backend) == "kernels":
         temperature, occluded = np.empty(n), np.empty(n, dtype=bool)
-        kernels.lookup_kernel(
+        per_point.lookup_kernel(
             np.ascontiguousarray(uv),
             np.ascontiguousarray(z_cam),
             status,
@@ -271,18 +270,18 @@ def texel_table(
     -------
     (H · W, 8) float64, 64-byte aligned (one cache line per record): for the reading whose top-left pixel
     is (r, c), row ``r · W + c`` holds its four kelvin values and its depth-test values
-    (:func:`thermomap.mapping._kernels.texel_table_kernel`).
+    (:func:`thermomap.mapping._kernels.texel.texel_table_kernel`).
     """
     height, width = image_k.shape
     cfg = config or OcclusionConfig()
-    nbytes = height * width * kernels.TEXEL_SLOTS * 8
+    nbytes = height * width * texel.TEXEL_SLOTS * 8
     raw = np.empty(nbytes + 64, dtype=np.uint8)
     offset = -raw.ctypes.data % 64
-    table = raw[offset : offset + nbytes].view(np.float64).reshape(height * width, kernels.TEXEL_SLOTS)
+    table = raw[offset : offset + nbytes].view(np.float64).reshape(height * width, texel.TEXEL_SLOTS)
     table[-width:] = 0.0  # last row: never read, but defined
     table[width - 1 :: width] = 0.0  # last column
     depth = np.zeros((2, 2)) if inv_depth is None else np.ascontiguousarray(inv_depth, dtype=np.float64)
-    kernels.texel_table_kernel(
+    texel.texel_table_kernel(
         np.ascontiguousarray(image_k, dtype=np.float64),
         depth,
         inv_depth is not None,
@@ -348,19 +347,19 @@ def map_points(
     cam = _camera_vector(camera, T_cam_lidar)
     points = _kernel_points(points_lidar)
     if texels is False:
-        kernels.map_points_kernel(
+        per_point.map_points_kernel(
             model, cam, points, *_lookup_arguments(image_k, inv_depth, cfg), uv, status, temperature, occluded
         )
         return uv, status, temperature, occluded
     height, width = image_k.shape
     table = texel_table(image_k, inv_depth, cfg) if texels is True else texels
-    if table.shape != (height * width, kernels.TEXEL_SLOTS) or table.dtype != np.float64:
+    if table.shape != (height * width, texel.TEXEL_SLOTS) or table.dtype != np.float64:
         raise ValueError(
-            f"texels must have shape ({height * width}, {kernels.TEXEL_SLOTS}) float64, "
+            f"texels must have shape ({height * width}, {texel.TEXEL_SLOTS}) float64, "
             f"got {table.shape} {table.dtype}"
         )
     noise = float(cfg.tolerance_m(0.0))
-    kernels.map_points_texel_kernel(
+    texel.map_points_texel_kernel(
         model,
         cam,
         points,
@@ -380,12 +379,12 @@ def map_points(
 
 
 LEAN_CODES: dict[str, int] = {
-    "ok": kernels.LEAN_OK,
-    "outside": kernels.LEAN_OUTSIDE,
-    "behind": kernels.LEAN_BEHIND,
-    "occluded": kernels.LEAN_OCCLUDED,
-    "invalid": kernels.LEAN_INVALID,
-    "no_data": kernels.LEAN_NO_DATA,
+    "ok": lean.LEAN_OK,
+    "outside": lean.LEAN_OUTSIDE,
+    "behind": lean.LEAN_BEHIND,
+    "occluded": lean.LEAN_OCCLUDED,
+    "invalid": lean.LEAN_INVALID,
+    "no_data": lean.LEAN_NO_DATA,
 }
 """The lean path's per-point codes: ``ok`` (the temperature is finite), ``outside`` (beyond the valid field
 of view or outside the image), ``behind`` (z <= 0), ``occluded``, ``invalid`` (non-finite coordinates, or
@@ -445,7 +444,7 @@ def lean_frame(
         if zbuf.shape != image.shape:
             raise ValueError(f"inv_depth must have the image's shape {image.shape}, got {zbuf.shape}")
         depth = np.empty(zbuf.shape, dtype=np.float32)
-        kernels.depth_footprint_kernel(zbuf, cfg.footprint == "nearest", depth)
+        bilinear.depth_footprint_kernel(zbuf, cfg.footprint == "nearest", depth)
     return LeanFrame(image, zbuf, cfg, image.astype(np.float32), depth)
 
 
@@ -461,13 +460,13 @@ def lean_codes(status: StatusArray, occluded: BoolArray, temperature_k: FloatArr
     -------
     (N,) uint8 codes.
     """
-    code = np.full(status.shape, kernels.LEAN_OUTSIDE, dtype=np.uint8)
-    code[status == kernels.STATUS_INVALID] = kernels.LEAN_INVALID
-    code[status == kernels.STATUS_BEHIND] = kernels.LEAN_BEHIND
-    inside = status == kernels.STATUS_IN_IMAGE
-    code[inside & occluded] = kernels.LEAN_OCCLUDED
-    code[inside & ~occluded & np.isnan(temperature_k)] = kernels.LEAN_NO_DATA
-    code[inside & ~occluded & ~np.isnan(temperature_k)] = kernels.LEAN_OK
+    code = np.full(status.shape, lean.LEAN_OUTSIDE, dtype=np.uint8)
+    code[status == per_point.STATUS_INVALID] = lean.LEAN_INVALID
+    code[status == per_point.STATUS_BEHIND] = lean.LEAN_BEHIND
+    inside = status == per_point.STATUS_IN_IMAGE
+    code[inside & occluded] = lean.LEAN_OCCLUDED
+    code[inside & ~occluded & np.isnan(temperature_k)] = lean.LEAN_NO_DATA
+    code[inside & ~occluded & ~np.isnan(temperature_k)] = lean.LEAN_OK
     return code
 
 
@@ -526,9 +525,9 @@ def map_points_lean(
         _check_lean_outputs(out, n)
     temperature, code = out if out is not None else (np.empty(n, np.float32), np.empty(n, np.uint8))
     model = _kernel_model(camera, backend)
-    if model == kernels.MODEL_PINHOLE and frame.image_k.size <= _LEAN_MAX_PIXELS:
+    if model == lens.MODEL_PINHOLE and frame.image_k.size <= _LEAN_MAX_PIXELS:
         cfg = frame.config
-        kernels.map_points_lean_kernel(
+        lean.map_points_lean_kernel(
             _camera_vector(camera, T_cam_lidar).astype(np.float32),
             _kernel_points(points_lidar),
             frame.image_f32,
@@ -564,7 +563,7 @@ def silhouette_fractions(
     if model is None or cfg.silhouette != "image" or len(silhouettes) == 0:
         return _numpy_silhouette_fractions(points_lidar, silhouettes, camera, T_cam_lidar, image_k, cfg)
     out = np.empty(len(silhouettes))
-    kernels.silhouette_fractions_kernel(
+    surfaces.silhouette_fractions_kernel(
         model,
         _camera_vector(camera, T_cam_lidar),
         np.ascontiguousarray(points_lidar[silhouettes.near]),

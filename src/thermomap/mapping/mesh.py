@@ -30,7 +30,8 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.geometry.checks import check_array, check_points
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping._kernels import surfaces
+from thermomap.mapping._kernels.jit import HAVE_NUMBA
 
 if TYPE_CHECKING:
     from thermomap.mapping.silhouettes import Silhouettes
@@ -202,7 +203,7 @@ class RangeImage:
         diffs = np.diff(azimuth)[rank[1:] == rank[:-1]]
         diffs = diffs[diffs > 0.0]
         step = float(np.median(diffs)) if diffs.size else 0.0
-        use_kernels = kernels.HAVE_NUMBA if compiled is None else compiled
+        use_kernels = HAVE_NUMBA if compiled is None else compiled
         return cls(keep[order], range_m[order], unit[order], azimuth, rank, step, spacing, opts, use_kernels)
 
     def __len__(self) -> int:
@@ -217,7 +218,7 @@ class RangeImage:
         """Whether sorted points ``i`` and ``j`` are neighbours on one surface (module notes)."""
         if self.compiled:
             out = np.empty(np.shape(i), dtype=bool)
-            kernels.joined_kernel(
+            surfaces.joined_kernel(
                 self.azimuth,
                 self.range_m,
                 self.unit,
@@ -288,7 +289,7 @@ class RangeImage:
             centres.append(other)
         if self.compiled:
             normal = np.empty((m, 3))
-            kernels.patch_normals_kernel(
+            surfaces.patch_normals_kernel(
                 points, prefix1, prefix2, first_of, last_of, np.stack(centres), half_width, _PLANARITY, normal
             )
             out[self.index] = normal

@@ -20,7 +20,7 @@ import numpy.typing as npt
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_array, check_points
-from thermomap.mapping._kernels import (
+from thermomap.mapping._kernels.per_point import (
     STATUS_BEHIND,
     STATUS_IN_IMAGE,
     STATUS_INVALID,

@@ -1,0 +1,96 @@
+"""The bilinear reading and the depth test, as the per-point passes share them.
+
+A reading at pixel ``(u, v)`` interpolates the four pixel centres around it (as
+:func:`thermomap.mapping.sampling.sample_bilinear`): its *footprint* is the top-left pixel's flat index
+and the two weights (:func:`footprint`). A NaN pixel of zero weight does not spoil it
+(:func:`nonzero_weight_reading`). The depth test (as :func:`thermomap.mapping.occlusion.occluded_points`)
+hides a point of depth ``z`` behind a z-buffer value ``w`` when ``w · (z − (noise_m +
+relative_tolerance · z)) > 1`` (:func:`hidden_by_depth`); per frame, :func:`depth_footprint_kernel`
+reduces the z-buffer to the one value each footprint's test reads.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from thermomap.mapping._kernels.jit import jit, jit_inline
+
+__all__ = [
+    "depth_footprint_kernel",
+    "footprint",
+    "footprint_buffers",
+    "hidden_by_depth",
+    "nonzero_weight_reading",
+]
+
+
+@jit_inline
+def footprint(u: float, v: float, inside: bool, width_px: int, height_px: int) -> tuple[Any, float, float]:
+    """Top-left pixel index and bilinear weights of pixel (u, v) (as :func:`.sampling.sample_bilinear`).
+
+    Points not inside the image (``inside`` false) read pixel (0, 0) and are masked by the lookup. Only
+    rounding-exact operations (floor, clamps, one subtraction), so ``fastmath`` changes nothing here.
+    """
+    u = u if inside else 0.0
+    v = v if inside else 0.0
+    u0 = min(max(math.floor(u), 0.0), width_px - 2.0)
+    v0 = min(max(math.floor(v), 0.0), height_px - 2.0)
+    return np.uint64(v0 * width_px + u0), min(max(u - u0, 0.0), 1.0), min(max(v - v0, 0.0), 1.0)
+
+
+@jit_inline
+def nonzero_weight_reading(
+    top_left: Any, top_right: Any, bottom_left: Any, bottom_right: Any, weight_u: Any, weight_v: Any, one: Any
+) -> Any:
+    """Bilinear reading of four pixels from those of non-zero weight only.
+
+    A NaN pixel of zero weight must not spoil the reading. ``one`` carries the arithmetic's dtype
+    (float64 for the default path, float32 for the lean one: nothing widens).
+    """
+    zero = one - one
+    value = zero
+    if (one - weight_u) * (one - weight_v) > zero:
+        value += top_left * ((one - weight_u) * (one - weight_v))
+    if weight_u * (one - weight_v) > zero:
+        value += top_right * (weight_u * (one - weight_v))
+    if (one - weight_u) * weight_v > zero:
+        value += bottom_left * ((one - weight_u) * weight_v)
+    if weight_u * weight_v > zero:
+        value += bottom_right * (weight_u * weight_v)
+    return value
+
+
+@jit_inline
+def hidden_by_depth(inv_depth: float, z_cam: float, noise_m: float, relative_tolerance: float) -> bool:
+    """The depth test: the surface of ``inv_depth`` lies nearer than ``z_cam`` by more than the tolerance."""
+    return inv_depth * (z_cam - (noise_m + relative_tolerance * z_cam)) > 1.0
+
+
+@jit
+def depth_footprint_kernel(inv_depth: Any, nearest_footprint: bool, out: Any) -> None:
+    """The z-buffer value each pixel's depth test reads, into ``out`` (H, W).
+
+    Bilinear footprint: ``out[r, c]`` = the largest of ``inv_depth[r:r + 2, c:c + 2]`` (the four
+    pixels a reading with top-left pixel (r, c) is interpolated from; the last row and column are
+    never read); nearest footprint: a copy. One read per point instead of four.
+    """
+    height, width = inv_depth.shape[0], inv_depth.shape[1]
+    if nearest_footprint:
+        out[:, :] = inv_depth
+        return
+    for r in range(height - 1):
+        for c in range(width - 1):
+            out[r, c] = max(
+                max(inv_depth[r, c], inv_depth[r, c + 1]), max(inv_depth[r + 1, c], inv_depth[r + 1, c + 1])
+            )
+    out[height - 1, :] = 0.0
+    out[:, width - 1] = 0.0
+
+
+@jit
+def footprint_buffers(size: int) -> tuple[Any, Any, Any]:
+    """Empty footprint buffers for ``size`` points: (pixel index (uint64), weight u, weight v)."""
+    return np.empty(size, dtype=np.uint64), np.empty(size), np.empty(size)

@@ -1,0 +1,461 @@
+"""The float64 per-point pass: projection, depth test and bilinear lookup, block by block.
+
+The computations of the NumPy path (:mod:`.lens` for the camera models, :mod:`..sampling`,
+:mod:`..occlusion`) as loops, in the same order of operations, so the two paths agree to rounding.
+Points are handled in blocks of :data:`BLOCK` whose buffers stay in L1 cache. Per block:
+
+1. :func:`project_block`, one branch-free SIMD loop (``fastmath``): reads the points straight from
+   their (N, 3) rows (float64, or float32 as a VLP-16 driver delivers them, widened per point),
+   projects them, writes pixels, status and depth, and takes each reading's bilinear footprint
+   (top-left pixel index, unsigned, and the two weights);
+2. :func:`gather_block`, scalar loads only: the four image pixels and one depth-test value per point
+   (:func:`.bilinear.depth_footprint_kernel` precomputes, per frame, the largest of the four z-buffer
+   pixels a reading covers);
+3. :func:`mix_block`, branch-free: the bilinear mix and the depth test; :func:`nan_fix_block` then
+   re-reads the rare shown readings that came out NaN from their pixels of non-zero weight.
+
+:func:`map_points_kernel` does it all in one pass for a z-buffer known in advance;
+:func:`project_kernel` and :func:`lookup_kernel` are its two halves. Point status codes are the
+``STATUS_*`` constants. The depth test hides a point of depth ``z`` when
+``inv_depth · (z − (noise_m + relative_tolerance · z)) > 1``; its parameters travel as one tuple
+``depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)``, a block's footprints as
+``footprints = (pixel_index, weight_u, weight_v)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from thermomap.mapping._kernels.bilinear import (
+    footprint,
+    footprint_buffers,
+    hidden_by_depth,
+    nonzero_weight_reading,
+)
+from thermomap.mapping._kernels.jit import jit, jit_fast, jit_inline
+from thermomap.mapping._kernels.lens import (
+    MODEL_PINHOLE,
+    camera_parameters,
+    check_image_size,
+    fisheye_distortion,
+    pinhole_distortion,
+    to_camera_frame,
+    to_pixels,
+)
+
+__all__ = [
+    "BLOCK",
+    "STATUS_BEHIND",
+    "STATUS_INVALID",
+    "STATUS_IN_IMAGE",
+    "STATUS_OUTSIDE_FOV",
+    "STATUS_OUTSIDE_IMAGE",
+    "footprint_block",
+    "lookup_block",
+    "lookup_kernel",
+    "map_points_kernel",
+    "project_block",
+    "project_kernel",
+    "read_block",
+]
+
+STATUS_INVALID = 0  # non-finite coordinates
+STATUS_BEHIND = 1  # z <= 0 in the camera frame
+STATUS_OUTSIDE_FOV = 2  # in front, beyond the model's valid field of view
+STATUS_OUTSIDE_IMAGE = 3  # projected, outside the image
+STATUS_IN_IMAGE = 4
+BLOCK = 1024  # points per block
+
+
+@jit_inline
+def _load_point(
+    points_flat: Any, k: int, rotation: Any, translation: Any
+) -> tuple[bool, float, float, float]:
+    """Point ``k`` of the flattened (m, 3) rows (widened to float64): finite, and its camera-frame x, y, z."""
+    x, y, z = float(points_flat[3 * k]), float(points_flat[3 * k + 1]), float(points_flat[3 * k + 2])
+    finite = (abs(x) < math.inf) & (abs(y) < math.inf) & (abs(z) < math.inf)
+    x_cam, y_cam, z_cam = to_camera_frame(x, y, z, rotation, translation)
+    return finite, x_cam, y_cam, z_cam
+
+
+@jit_inline
+def _point_outputs(
+    u: float,
+    v: float,
+    z_cam: float,
+    flags: tuple[bool, bool, bool],
+    image_bounds: tuple[float, float, int, int],
+) -> tuple[int, float, float, float, Any, float, float]:
+    """What :func:`project_block` stores for one projected point.
+
+    ``flags`` = (finite, in front, inside the valid field of view); ``image_bounds`` = (u and v bounds
+    of the image, width and height in pixels). Returns (status, u, v (NaN unless projected), depth (NaN
+    for invalid points), then the :func:`footprint` index and weights).
+    """
+    finite, front, valid = flags
+    u_hi, v_hi, width_px, height_px = image_bounds
+    inside = (u >= -0.5) & (u < u_hi) & (v >= -0.5) & (v < v_hi)
+    code = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
+    code = code if valid else STATUS_OUTSIDE_FOV
+    code = code if front else STATUS_BEHIND
+    code = code if finite else STATUS_INVALID
+    ok = valid & finite
+    u = u if ok else math.nan
+    v = v if ok else math.nan
+    index, weight_u, weight_v = footprint(u, v, code == STATUS_IN_IMAGE, width_px, height_px)
+    return code, u, v, (z_cam if finite else math.nan), index, weight_u, weight_v
+
+
+@jit_fast
+def project_block(
+    model: int,
+    camera: Any,
+    points_flat: Any,
+    count: int,
+    uv_flat: Any,
+    status: Any,
+    z_cam_m: Any,
+    footprints: Any,
+) -> None:
+    """Project ``count`` points and take their bilinear footprints, in one branch-free (SIMD) loop.
+
+    ``model`` :data:`.lens.MODEL_PINHOLE` or :data:`.lens.MODEL_FISHEYE`; ``camera`` a
+    :func:`.lens.camera_vector`; ``points_flat`` (>= 3 count,) the points' x, y, z one after the other (a
+    flattened (m, 3) array, float64 or float32). Writes ``uv_flat`` (>= 2 count,) u, v one after the
+    other (NaN unless projected), ``status`` (count,), ``z_cam_m`` (count,) depth (NaN for invalid
+    points), and per point the top-left pixel index and weights of its reading (:func:`footprint`,
+    meaningful only inside the image) into ``footprints``.
+    """
+    # One loop per model, each a SIMD loop: the stores stay in the loops themselves (the inlined helpers
+    # only compute); a model branch inside one loop, or the stores inside a helper, keep LLVM from
+    # vectorising it.
+    rotation, translation, pixel_parameters, distortion, limit, width_f, height_f = camera_parameters(camera)
+    image_bounds = (width_f - 0.5, height_f - 0.5, int(width_f), int(height_f))
+    pixel_index, weight_u, weight_v = footprints
+    if model == MODEL_PINHOLE:
+        for k in range(count):
+            finite, x_cam, y_cam, z_cam = _load_point(points_flat, k, rotation, translation)
+            inv_z = 1.0 / z_cam
+            xd, yd, r2, det = pinhole_distortion(x_cam * inv_z, y_cam * inv_z, distortion, 1.0)
+            u, v = to_pixels(xd, yd, pixel_parameters)
+            front = z_cam > 0.0
+            valid = front & (r2 < limit) & (det > 0.0)
+            code, u, v, z, index, fu, fv = _point_outputs(u, v, z_cam, (finite, front, valid), image_bounds)
+            status[k], z_cam_m[k], uv_flat[2 * k], uv_flat[2 * k + 1] = code, z, u, v
+            pixel_index[k], weight_u[k], weight_v[k] = index, fu, fv
+    else:
+        for k in range(count):
+            finite, x_cam, y_cam, z_cam = _load_point(points_flat, k, rotation, translation)
+            xd, yd, theta = fisheye_distortion(x_cam, y_cam, z_cam, distortion)
+            u, v = to_pixels(xd, yd, pixel_parameters)
+            front = z_cam > 0.0
+            valid = front & (theta < limit)
+            code, u, v, z, index, fu, fv = _point_outputs(u, v, z_cam, (finite, front, valid), image_bounds)
+            status[k], z_cam_m[k], uv_flat[2 * k], uv_flat[2 * k + 1] = code, z, u, v
+            pixel_index[k], weight_u[k], weight_v[k] = index, fu, fv
+
+
+@jit_fast
+def footprint_block(
+    u_px: Any, v_px: Any, status: Any, count: int, width_px: int, height_px: int, footprints: Any
+) -> None:
+    """:func:`footprint` of ``count`` pixels ``u_px``, ``v_px`` with ``status`` (a SIMD loop)."""
+    pixel_index, weight_u, weight_v = footprints
+    for k in range(count):
+        pixel_index[k], weight_u[k], weight_v[k] = footprint(
+            u_px[k], v_px[k], status[k] == STATUS_IN_IMAGE, width_px, height_px
+        )
+
+
+@jit
+def lookup_block(
+    footprints: Any,
+    u_px: Any,
+    v_px: Any,
+    z_cam_m: Any,
+    status: Any,
+    count: int,
+    image_k: Any,
+    depth_px: Any,
+    depth_test: Any,
+    temperature_k: Any,
+    occluded: Any,
+) -> None:
+    """Depth test and bilinear reading of ``count`` footprints into ``temperature_k``, ``occluded``.
+
+    ``image_k`` (H, W) kelvin; ``depth_px`` (H, W) from :func:`.bilinear.depth_footprint_kernel`. The
+    operations and their order are those of :func:`.occlusion.occluded_points` and
+    :func:`.sampling.sample_bilinear`, so the results agree exactly. Branch-free but for the rare NaN pixel.
+    """
+    pixel_index, weight_u, weight_v = footprints
+    use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
+    height, width = image_k.shape[0], image_k.shape[1]
+    row = np.uint64(width)  # unsigned indices: no negative-index wraparound per read
+    one = np.uint64(1)
+    image = image_k.reshape(image_k.size)
+    depth = depth_px.reshape(depth_px.size)
+    for k in range(count):
+        inside = status[k] == STATUS_IN_IMAGE
+        i = pixel_index[k]
+        fu = weight_u[k]
+        fv = weight_v[k]
+        top = image[i] * (1.0 - fu) + image[i + one] * fu
+        bottom = image[i + row] * (1.0 - fu) + image[i + row + one] * fu
+        value = top * (1.0 - fv) + bottom * fv
+        hidden = False
+        if use_depth:
+            if nearest_footprint:
+                u = u_px[k] if inside else 0.0
+                v = v_px[k] if inside else 0.0
+                w = depth[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
+            else:
+                w = depth[i]
+            hidden = inside & hidden_by_depth(w, z_cam_m[k], noise_m, relative_tolerance)
+        if inside and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
+            value = nonzero_weight_reading(
+                image[i], image[i + one], image[i + row], image[i + row + one], fu, fv, 1.0
+            )
+        occluded[k] = hidden
+        temperature_k[k] = value if (inside and not hidden) else math.nan
+
+
+@jit
+def gather_block(
+    pixel_index: Any,
+    count: int,
+    image_flat: Any,
+    width_px: int,
+    depth_flat: Any,
+    use_depth: bool,
+    gathered: Any,
+) -> None:
+    """The four pixels of each footprint, and its depth-test value, into the rows of ``gathered`` (5, >= count).
+
+    Nothing but loads and stores, so that the out-of-order core overlaps the scattered reads; the
+    arithmetic follows in :func:`mix_block` as a SIMD loop.
+    """
+    row = np.uint64(width_px)
+    one = np.uint64(1)
+    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
+    depth_value = gathered[4]
+    if use_depth:
+        for k in range(count):
+            i = pixel_index[k]
+            top_left[k] = image_flat[i]
+            top_right[k] = image_flat[i + one]
+            bottom_left[k] = image_flat[i + row]
+            bottom_right[k] = image_flat[i + row + one]
+            depth_value[k] = depth_flat[i]
+    else:
+        for k in range(count):
+            i = pixel_index[k]
+            top_left[k] = image_flat[i]
+            top_right[k] = image_flat[i + one]
+            bottom_left[k] = image_flat[i + row]
+            bottom_right[k] = image_flat[i + row + one]
+
+
+@jit
+def mix_block(
+    gathered: Any,
+    footprints: Any,
+    z_cam_m: Any,
+    status: Any,
+    count: int,
+    depth_test: Any,
+    temperature_k: Any,
+    occluded: Any,
+) -> int:
+    """Bilinear mix and depth test of gathered footprints (:func:`gather_block`); branch-free.
+
+    The expressions of :func:`lookup_block` in the same order (no ``fastmath``: identical results).
+    Returns how many shown readings came out NaN (a NaN among the four pixels), for :func:`nan_fix_block`.
+    """
+    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
+    depth_value = gathered[4]
+    _, weight_u, weight_v = footprints
+    use_depth, _, noise_m, relative_tolerance = depth_test
+    nan_count = 0
+    for k in range(count):
+        inside = status[k] == STATUS_IN_IMAGE
+        fu = weight_u[k]
+        fv = weight_v[k]
+        top = top_left[k] * (1.0 - fu) + top_right[k] * fu
+        bottom = bottom_left[k] * (1.0 - fu) + bottom_right[k] * fu
+        value = top * (1.0 - fv) + bottom * fv
+        hidden = use_depth & inside & hidden_by_depth(depth_value[k], z_cam_m[k], noise_m, relative_tolerance)
+        shown = inside & ~hidden
+        nan_count += shown & (value != value)
+        occluded[k] = hidden
+        temperature_k[k] = value if shown else math.nan
+    return nan_count
+
+
+@jit
+def nan_fix_block(
+    gathered: Any, footprints: Any, status: Any, count: int, occluded: Any, temperature_k: Any
+) -> None:
+    """Shown readings that came out NaN: the pixels of non-zero weight only (as :func:`lookup_block`)."""
+    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
+    _, weight_u, weight_v = footprints
+    for k in range(count):
+        if status[k] != STATUS_IN_IMAGE or occluded[k] or not math.isnan(temperature_k[k]):
+            continue
+        temperature_k[k] = nonzero_weight_reading(
+            top_left[k], top_right[k], bottom_left[k], bottom_right[k], weight_u[k], weight_v[k], 1.0
+        )
+
+
+@jit
+def read_block(
+    footprints: Any,
+    u_px: Any,
+    v_px: Any,
+    z_cam_m: Any,
+    status: Any,
+    count: int,
+    image_k: Any,
+    depth_px: Any,
+    depth_test: Any,
+    gathered: Any,
+    temperature_k: Any,
+    occluded: Any,
+) -> None:
+    """:func:`lookup_block`'s results, split in a pure gather and a SIMD mix (``gathered``: (5, >= count) scratch).
+
+    The nearest footprint's depth read depends on the rounded pixel, not the footprint: it takes the
+    single-loop :func:`lookup_block`.
+    """
+    use_depth, nearest_footprint, _, _ = depth_test
+    if use_depth and nearest_footprint:
+        lookup_block(
+            footprints,
+            u_px,
+            v_px,
+            z_cam_m,
+            status,
+            count,
+            image_k,
+            depth_px,
+            depth_test,
+            temperature_k,
+            occluded,
+        )
+        return
+    image_flat = image_k.reshape(image_k.size)
+    depth_flat = depth_px.reshape(depth_px.size)
+    gather_block(footprints[0], count, image_flat, image_k.shape[1], depth_flat, use_depth, gathered)
+    if mix_block(gathered, footprints, z_cam_m, status, count, depth_test, temperature_k, occluded):
+        nan_fix_block(gathered, footprints, status, count, occluded, temperature_k)
+
+
+@jit
+def project_kernel(model: int, camera: Any, points: Any, uv_px: Any, z_cam_m: Any, status: Any) -> None:
+    """Project (n, 3) LiDAR points: ``uv_px`` (n, 2, NaN unless projected), ``z_cam_m`` (n,), ``status`` (n,).
+
+    ``model``: :data:`.lens.MODEL_PINHOLE` or :data:`.lens.MODEL_FISHEYE`; ``camera``:
+    :func:`.lens.camera_vector`; ``points`` and ``uv_px`` C-contiguous.
+    """
+    n = points.shape[0]
+    points_flat, uv_flat = points.reshape(points.size), uv_px.reshape(uv_px.size)
+    footprints = footprint_buffers(BLOCK)
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        stop = start + count
+        project_block(
+            model, camera, points_flat[3 * start : 3 * stop], count, uv_flat[2 * start : 2 * stop],
+            status[start:stop], z_cam_m[start:stop], footprints,
+        )  # fmt: skip
+
+
+@jit
+def lookup_kernel(
+    uv_px: Any,
+    z_cam_m: Any,
+    status: Any,
+    image_k: Any,
+    depth_px: Any,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    temperature_k: Any,
+    occluded: Any,
+) -> None:
+    """Depth test and bilinear lookup of the points with ``status == STATUS_IN_IMAGE``.
+
+    As :func:`.occlusion.occluded_points` (with ``tolerance = noise_m + relative_tolerance · z``) and
+    :func:`.sampling.sample_bilinear`; ``depth_px`` is :func:`.bilinear.depth_footprint_kernel` of the z-buffer.
+    Writes ``temperature_k`` (NaN unless read) and ``occluded``.
+    """
+    n = uv_px.shape[0]
+    width, height = image_k.shape[1], image_k.shape[0]
+    depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)
+    u_block, v_block = np.empty(BLOCK), np.empty(BLOCK)
+    footprints = footprint_buffers(BLOCK)
+    gathered = np.empty((5, BLOCK + 8))  # rows 8 doubles longer than a page multiple apart: no 4 KiB aliasing
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        stop = start + count
+        for k in range(count):
+            u_block[k] = uv_px[start + k, 0]
+            v_block[k] = uv_px[start + k, 1]
+        block_status = status[start:stop]
+        footprint_block(u_block, v_block, block_status, count, width, height, footprints)
+        read_block(
+            footprints, u_block, v_block, z_cam_m[start:stop], block_status, count, image_k, depth_px,
+            depth_test, gathered, temperature_k[start:stop], occluded[start:stop],
+        )  # fmt: skip
+
+
+@jit
+def map_points_kernel(
+    model: int,
+    camera: Any,
+    points: Any,
+    image_k: Any,
+    depth_px: Any,
+    use_depth: bool,
+    nearest_footprint: bool,
+    noise_m: float,
+    relative_tolerance: float,
+    uv_px: Any,
+    status: Any,
+    temperature_k: Any,
+    occluded: Any,
+) -> None:
+    """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output).
+
+    Per block of :data:`BLOCK` points, all in L1 cache: project, write the pixels and status, take the
+    footprints (one SIMD loop), gather the pixels (scalar loads), mix and depth-test (SIMD). ``points``
+    (float64 or float32) and ``uv_px`` C-contiguous; ``image_k`` of the camera's size (ValueError
+    otherwise).
+    """
+    n = points.shape[0]
+    check_image_size(camera, image_k.shape[1], image_k.shape[0])
+    depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)
+    points_flat, uv_flat = points.reshape(points.size), uv_px.reshape(uv_px.size)
+    z_block = np.empty(BLOCK)
+    footprints = footprint_buffers(BLOCK)
+    gathered = np.empty((5, BLOCK + 8))
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        stop = start + count
+        block_uv, block_status = uv_flat[2 * start : 2 * stop], status[start:stop]
+        project_block(
+            model,
+            camera,
+            points_flat[3 * start : 3 * stop],
+            count,
+            block_uv,
+            block_status,
+            z_block,
+            footprints,
+        )
+        read_block(
+            footprints, block_uv[0::2], block_uv[1::2], z_block, block_status, count, image_k, depth_px,
+            depth_test, gathered, temperature_k[start:stop], occluded[start:stop],
+        )  # fmt: skip
