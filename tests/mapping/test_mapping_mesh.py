@@ -4,7 +4,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from thermomap.mapping import MeshOptions, RangeImage, triangulate_rings, vertex_normals
+from thermomap.mapping import MeshOptions, RangeImage, find_silhouettes, triangulate_rings, vertex_normals
 from thermomap.mapping.mesh import check_ring, smallest_eigenvector
 
 Array = npt.NDArray[np.float64]
@@ -124,7 +124,7 @@ def test_silhouettes_of_a_bar_in_front_of_a_wall() -> None:
     np.testing.assert_allclose(image.step_rad, np.deg2rad(0.2))
     np.testing.assert_allclose(image.ring_spacing_rad, np.deg2rad(2.0))
     tri = image.triangles()
-    sil = image.silhouettes(vertex_normals(points, tri))
+    sil = find_silhouettes(image, vertex_normals(points, tri))
     real = sil.far >= 0
     assert on_bar[sil.near[real]].all() and not on_bar[sil.far[real]].any()
     across = real & (ring[sil.near] != ring[np.maximum(sil.far, 0)])
@@ -153,7 +153,7 @@ def test_a_floor_seen_grazing_is_not_a_silhouette() -> None:
     image = RangeImage.from_points(points, ring)
     tri = image.triangles()
     assert set(ring[tri].ravel().tolist()) == {0, 1, 2}  # -15°, -13°, -11°: beyond, incidence > 80°
-    sil = image.silhouettes(vertex_normals(points, tri))
+    sil = find_silhouettes(image, vertex_normals(points, tri))
     assert len(sil) > 0 and (sil.far < 0).all()  # only the virtual ones at the outermost rings
 
 

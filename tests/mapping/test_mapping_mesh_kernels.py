@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mapping_cases import ParallaxCase
 
-from thermomap.mapping import OcclusionConfig, RangeImage
+from thermomap.mapping import OcclusionConfig, RangeImage, find_silhouettes
 from thermomap.mapping._kernels import surfaces
 from thermomap.mapping.backends import silhouette_fractions
 
@@ -42,7 +42,7 @@ def test_compiled_mesh_equals_the_numpy_mesh(images: tuple[RangeImage, RangeImag
     np.testing.assert_array_equal(np.isnan(normals_k), np.isnan(normals))
     assert 0 < np.isnan(normals[:, 0]).sum() < normals.shape[0] // 2
     np.testing.assert_allclose(normals_k, normals, rtol=0, atol=1e-12, equal_nan=True)
-    sil, sil_k = numpy_image.silhouettes(normals), compiled_image.silhouettes(normals_k)
+    sil, sil_k = find_silhouettes(numpy_image, normals), find_silhouettes(compiled_image, normals_k)
     np.testing.assert_array_equal(sil_k.near, sil.near)
     np.testing.assert_array_equal(sil_k.strips, sil.strips)
 
@@ -74,7 +74,7 @@ def test_compiled_silhouette_fractions_equal_the_numpy_ones(
 ) -> None:
     case = parallax_case
     image = images[1]
-    silhouettes = image.silhouettes(image.normals()).reindexed(image.index)
+    silhouettes = find_silhouettes(image, image.normals()).reindexed(image.index)
     fractions = [
         silhouette_fractions(
             case.points_lidar, silhouettes, case.camera, case.T_cam_lidar, case.frame_k, None, b

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from thermomap.camera.base import CameraModel, camera_from_intrinsics
+from thermomap.camera.base import CameraModel
+from thermomap.camera.factory import camera_from_intrinsics
 from thermomap.camera.fisheye import FisheyeCamera
 from thermomap.camera.intrinsics import CameraModelName, Intrinsics
 from thermomap.camera.pinhole import PinholeCamera

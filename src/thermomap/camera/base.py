@@ -1,4 +1,4 @@
-"""The camera model seam: a :class:`CameraModel` protocol, shared helpers and the factory.
+"""The camera model seam: a :class:`CameraModel` protocol, the models' shared base class and helpers.
 
 Conventions: points are in the camera optical frame (``x`` right, ``y`` down, ``z`` forward, metres);
 pixels are ``(u, v) = (column, row)`` with the origin at the centre of the top-left pixel, so the
@@ -15,7 +15,7 @@ import numpy.typing as npt
 from thermomap.camera.intrinsics import Intrinsics
 from thermomap.geometry.checks import check_array, check_points
 
-__all__ = ["CameraModel", "camera_from_intrinsics", "check_uv"]
+__all__ = ["CameraModel", "check_uv"]
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -140,18 +140,6 @@ def pixel_grid(width: int, height: int) -> Array:
     return np.column_stack([u.ravel(), v.ravel()])
 
 
-def camera_from_intrinsics(intrinsics: Intrinsics) -> CameraModel:
-    """The camera model for ``intrinsics.model``: ``PinholeCamera`` or ``FisheyeCamera``."""
-    from thermomap.camera.fisheye import FisheyeCamera
-    from thermomap.camera.pinhole import PinholeCamera
-
-    if intrinsics.model == "pinhole":
-        return PinholeCamera(intrinsics)
-    if intrinsics.model == "fisheye":
-        return FisheyeCamera(intrinsics)
-    raise ValueError(f"unknown camera model {intrinsics.model!r}")
-
-
 class BaseCamera:
     """Shared state and image-bound helpers of the concrete models (not part of the protocol)."""
 
@@ -178,20 +166,7 @@ class BaseCamera:
         return self._intrinsics.height
 
     def project(self, points_cam: npt.ArrayLike) -> tuple[Array, BoolArray]:
-        """Project points to pixels.
-
-        Parameters
-        ----------
-        points_cam
-            (N, 3) points in the camera optical frame, metres. NaN points are invalid.
-
-        Returns
-        -------
-        uv
-            (N, 2) float64 pixels ``(u, v)``, NaN where not valid.
-        valid
-            (N,) bool: ``Z > 0`` and inside the model's valid field of view (see the class notes).
-        """
+        """Project points to pixels, as :meth:`CameraModel.project` (valid field of view: the class notes)."""
         P = check_points(points_cam, "points_cam", finite=False)
         n = P.shape[0]
         uv, valid = np.empty((n, 2)), np.empty(n, dtype=bool)

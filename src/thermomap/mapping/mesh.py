@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -32,9 +31,6 @@ import numpy.typing as npt
 from thermomap.geometry.checks import check_array, check_points
 from thermomap.mapping._kernels import surfaces
 from thermomap.mapping._kernels.jit import HAVE_NUMBA
-
-if TYPE_CHECKING:
-    from thermomap.mapping.silhouettes import Silhouettes
 
 __all__ = [
     "MeshOptions",
@@ -353,12 +349,6 @@ class RangeImage:
             raise ValueError(f"kind must be 0, 1, 2 or 3, got {kind}")
         close = np.abs(self.azimuth[a] - self.azimuth[b]) <= self.max_gap_rad
         return a[close], b[close]
-
-    def silhouettes(self, normals_lidar: npt.ArrayLike) -> Silhouettes:
-        """Where surfaces end (:func:`thermomap.mapping.silhouettes.find_silhouettes`)."""
-        from thermomap.mapping.silhouettes import find_silhouettes
-
-        return find_silhouettes(self, normals_lidar)
 
 
 def triangulate_rings(

@@ -45,7 +45,7 @@ from thermomap.mapping.occlusion import (
     splat_depth_image,
 )
 from thermomap.mapping.sampling import check_frame_kelvin
-from thermomap.mapping.silhouettes import Silhouettes
+from thermomap.mapping.silhouettes import Silhouettes, find_silhouettes
 from thermomap.types import ThermalFrame
 
 __all__ = [
@@ -447,7 +447,7 @@ def _ring_mesh(
     if not surfaces:
         return _RingMesh(np.zeros((0, 3), dtype=np.intp), normals, Silhouettes.empty())
     triangles = idx[range_image.triangles()]
-    local = range_image.silhouettes(local_normals)
+    local = find_silhouettes(range_image, local_normals)
     return _RingMesh(triangles, normals, local.reindexed(idx))
 
 
