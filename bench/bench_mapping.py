@@ -157,15 +157,21 @@ def _kernel_pass_rate(
     cam = _camera_vector(case.camera, case.T_cam_lidar)
     if table is None:
         arguments = _lookup_arguments(case.frame_k, zbuf, OcclusionConfig())
-        run = partial(per_point.map_points_kernel, model, cam, points, *arguments, *outputs)
+        run = partial(per_point.map_points_kernel, model, cam, points, *arguments, outputs)
     else:
         height, width = case.frame_k.shape
         cfg = OcclusionConfig()
         noise, rel = float(cfg.tolerance_m(0.0)), cfg.relative_tolerance
         run = partial(
-            texel.map_points_texel_kernel, model, cam, points, table, width, height, True, False, noise, rel
+            texel.map_points_texel_kernel,
+            model,
+            cam,
+            points,
+            table,
+            (width, height),
+            (True, False, noise, rel),
         )
-        run = partial(run, *outputs)
+        run = partial(run, outputs)
     run()  # compile this dtype's specialisation (or load it from the cache)
     rate, _, _ = cpu_rate(run, n, repeat=5)
     return rate

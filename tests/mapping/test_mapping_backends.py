@@ -117,7 +117,7 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
     bilinear.depth_footprint_kernel(zbuf, False, depth_px)
     _plain(bilinear.depth_footprint_kernel)(zbuf, False, depth_px_plain)
     np.testing.assert_array_equal(depth_px_plain, depth_px)
-    lookup_args = (image, depth_px, True, False, 0.06, 0.03)
+    lookup_args = (image, depth_px, (True, False, 0.06, 0.03))
     for name in ("folding", "fisheye"):
         camera = _cameras()[name]
         model = MODEL_PINHOLE if name == "folding" else MODEL_FISHEYE
@@ -138,7 +138,7 @@ def test_the_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.rand
         for a, b in zip(*looked, strict=True):
             np.testing.assert_array_equal(a, b)
         fused = (np.empty((3000, 2)), np.empty(3000, np.int8), np.empty(3000), np.empty(3000, bool))
-        _plain(per_point.map_points_kernel)(model, cam, points, *lookup_args, *fused)
+        _plain(per_point.map_points_kernel)(model, cam, points, *lookup_args, fused)
         np.testing.assert_array_equal(fused[0], uv)
         np.testing.assert_array_equal(fused[1], status)
         np.testing.assert_array_equal(fused[2], looked[0][0])

@@ -123,8 +123,9 @@ def test_nearest_depth_pixel_on_ties_and_image_edges(rng: np.random.Generator) -
     direct = (np.empty(m), np.empty(m, bool))
     from_texels = (np.empty(m), np.empty(m, bool))
     depth_test = (True, True, 0.05, 0.0)
-    per_point.lookup_block(footprints, bu, bv, bw, bs, m, image, zbuf, depth_test, *direct)
-    args = (footprints, bu, bv, bw, bs, m, table, (width, height), depth_test)
+    gathered = np.empty((5, m))
+    per_point.read_block(footprints, (bu, bv, bw, bs), m, image, zbuf, depth_test, gathered, *direct)
+    args = (footprints, (bu, bv, bw, bs), m, table, (width, height), depth_test)
     texel.texel_lookup_block(*args, *from_texels)
     _assert_same(from_texels, direct)
     assert 0.3 < direct[1].mean() < 0.5  # about half of the 4 in 5 that are in the image
@@ -152,8 +153,8 @@ def test_texel_kernels_as_plain_python_agree_with_their_compiled_form(rng: np.ra
         noise = float(config.tolerance_m(0.0))
         nearest = config.footprint == "nearest"
         _plain(texel.map_points_texel_kernel)(
-            MODEL_PINHOLE, _camera_vector(camera, T), points, table, 80, 60, True, nearest, noise,
-            config.relative_tolerance, *plain,
+            MODEL_PINHOLE, _camera_vector(camera, T), points, table, (80, 60),
+            (True, nearest, noise, config.relative_tolerance), plain,
         )  # fmt: skip
         _assert_same(plain, compiled)
         assert (compiled[1] == per_point.STATUS_IN_IMAGE).sum() > 200

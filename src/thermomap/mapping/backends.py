@@ -182,9 +182,17 @@ def rasterize(
     return buf
 
 
+DepthTest = tuple[bool, bool, float, float]
+
+
+def _depth_test(cfg: OcclusionConfig, use_depth: bool) -> DepthTest:
+    """The kernels' depth-test parameters: (use_depth, nearest_footprint, noise_m, relative_tolerance)."""
+    return use_depth, cfg.footprint == "nearest", float(cfg.tolerance_m(0.0)), cfg.relative_tolerance
+
+
 def _lookup_arguments(
     image_k: FloatArray, inv_depth: FloatArray | None, cfg: OcclusionConfig
-) -> tuple[FloatArray, FloatArray, bool, bool, float, float]:
+) -> tuple[FloatArray, FloatArray, DepthTest]:
     """The kernels' image, depth-test image and depth-test parameters."""
     image = np.ascontiguousarray(image_k, dtype=np.float64)
     nearest = cfg.footprint == "nearest"
@@ -193,8 +201,7 @@ def _lookup_arguments(
     else:
         depth_px = np.empty(inv_depth.shape)
         bilinear.depth_footprint_kernel(np.ascontiguousarray(inv_depth, dtype=np.float64), nearest, depth_px)
-    noise = float(cfg.tolerance_m(0.0))
-    return image, depth_px, inv_depth is not None, nearest, noise, cfg.relative_tolerance
+    return image, depth_px, _depth_test(cfg, inv_depth is not None)
 
 
 def lookup(
@@ -348,7 +355,11 @@ def map_points(
     points = _kernel_points(points_lidar)
     if texels is False:
         per_point.map_points_kernel(
-            model, cam, points, *_lookup_arguments(image_k, inv_depth, cfg), uv, status, temperature, occluded
+            model,
+            cam,
+            points,
+            *_lookup_arguments(image_k, inv_depth, cfg),
+            (uv, status, temperature, occluded),
         )
         return uv, status, temperature, occluded
     height, width = image_k.shape
@@ -358,22 +369,14 @@ def map_points(
             f"texels must have shape ({height * width}, {texel.TEXEL_SLOTS}) float64, "
             f"got {table.shape} {table.dtype}"
         )
-    noise = float(cfg.tolerance_m(0.0))
     texel.map_points_texel_kernel(
         model,
         cam,
         points,
         np.ascontiguousarray(table),
-        width,
-        height,
-        inv_depth is not None,
-        cfg.footprint == "nearest",
-        noise,
-        cfg.relative_tolerance,
-        uv,
-        status,
-        temperature,
-        occluded,
+        (width, height),
+        _depth_test(cfg, inv_depth is not None),
+        (uv, status, temperature, occluded),
     )
     return uv, status, temperature, occluded
 
@@ -532,10 +535,7 @@ def map_points_lean(
             _kernel_points(points_lidar),
             frame.image_f32,
             frame.depth_f32,
-            frame.inv_depth is not None,
-            cfg.footprint == "nearest",
-            float(cfg.tolerance_m(0.0)),
-            cfg.relative_tolerance,
+            _depth_test(cfg, frame.inv_depth is not None),
             temperature,
             code,
         )

@@ -19,11 +19,13 @@ import numpy as np
 from thermomap.mapping._kernels.jit import jit, jit_inline
 
 __all__ = [
+    "bilinear_mix",
     "depth_footprint_kernel",
     "footprint",
     "footprint_buffers",
     "hidden_by_depth",
     "nonzero_weight_reading",
+    "shown_reading",
 ]
 
 
@@ -39,6 +41,28 @@ def footprint(u: float, v: float, inside: bool, width_px: int, height_px: int) -
     u0 = min(max(math.floor(u), 0.0), width_px - 2.0)
     v0 = min(max(math.floor(v), 0.0), height_px - 2.0)
     return np.uint64(v0 * width_px + u0), min(max(u - u0, 0.0), 1.0), min(max(v - v0, 0.0), 1.0)
+
+
+@jit_inline
+def bilinear_mix(
+    top_left: Any, top_right: Any, bottom_left: Any, bottom_right: Any, weight_u: Any, weight_v: Any, one: Any
+) -> Any:
+    """Bilinear reading of four pixels: along u on the top and the bottom row, then along v.
+
+    ``one`` carries the arithmetic's dtype (float64 or float32).
+    """
+    top = top_left * (one - weight_u) + top_right * weight_u
+    bottom = bottom_left * (one - weight_u) + bottom_right * weight_u
+    return top * (one - weight_v) + bottom * weight_v
+
+
+@jit_inline
+def shown_reading(value: float, shown: bool, pixels: Any, weight_u: float, weight_v: float) -> float:
+    """The temperature a float64 reading ``value`` gives: NaN unless ``shown``; a NaN ``value`` read
+    again from the ``pixels`` (top left, top right, bottom left, bottom right) of non-zero weight."""
+    if shown and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
+        value = nonzero_weight_reading(pixels[0], pixels[1], pixels[2], pixels[3], weight_u, weight_v, 1.0)
+    return value if shown else math.nan
 
 
 @jit_inline

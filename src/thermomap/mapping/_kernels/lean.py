@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from thermomap.mapping._kernels.bilinear import nonzero_weight_reading
+from thermomap.mapping._kernels.bilinear import bilinear_mix, nonzero_weight_reading
 from thermomap.mapping._kernels.jit import jit, jit_fast
 from thermomap.mapping._kernels.lens import (
     camera_parameters,
@@ -190,9 +190,7 @@ def mix_block(
     for k in range(count):
         fu = weight_u[k]
         fv = weight_v[k]
-        top = top_left[k] * (one - fu) + top_right[k] * fu
-        bottom = bottom_left[k] * (one - fu) + bottom_right[k] * fu
-        value = top * (one - fv) + bottom * fv
+        value = bilinear_mix(top_left[k], top_right[k], bottom_left[k], bottom_right[k], fu, fv, one)
         z = z_cam_m[k]
         this_code = point_code[k]
         hidden = (
@@ -229,10 +227,7 @@ def map_points_lean_kernel(
     points: Any,
     image_k: Any,
     depth_px: Any,
-    use_depth: bool,
-    nearest_footprint: bool,
-    noise_m: float,
-    relative_tolerance: float,
+    depth_test: Any,
     temperature_k: Any,
     code: Any,
 ) -> None:
@@ -241,7 +236,8 @@ def map_points_lean_kernel(
     ``camera`` (25,) float32 :func:`.lens.camera_vector` of a pinhole camera; ``points`` (n, 3)
     C-contiguous, float32 (read as they are) or float64 (rounded to float32 on load); ``image_k`` (H, W)
     float32 kelvin and ``depth_px`` (H, W) float32 (:func:`.bilinear.depth_footprint_kernel` of the
-    z-buffer; any (2, 2) array without a depth test), both of the camera's size. Writes
+    z-buffer; any (2, 2) array without a depth test), both of the camera's size; ``depth_test`` =
+    (use_depth, nearest_footprint, noise_m, relative_tolerance) as :func:`.per_point.lookup_kernel`. Writes
     ``temperature_k`` (n,) float32 kelvin (NaN unless shown) and ``code`` (n,) uint8 (``LEAN_*``).
     """
     n = points.shape[0]
@@ -250,7 +246,8 @@ def map_points_lean_kernel(
     points_flat = points.reshape(points.size)
     image_flat = image_k.reshape(image_k.size)
     depth_flat = depth_px.reshape(depth_px.size)
-    depth_test = (use_depth, np.float32(noise_m), np.float32(relative_tolerance))
+    use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
+    lean_depth_test = (use_depth, np.float32(noise_m), np.float32(relative_tolerance))
     readings = (
         np.empty(LEAN_BLOCK, dtype=np.int32),  # top-left pixel index
         np.empty(LEAN_BLOCK, dtype=np.int32),  # depth-test pixel index
@@ -269,6 +266,6 @@ def map_points_lean_kernel(
         gather_block(readings, count, image_flat, width, depth_flat, use_depth, gathered)
         block_temperature, block_code = temperature_k[start:stop], code[start:stop]
         if mix_block(
-            gathered, readings, z_block, code_block, count, depth_test, block_temperature, block_code
+            gathered, readings, z_block, code_block, count, lean_depth_test, block_temperature, block_code
         ):
             nan_fix_block(gathered, readings, count, block_temperature, block_code)

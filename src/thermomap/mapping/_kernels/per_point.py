@@ -16,10 +16,10 @@ Points are handled in blocks of :data:`BLOCK` whose buffers stay in L1 cache. Pe
 
 :func:`map_points_kernel` does it all in one pass for a z-buffer known in advance;
 :func:`project_kernel` and :func:`lookup_kernel` are its two halves. Point status codes are the
-``STATUS_*`` constants. The depth test hides a point of depth ``z`` when
-``inv_depth · (z − (noise_m + relative_tolerance · z)) > 1``; its parameters travel as one tuple
-``depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)``, a block's footprints as
-``footprints = (pixel_index, weight_u, weight_v)``.
+``STATUS_*`` constants. The depth test's parameters travel as one tuple
+``depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)`` (:mod:`.bilinear`), a
+block's footprints as ``footprints = (pixel_index, weight_u, weight_v)`` and what the projection wrote
+for it as ``projection = (u_px, v_px, z_cam_m, status)``.
 """
 
 from __future__ import annotations
@@ -30,10 +30,12 @@ from typing import Any
 import numpy as np
 
 from thermomap.mapping._kernels.bilinear import (
+    bilinear_mix,
     footprint,
     footprint_buffers,
     hidden_by_depth,
     nonzero_weight_reading,
+    shown_reading,
 )
 from thermomap.mapping._kernels.jit import jit, jit_fast, jit_inline
 from thermomap.mapping._kernels.lens import (
@@ -54,11 +56,11 @@ __all__ = [
     "STATUS_OUTSIDE_FOV",
     "STATUS_OUTSIDE_IMAGE",
     "footprint_block",
-    "lookup_block",
     "lookup_kernel",
     "map_points_kernel",
     "project_block",
     "project_kernel",
+    "project_range",
     "read_block",
 ]
 
@@ -171,58 +173,6 @@ def footprint_block(
 
 
 @jit
-def lookup_block(
-    footprints: Any,
-    u_px: Any,
-    v_px: Any,
-    z_cam_m: Any,
-    status: Any,
-    count: int,
-    image_k: Any,
-    depth_px: Any,
-    depth_test: Any,
-    temperature_k: Any,
-    occluded: Any,
-) -> None:
-    """Depth test and bilinear reading of ``count`` footprints into ``temperature_k``, ``occluded``.
-
-    ``image_k`` (H, W) kelvin; ``depth_px`` (H, W) from :func:`.bilinear.depth_footprint_kernel`. The
-    operations and their order are those of :func:`.occlusion.occluded_points` and
-    :func:`.sampling.sample_bilinear`, so the results agree exactly. Branch-free but for the rare NaN pixel.
-    """
-    pixel_index, weight_u, weight_v = footprints
-    use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
-    height, width = image_k.shape[0], image_k.shape[1]
-    row = np.uint64(width)  # unsigned indices: no negative-index wraparound per read
-    one = np.uint64(1)
-    image = image_k.reshape(image_k.size)
-    depth = depth_px.reshape(depth_px.size)
-    for k in range(count):
-        inside = status[k] == STATUS_IN_IMAGE
-        i = pixel_index[k]
-        fu = weight_u[k]
-        fv = weight_v[k]
-        top = image[i] * (1.0 - fu) + image[i + one] * fu
-        bottom = image[i + row] * (1.0 - fu) + image[i + row + one] * fu
-        value = top * (1.0 - fv) + bottom * fv
-        hidden = False
-        if use_depth:
-            if nearest_footprint:
-                u = u_px[k] if inside else 0.0
-                v = v_px[k] if inside else 0.0
-                w = depth[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
-            else:
-                w = depth[i]
-            hidden = inside & hidden_by_depth(w, z_cam_m[k], noise_m, relative_tolerance)
-        if inside and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
-            value = nonzero_weight_reading(
-                image[i], image[i + one], image[i + row], image[i + row + one], fu, fv, 1.0
-            )
-        occluded[k] = hidden
-        temperature_k[k] = value if (inside and not hidden) else math.nan
-
-
-@jit
 def gather_block(
     pixel_index: Any,
     count: int,
@@ -241,29 +191,21 @@ def gather_block(
     one = np.uint64(1)
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
     depth_value = gathered[4]
-    if use_depth:
-        for k in range(count):
-            i = pixel_index[k]
-            top_left[k] = image_flat[i]
-            top_right[k] = image_flat[i + one]
-            bottom_left[k] = image_flat[i + row]
-            bottom_right[k] = image_flat[i + row + one]
+    for k in range(count):
+        i = pixel_index[k]
+        top_left[k] = image_flat[i]
+        top_right[k] = image_flat[i + one]
+        bottom_left[k] = image_flat[i + row]
+        bottom_right[k] = image_flat[i + row + one]
+        if use_depth:
             depth_value[k] = depth_flat[i]
-    else:
-        for k in range(count):
-            i = pixel_index[k]
-            top_left[k] = image_flat[i]
-            top_right[k] = image_flat[i + one]
-            bottom_left[k] = image_flat[i + row]
-            bottom_right[k] = image_flat[i + row + one]
 
 
 @jit
 def mix_block(
     gathered: Any,
     footprints: Any,
-    z_cam_m: Any,
-    status: Any,
+    projection: Any,
     count: int,
     depth_test: Any,
     temperature_k: Any,
@@ -271,18 +213,21 @@ def mix_block(
 ) -> int:
     """Bilinear mix and depth test of gathered footprints (:func:`gather_block`); branch-free.
 
-    The expressions of :func:`lookup_block` in the same order (no ``fastmath``: identical results).
+    The expressions of :func:`read_block`'s single loop in the same order (no ``fastmath``: identical
+    results).
     Returns how many shown readings came out NaN (a NaN among the four pixels), for :func:`nan_fix_block`.
     """
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
     depth_value = gathered[4]
     _, weight_u, weight_v = footprints
+    _, _, z_cam_m, status = projection
     use_depth, _, noise_m, relative_tolerance = depth_test
     nan_count = 0
     for k in range(count):
         inside = status[k] == STATUS_IN_IMAGE
         fu = weight_u[k]
         fv = weight_v[k]
+        # bilinear_mix written out: inlined, it left this loop vectorised half as much
         top = top_left[k] * (1.0 - fu) + top_right[k] * fu
         bottom = bottom_left[k] * (1.0 - fu) + bottom_right[k] * fu
         value = top * (1.0 - fv) + bottom * fv
@@ -298,7 +243,7 @@ def mix_block(
 def nan_fix_block(
     gathered: Any, footprints: Any, status: Any, count: int, occluded: Any, temperature_k: Any
 ) -> None:
-    """Shown readings that came out NaN: the pixels of non-zero weight only (as :func:`lookup_block`)."""
+    """Shown readings that came out NaN: the pixels of non-zero weight only (as :func:`read_block`)."""
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
     _, weight_u, weight_v = footprints
     for k in range(count):
@@ -312,10 +257,7 @@ def nan_fix_block(
 @jit
 def read_block(
     footprints: Any,
-    u_px: Any,
-    v_px: Any,
-    z_cam_m: Any,
-    status: Any,
+    projection: Any,
     count: int,
     image_k: Any,
     depth_px: Any,
@@ -324,32 +266,66 @@ def read_block(
     temperature_k: Any,
     occluded: Any,
 ) -> None:
-    """:func:`lookup_block`'s results, split in a pure gather and a SIMD mix (``gathered``: (5, >= count) scratch).
+    """Depth test and bilinear reading of ``count`` footprints into ``temperature_k``, ``occluded``.
 
-    The nearest footprint's depth read depends on the rounded pixel, not the footprint: it takes the
-    single-loop :func:`lookup_block`.
+    ``projection`` = (u_px, v_px, z_cam_m, status) of the block's points (:func:`project_block`);
+    ``image_k`` (H, W) kelvin; ``depth_px`` (H, W) from :func:`.bilinear.depth_footprint_kernel`;
+    ``gathered`` (5, >= count) scratch. The operations and their order are those of
+    :func:`.occlusion.occluded_points` and :func:`.sampling.sample_bilinear`, so the results agree
+    exactly. A pure gather (:func:`gather_block`), then a SIMD mix (:func:`mix_block`); the nearest
+    footprint's depth read depends on the rounded pixel, not the footprint: one loop of its own,
+    branch-free but for the rare NaN pixel.
     """
-    use_depth, nearest_footprint, _, _ = depth_test
-    if use_depth and nearest_footprint:
-        lookup_block(
-            footprints,
-            u_px,
-            v_px,
-            z_cam_m,
-            status,
-            count,
-            image_k,
-            depth_px,
-            depth_test,
-            temperature_k,
-            occluded,
-        )
-        return
+    use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
     image_flat = image_k.reshape(image_k.size)
     depth_flat = depth_px.reshape(depth_px.size)
-    gather_block(footprints[0], count, image_flat, image_k.shape[1], depth_flat, use_depth, gathered)
-    if mix_block(gathered, footprints, z_cam_m, status, count, depth_test, temperature_k, occluded):
-        nan_fix_block(gathered, footprints, status, count, occluded, temperature_k)
+    if not (use_depth and nearest_footprint):
+        gather_block(footprints[0], count, image_flat, image_k.shape[1], depth_flat, use_depth, gathered)
+        if mix_block(gathered, footprints, projection, count, depth_test, temperature_k, occluded):
+            nan_fix_block(gathered, footprints, projection[3], count, occluded, temperature_k)
+        return
+    pixel_index, weight_u, weight_v = footprints
+    u_px, v_px, z_cam_m, status = projection
+    height, width = image_k.shape[0], image_k.shape[1]
+    row = np.uint64(width)  # unsigned indices: no negative-index wraparound per read
+    one = np.uint64(1)
+    for k in range(count):
+        inside = status[k] == STATUS_IN_IMAGE
+        i = pixel_index[k]
+        fu = weight_u[k]
+        fv = weight_v[k]
+        pixels = (image_flat[i], image_flat[i + one], image_flat[i + row], image_flat[i + row + one])
+        value = bilinear_mix(pixels[0], pixels[1], pixels[2], pixels[3], fu, fv, 1.0)
+        u = u_px[k] if inside else 0.0
+        v = v_px[k] if inside else 0.0
+        w = depth_flat[min(max(round(v), 0), height - 1) * width + min(max(round(u), 0), width - 1)]
+        hidden = inside & hidden_by_depth(w, z_cam_m[k], noise_m, relative_tolerance)
+        occluded[k] = hidden
+        temperature_k[k] = shown_reading(value, inside and not hidden, pixels, fu, fv)
+
+
+@jit
+def project_range(
+    model: int,
+    camera: Any,
+    points_flat: Any,
+    uv_flat: Any,
+    status: Any,
+    start: int,
+    stop: int,
+    buffers: tuple[Any, Any],
+) -> tuple[Any, Any, Any, Any]:
+    """:func:`project_block` of points ``start:stop`` into their rows of ``uv_flat`` and ``status``.
+
+    ``points_flat`` and ``uv_flat``: all the points' (n, 3) and pixels' (n, 2) rows flattened;
+    ``buffers`` = (z_cam_m, footprints) of the block. Returns the block's ``projection`` (u_px, v_px,
+    z_cam_m, status), views of those rows and buffers.
+    """
+    z_cam_m, footprints = buffers
+    block_uv, block_status = uv_flat[2 * start : 2 * stop], status[start:stop]
+    block_points = points_flat[3 * start : 3 * stop]
+    project_block(model, camera, block_points, stop - start, block_uv, block_status, z_cam_m, footprints)
+    return block_uv[0::2], block_uv[1::2], z_cam_m, block_status
 
 
 @jit
@@ -363,12 +339,9 @@ def project_kernel(model: int, camera: Any, points: Any, uv_px: Any, z_cam_m: An
     points_flat, uv_flat = points.reshape(points.size), uv_px.reshape(uv_px.size)
     footprints = footprint_buffers(BLOCK)
     for start in range(0, n, BLOCK):
-        count = min(BLOCK, n - start)
-        stop = start + count
-        project_block(
-            model, camera, points_flat[3 * start : 3 * stop], count, uv_flat[2 * start : 2 * stop],
-            status[start:stop], z_cam_m[start:stop], footprints,
-        )  # fmt: skip
+        stop = min(start + BLOCK, n)
+        buffers = (z_cam_m[start:stop], footprints)
+        project_range(model, camera, points_flat, uv_flat, status, start, stop, buffers)
 
 
 @jit
@@ -378,22 +351,19 @@ def lookup_kernel(
     status: Any,
     image_k: Any,
     depth_px: Any,
-    use_depth: bool,
-    nearest_footprint: bool,
-    noise_m: float,
-    relative_tolerance: float,
+    depth_test: Any,
     temperature_k: Any,
     occluded: Any,
 ) -> None:
     """Depth test and bilinear lookup of the points with ``status == STATUS_IN_IMAGE``.
 
     As :func:`.occlusion.occluded_points` (with ``tolerance = noise_m + relative_tolerance · z``) and
-    :func:`.sampling.sample_bilinear`; ``depth_px`` is :func:`.bilinear.depth_footprint_kernel` of the z-buffer.
-    Writes ``temperature_k`` (NaN unless read) and ``occluded``.
+    :func:`.sampling.sample_bilinear`; ``depth_px`` is :func:`.bilinear.depth_footprint_kernel` of the
+    z-buffer; ``depth_test`` = (use_depth, nearest_footprint, noise_m, relative_tolerance). Writes
+    ``temperature_k`` (NaN unless read) and ``occluded``.
     """
     n = uv_px.shape[0]
     width, height = image_k.shape[1], image_k.shape[0]
-    depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)
     u_block, v_block = np.empty(BLOCK), np.empty(BLOCK)
     footprints = footprint_buffers(BLOCK)
     gathered = np.empty((5, BLOCK + 8))  # rows 8 doubles longer than a page multiple apart: no 4 KiB aliasing
@@ -405,9 +375,10 @@ def lookup_kernel(
             v_block[k] = uv_px[start + k, 1]
         block_status = status[start:stop]
         footprint_block(u_block, v_block, block_status, count, width, height, footprints)
+        projection = (u_block, v_block, z_cam_m[start:stop], block_status)
         read_block(
-            footprints, u_block, v_block, z_cam_m[start:stop], block_status, count, image_k, depth_px,
-            depth_test, gathered, temperature_k[start:stop], occluded[start:stop],
+            footprints, projection, count, image_k, depth_px, depth_test, gathered, temperature_k[start:stop],
+            occluded[start:stop],
         )  # fmt: skip
 
 
@@ -418,44 +389,27 @@ def map_points_kernel(
     points: Any,
     image_k: Any,
     depth_px: Any,
-    use_depth: bool,
-    nearest_footprint: bool,
-    noise_m: float,
-    relative_tolerance: float,
-    uv_px: Any,
-    status: Any,
-    temperature_k: Any,
-    occluded: Any,
+    depth_test: Any,
+    out: tuple[Any, Any, Any, Any],
 ) -> None:
     """:func:`project_kernel` and :func:`lookup_kernel` block by block in one pass (no depth output).
 
     Per block of :data:`BLOCK` points, all in L1 cache: project, write the pixels and status, take the
     footprints (one SIMD loop), gather the pixels (scalar loads), mix and depth-test (SIMD). ``points``
-    (float64 or float32) and ``uv_px`` C-contiguous; ``image_k`` of the camera's size (ValueError
-    otherwise).
+    (float64 or float32) C-contiguous; ``image_k`` of the camera's size (ValueError otherwise);
+    ``depth_test`` as :func:`lookup_kernel`. Writes ``out`` = (uv_px (n, 2) C-contiguous, status,
+    temperature_k, occluded), as :func:`project_kernel` and :func:`lookup_kernel`.
     """
+    uv_px, status, temperature_k, occluded = out
     n = points.shape[0]
     check_image_size(camera, image_k.shape[1], image_k.shape[0])
-    depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)
     points_flat, uv_flat = points.reshape(points.size), uv_px.reshape(uv_px.size)
-    z_block = np.empty(BLOCK)
-    footprints = footprint_buffers(BLOCK)
     gathered = np.empty((5, BLOCK + 8))
+    buffers = (np.empty(BLOCK), footprint_buffers(BLOCK))  # the block's depths and footprints
     for start in range(0, n, BLOCK):
-        count = min(BLOCK, n - start)
-        stop = start + count
-        block_uv, block_status = uv_flat[2 * start : 2 * stop], status[start:stop]
-        project_block(
-            model,
-            camera,
-            points_flat[3 * start : 3 * stop],
-            count,
-            block_uv,
-            block_status,
-            z_block,
-            footprints,
-        )
+        stop = min(start + BLOCK, n)
+        projection = project_range(model, camera, points_flat, uv_flat, status, start, stop, buffers)
         read_block(
-            footprints, block_uv[0::2], block_uv[1::2], z_block, block_status, count, image_k, depth_px,
-            depth_test, gathered, temperature_k[start:stop], occluded[start:stop],
+            buffers[1], projection, stop - start, image_k, depth_px, depth_test, gathered,
+            temperature_k[start:stop], occluded[start:stop],
         )  # fmt: skip

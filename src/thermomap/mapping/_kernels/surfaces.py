@@ -275,10 +275,10 @@ def silhouette_fractions_kernel(
             scale = r_a / math.sqrt(dx * dx + dy * dy + dz * dz)
             arc[3 * k], arc[3 * k + 1], arc[3 * k + 2] = dx * scale, dy * scale, dz * scale
         project_block(model, camera, arc, n_samples, arc_uv, status, z_arc, footprints)
+        projection = (arc_uv[0::2], arc_uv[1::2], z_arc, status)
         read_block(
-            footprints, arc_uv[0::2], arc_uv[1::2], z_arc, status, n_samples, image_k, image_k, no_depth_test,
-            gathered, values, hidden,
-        )  # fmt: skip
+            footprints, projection, n_samples, image_k, image_k, no_depth_test, gathered, values, hidden
+        )
         start = values[0]
         if math.isnan(start):
             out[s] = 0.5

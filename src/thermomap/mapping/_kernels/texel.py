@@ -15,10 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from thermomap.mapping._kernels.bilinear import footprint_buffers, hidden_by_depth, nonzero_weight_reading
+from thermomap.mapping._kernels.bilinear import (
+    bilinear_mix,
+    footprint_buffers,
+    hidden_by_depth,
+    shown_reading,
+)
 from thermomap.mapping._kernels.jit import jit
 from thermomap.mapping._kernels.lens import check_image_size
-from thermomap.mapping._kernels.per_point import BLOCK, STATUS_IN_IMAGE, project_block
+from thermomap.mapping._kernels.per_point import BLOCK, STATUS_IN_IMAGE, project_range
 
 __all__ = ["TEXEL_SLOTS", "map_points_texel_kernel", "texel_lookup_block", "texel_table_kernel"]
 
@@ -62,10 +67,7 @@ def texel_table_kernel(
 @jit
 def texel_lookup_block(
     footprints: Any,
-    u_px: Any,
-    v_px: Any,
-    z_cam_m: Any,
-    status: Any,
+    projection: Any,
     count: int,
     texels: Any,
     image_size: tuple[int, int],
@@ -73,12 +75,13 @@ def texel_lookup_block(
     temperature_k: Any,
     occluded: Any,
 ) -> None:
-    """:func:`.per_point.lookup_block` reading one texel record (:func:`texel_table_kernel`) per point.
+    """:func:`.per_point.read_block` reading one texel record (:func:`texel_table_kernel`) per point.
 
-    ``image_size`` = (width, height) in pixels; the other arguments as :func:`.per_point.lookup_block`.
+    ``image_size`` = (width, height) in pixels; the other arguments as :func:`.per_point.read_block`.
     The same operations in the same order on the same values, so the results are identical.
     """
     pixel_index, weight_u, weight_v = footprints
+    u_px, v_px, z_cam_m, status = projection
     use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
     width, height = image_size
     slots = np.uint64(TEXEL_SLOTS)
@@ -92,9 +95,7 @@ def texel_lookup_block(
         t11 = flat[base + np.uint64(3)]
         fu = weight_u[k]
         fv = weight_v[k]
-        top = t00 * (1.0 - fu) + t01 * fu
-        bottom = t10 * (1.0 - fu) + t11 * fu
-        value = top * (1.0 - fv) + bottom * fv
+        value = bilinear_mix(t00, t01, t10, t11, fu, fv, 1.0)
         hidden = False
         if use_depth:
             if nearest_footprint:  # which of the four pixels round(u), round(v) is (0 or 1 step each way)
@@ -108,10 +109,8 @@ def texel_lookup_block(
             else:
                 w = flat[base + np.uint64(4)]
             hidden = inside & hidden_by_depth(w, z_cam_m[k], noise_m, relative_tolerance)
-        if inside and not hidden and math.isnan(value):  # a NaN pixel of zero weight must not spoil it
-            value = nonzero_weight_reading(t00, t01, t10, t11, fu, fv, 1.0)
         occluded[k] = hidden
-        temperature_k[k] = value if (inside and not hidden) else math.nan
+        temperature_k[k] = shown_reading(value, inside and not hidden, (t00, t01, t10, t11), fu, fv)
 
 
 @jit
@@ -120,44 +119,27 @@ def map_points_texel_kernel(
     camera: Any,
     points: Any,
     texels: Any,
-    width_px: int,
-    height_px: int,
-    use_depth: bool,
-    nearest_footprint: bool,
-    noise_m: float,
-    relative_tolerance: float,
-    uv_px: Any,
-    status: Any,
-    temperature_k: Any,
-    occluded: Any,
+    image_size: tuple[int, int],
+    depth_test: Any,
+    out: tuple[Any, Any, Any, Any],
 ) -> None:
     """:func:`.per_point.map_points_kernel` reading one texel record per point (:func:`texel_table_kernel`).
 
-    The same results; ValueError unless ``texels`` has one record per pixel of the camera's image.
+    ``image_size`` = (width, height) in pixels; ``out`` as :func:`.per_point.map_points_kernel`. The same
+    results; ValueError unless ``texels`` has one record per pixel of the camera's image.
     """
+    uv_px, status, temperature_k, occluded = out
     n = points.shape[0]
+    width_px, height_px = image_size
     check_image_size(camera, width_px, height_px)
     if texels.shape[0] != width_px * height_px or texels.shape[1] != TEXEL_SLOTS:
         raise ValueError("the texel table must have one record per pixel")
-    depth_test = (use_depth, nearest_footprint, noise_m, relative_tolerance)
     points_flat, uv_flat = points.reshape(points.size), uv_px.reshape(uv_px.size)
-    z_block = np.empty(BLOCK)
-    footprints = footprint_buffers(BLOCK)
+    buffers = (np.empty(BLOCK), footprint_buffers(BLOCK))  # the block's depths and footprints
     for start in range(0, n, BLOCK):
-        count = min(BLOCK, n - start)
-        stop = start + count
-        block_uv, block_status = uv_flat[2 * start : 2 * stop], status[start:stop]
-        project_block(
-            model,
-            camera,
-            points_flat[3 * start : 3 * stop],
-            count,
-            block_uv,
-            block_status,
-            z_block,
-            footprints,
-        )
+        stop = min(start + BLOCK, n)
+        projection = project_range(model, camera, points_flat, uv_flat, status, start, stop, buffers)
         texel_lookup_block(
-            footprints, block_uv[0::2], block_uv[1::2], z_block, block_status, count, texels,
-            (width_px, height_px), depth_test, temperature_k[start:stop], occluded[start:stop],
+            buffers[1], projection, stop - start, texels, image_size, depth_test, temperature_k[start:stop],
+            occluded[start:stop],
         )  # fmt: skip
