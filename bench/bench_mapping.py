@@ -210,22 +210,20 @@ def _lean_stage_ns(points: PointsArray, case: ParallaxCase, frame: LeanFrame) ->
         n = pts.shape[0]
         width = img2.shape[1]
         flat, img, zb = pts.reshape(pts.size), img2.reshape(img2.size), zb2.reshape(zb2.size)
-        readings = (
-            np.empty(block, np.int32), np.empty(block, np.int32), np.empty(block, np.float32),
-            np.empty(block, np.float32),
-        )  # fmt: skip
+        bidx, didx = np.empty(block, np.int32), np.empty(block, np.int32)
+        bfu, bfv = np.empty(block, np.float32), np.empty(block, np.float32)
         bz, bcode = np.empty(block, np.float32), np.empty(block, np.uint8)
         g, planar = np.empty((5, block + 16), np.float32), np.empty((3, block + 16), np.float32)
         for start in range(0, n, block):
             m = min(block, n - start)
             lean.planar_block(flat[3 * start : 3 * (start + m)], m, planar)
             if stage >= 1:
-                lean.project_block(cam, planar, m, False, readings, bz, bcode)
+                lean.project_block(cam, planar, m, False, bidx, didx, bfu, bfv, bz, bcode)
             if stage >= 2:
-                lean.gather_block(readings, m, img, width, zb, True, g)
+                lean.gather_block(bidx, didx, m, img, width, zb, True, g)
             if stage >= 3:
                 lean.mix_block(
-                    g, readings, bz, bcode, m, (True, noise, rel), t[start : start + m], c[start : start + m]
+                    g, bfu, bfv, bz, bcode, m, True, noise, rel, t[start : start + m], c[start : start + m]
                 )
 
     n = points.shape[0]

@@ -9,15 +9,15 @@ Five operations do per-point or per-pixel work and have two implementations:
 - ``map_points``: ``project`` and ``lookup`` in one pass, for a z-buffer known in advance (float32
   points, as a VLP-16 driver delivers them, are read as they are; ``texels=True`` reads one
   per-frame :func:`texel_table` record per point instead of four image pixels and a depth value:
-  the same results, measured no faster here, see ``bench/bench_mapping.py``; ``out=`` writes into
+  the same results, an opt-in variant (``docs/mapping-performance.md``); ``out=`` writes into
   arrays a streaming caller reuses from frame to frame);
 - ``silhouette_fractions``: where each silhouette's surface ends along its arc, read from the image.
 
 The lean path (:func:`map_points_lean`, with :func:`lean_frame`) is ``map_points`` for a caller that
 wants only each point's temperature and why it has none: float32 arithmetic and reads (one float32 copy
 of the image and of the depth-test image per frame), 5 bytes out per point (float32 kelvin, a uint8
-code, :data:`LEAN_CODES`) instead of 26; 1.5–2.8× the rate of ``map_points`` in the same run
-(``bench/bench_mapping.py``), within ~1e-3 K of it. Pinhole cameras run the lean kernel; other cameras
+code, :data:`LEAN_CODES`) instead of 26, within ~1e-3 K of it (rates: ``docs/mapping-performance.md``).
+Pinhole cameras run the lean kernel; other cameras
 (fisheye) and the NumPy backend take the float64 path and round its results (same codes).
 
 ``"numpy"`` uses the camera model's own ``project`` (any :class:`~thermomap.camera.CameraModel`) and
@@ -424,14 +424,12 @@ class LeanFrame:
 def lean_frame(
     image_k: FloatArray, inv_depth: FloatArray | None, config: OcclusionConfig | None
 ) -> LeanFrame:
-    """The per-frame float32 copies :func:`map_points_lean` reads (~1–2 ms CPU for 640×480).
+    """The per-frame float32 copies :func:`map_points_lean` reads.
 
     Parameters
     ----------
-    image_k
-        (H, W) kelvin.
-    inv_depth
-        (H, W) inverse-depth z-buffer, 1/metres, or ``None`` for no depth test.
+    image_k, inv_depth
+        As :func:`texel_table`.
     config
         The depth test's tolerance and footprint (default :class:`OcclusionConfig`).
     """
@@ -498,8 +496,8 @@ def map_points_lean(
 
     The projection, depth test and bilinear lookup of :func:`map_points` in float32 arithmetic on float32
     copies of the frame: results within ~1e-3 K of the float64 path; a point within float32 rounding of
-    the image border or of the depth-test tolerance may get the other code (measured: at most 2 in 10⁶
-    points on the room and on random clouds; tested < 1e-4 of the points).
+    the image border or of the depth-test tolerance may get the other code (the tests allow 1 point in
+    10⁴; measured: ``docs/mapping-performance.md``).
 
     Parameters
     ----------

@@ -336,8 +336,8 @@ def lookup_temperatures_lean(
     """:func:`lookup_temperatures` for a caller that needs only the temperatures and why some are missing.
 
     The lean path (:func:`thermomap.mapping.backends.map_points_lean`): float32 arithmetic on float32
-    copies of the frame, 5 bytes out per point; within ~1e-3 K of :func:`lookup_temperatures`, at
-    1.5–2.8× its rate (90–160 M points/s on one core here). A streaming caller that maps several
+    copies of the frame, 5 bytes out per point; within ~1e-3 K of :func:`lookup_temperatures`, at a
+    higher rate (``docs/mapping-performance.md``). A streaming caller that maps several
     clouds against one frame builds :func:`~thermomap.mapping.backends.lean_frame` once and calls
     ``map_points_lean`` directly.
 

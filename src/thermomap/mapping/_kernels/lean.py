@@ -66,22 +66,24 @@ def project_block(
     planar: Any,
     count: int,
     nearest_footprint: bool,
-    readings: Any,
+    pixel_index: Any,
+    depth_index: Any,
+    weight_u: Any,
+    weight_v: Any,
     z_cam_m: Any,
     code: Any,
 ) -> None:
     """Pinhole projection of ``count`` points in float32 arithmetic (8 lanes), one branch-free loop.
 
     ``camera`` (25,) float32 :func:`.lens.camera_vector`; ``planar`` (3, >= count) float32 x, y, z
-    columns (:func:`planar_block`). Writes into ``readings`` = (pixel_index, depth_index, weight_u,
-    weight_v) per point the top-left pixel index (int32) and weights of its bilinear reading and the
-    index of its depth-test value (the reading's own for the bilinear footprint, the rounded pixel for
+    columns (:func:`planar_block`). Writes per point the top-left pixel index ``pixel_index`` (int32)
+    and weights ``weight_u``, ``weight_v`` of its bilinear reading, the index ``depth_index`` of its
+    depth-test value (the reading's own for the bilinear footprint, the rounded pixel for
     the nearest); its depth into ``z_cam_m`` and its code into ``code`` (:data:`LEAN_OK` for inside the
     image, else why not). Every constant is a float32 variable so that nothing widens to float64.
     """
     f32 = np.float32
     xs, ys, zs = planar[0], planar[1], planar[2]
-    pixel_index, depth_index, weight_u, weight_v = readings
     rotation, translation, pixel_parameters, distortion, limit, width_f, height_f = camera_parameters(camera)
     zero, one, half, two, inf = f32(0.0), f32(1.0), f32(0.5), f32(2.0), f32(math.inf)
     u_hi, v_hi = width_f - half, height_f - half
@@ -130,9 +132,8 @@ def planar_block(points_flat: Any, count: int, out: Any) -> None:
     """``count`` points' rows (``points_flat`` (>= 3 count,): x, y, z one after the other) as float32
     columns ``out[:, :count]``.
 
-    Reading the (m, 3) rows inside the projection loop makes LLVM deinterleave them with vector
-    permutes, which made that loop ~2× slower on an AVX-512 machine; this copy into L1 lets the
-    projection read three unit-stride float32 columns.
+    Read inside the projection loop, the (m, 3) rows cost vector permutes to deinterleave; this copy
+    into L1 lets the projection read three unit-stride float32 columns (``docs/mapping-performance.md``).
     """
     xs, ys, zs = out[0], out[1], out[2]
     for k in range(count):
@@ -143,10 +144,19 @@ def planar_block(points_flat: Any, count: int, out: Any) -> None:
 
 @jit
 def gather_block(
-    readings: Any, count: int, image_flat: Any, width_px: int, depth_flat: Any, use_depth: bool, gathered: Any
+    pixel_index: Any,
+    depth_index: Any,
+    count: int,
+    image_flat: Any,
+    width_px: int,
+    depth_flat: Any,
+    use_depth: bool,
+    gathered: Any,
 ) -> None:
-    """The four float32 pixels of each reading and its float32 depth-test value into ``gathered`` (5, >= count)."""
-    pixel_index, depth_index = readings[0], readings[1]
+    """The four float32 pixels of each reading and its float32 depth-test value into ``gathered`` (5, >= count).
+
+    ``pixel_index`` and ``depth_index``: the readings' top-left and depth-test pixels (:func:`project_block`).
+    """
     row = np.uint64(width_px)
     one = np.uint64(1)
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
@@ -165,24 +175,25 @@ def gather_block(
 @jit_fast
 def mix_block(
     gathered: Any,
-    readings: Any,
+    weight_u: Any,
+    weight_v: Any,
     z_cam_m: Any,
     point_code: Any,
     count: int,
-    depth_test: Any,
+    use_depth: bool,
+    noise_m: Any,
+    relative_tolerance: Any,
     temperature_k: Any,
     code: Any,
 ) -> bool:
     """Bilinear mix (float32) and depth test of gathered readings, branch-free; writes the outputs.
 
-    ``depth_test`` = (use_depth, noise_m, relative_tolerance), the tolerances float32; ``point_code``
-    the block's codes from :func:`project_block`. Returns whether a shown reading came out NaN (for
-    :func:`nan_fix_block`).
+    ``weight_u``, ``weight_v``: the readings' weights (:func:`project_block`); ``point_code``: the
+    block's codes from :func:`project_block`; ``noise_m`` and ``relative_tolerance`` float32. Returns
+    whether a shown reading came out NaN (for :func:`nan_fix_block`).
     """
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
     depth_value = gathered[4]
-    weight_u, weight_v = readings[2], readings[3]
-    use_depth, noise_m, relative_tolerance = depth_test
     one = np.float32(1.0)
     nan = np.float32(math.nan)
     ok, occluded = np.uint8(LEAN_OK), np.uint8(LEAN_OCCLUDED)
@@ -205,10 +216,11 @@ def mix_block(
 
 
 @jit
-def nan_fix_block(gathered: Any, readings: Any, count: int, temperature_k: Any, code: Any) -> None:
+def nan_fix_block(
+    gathered: Any, weight_u: Any, weight_v: Any, count: int, temperature_k: Any, code: Any
+) -> None:
     """Shown readings that came out NaN: the pixels of non-zero weight only (still NaN: no data)."""
     top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
-    weight_u, weight_v = readings[2], readings[3]
     one = np.float32(1.0)
     for k in range(count):
         if code[k] != LEAN_OK or not math.isnan(temperature_k[k]):
@@ -247,13 +259,9 @@ def map_points_lean_kernel(
     image_flat = image_k.reshape(image_k.size)
     depth_flat = depth_px.reshape(depth_px.size)
     use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
-    lean_depth_test = (use_depth, np.float32(noise_m), np.float32(relative_tolerance))
-    readings = (
-        np.empty(LEAN_BLOCK, dtype=np.int32),  # top-left pixel index
-        np.empty(LEAN_BLOCK, dtype=np.int32),  # depth-test pixel index
-        np.empty(LEAN_BLOCK, dtype=np.float32),  # weight u
-        np.empty(LEAN_BLOCK, dtype=np.float32),  # weight v
-    )
+    noise_f32, relative_f32 = np.float32(noise_m), np.float32(relative_tolerance)
+    pixel_index, depth_index = np.empty(LEAN_BLOCK, dtype=np.int32), np.empty(LEAN_BLOCK, dtype=np.int32)
+    weight_u, weight_v = np.empty(LEAN_BLOCK, dtype=np.float32), np.empty(LEAN_BLOCK, dtype=np.float32)
     z_block = np.empty(LEAN_BLOCK, dtype=np.float32)
     code_block = np.empty(LEAN_BLOCK, dtype=np.uint8)
     gathered = np.empty((5, LEAN_BLOCK + 16), dtype=np.float32)  # rows not a page multiple apart
@@ -262,10 +270,14 @@ def map_points_lean_kernel(
         count = min(LEAN_BLOCK, n - start)
         stop = start + count
         planar_block(points_flat[3 * start : 3 * stop], count, planar)
-        project_block(camera, planar, count, nearest_footprint, readings, z_block, code_block)
-        gather_block(readings, count, image_flat, width, depth_flat, use_depth, gathered)
+        project_block(
+            camera, planar, count, nearest_footprint, pixel_index, depth_index, weight_u, weight_v, z_block,
+            code_block,
+        )  # fmt: skip
+        gather_block(pixel_index, depth_index, count, image_flat, width, depth_flat, use_depth, gathered)
         block_temperature, block_code = temperature_k[start:stop], code[start:stop]
         if mix_block(
-            gathered, readings, z_block, code_block, count, lean_depth_test, block_temperature, block_code
-        ):
-            nan_fix_block(gathered, readings, count, block_temperature, block_code)
+            gathered, weight_u, weight_v, z_block, code_block, count, use_depth, noise_f32, relative_f32, block_temperature,
+            block_code,
+        ):  # fmt: skip
+            nan_fix_block(gathered, weight_u, weight_v, count, block_temperature, block_code)

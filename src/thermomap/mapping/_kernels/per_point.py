@@ -84,31 +84,18 @@ def _load_point(
 
 
 @jit_inline
-def _point_outputs(
-    u: float,
-    v: float,
-    z_cam: float,
-    flags: tuple[bool, bool, bool],
-    image_bounds: tuple[float, float, int, int],
-) -> tuple[int, float, float, float, Any, float, float]:
-    """What :func:`project_block` stores for one projected point.
-
-    ``flags`` = (finite, in front, inside the valid field of view); ``image_bounds`` = (u and v bounds
-    of the image, width and height in pixels). Returns (status, u, v (NaN unless projected), depth (NaN
-    for invalid points), then the :func:`footprint` index and weights).
-    """
-    finite, front, valid = flags
-    u_hi, v_hi, width_px, height_px = image_bounds
+def _classified(
+    u: float, v: float, finite: bool, front: bool, valid: bool, u_hi: float, v_hi: float
+) -> tuple[int, float, float]:
+    """A projected point's status (``finite``, in ``front``, inside the ``valid`` field of view, inside
+    the image ``[-0.5, u_hi) × [-0.5, v_hi)``), and its pixel: NaN unless projected."""
     inside = (u >= -0.5) & (u < u_hi) & (v >= -0.5) & (v < v_hi)
     code = STATUS_IN_IMAGE if inside else STATUS_OUTSIDE_IMAGE
     code = code if valid else STATUS_OUTSIDE_FOV
     code = code if front else STATUS_BEHIND
     code = code if finite else STATUS_INVALID
     ok = valid & finite
-    u = u if ok else math.nan
-    v = v if ok else math.nan
-    index, weight_u, weight_v = footprint(u, v, code == STATUS_IN_IMAGE, width_px, height_px)
-    return code, u, v, (z_cam if finite else math.nan), index, weight_u, weight_v
+    return code, (u if ok else math.nan), (v if ok else math.nan)
 
 
 @jit_fast
@@ -131,11 +118,11 @@ def project_block(
     points), and per point the top-left pixel index and weights of its reading (:func:`footprint`,
     meaningful only inside the image) into ``footprints``.
     """
-    # One loop per model, each a SIMD loop: the stores stay in the loops themselves (the inlined helpers
-    # only compute); a model branch inside one loop, or the stores inside a helper, keep LLVM from
-    # vectorising it.
+    # One loop per model, each a SIMD loop with its stores written out in it: a model branch inside one
+    # loop, the stores inside an inlined helper, or one tuple assignment for all of them make LLVM
+    # vectorise it worse or not at all (the inlined helpers only compute).
     rotation, translation, pixel_parameters, distortion, limit, width_f, height_f = camera_parameters(camera)
-    image_bounds = (width_f - 0.5, height_f - 0.5, int(width_f), int(height_f))
+    u_hi, v_hi, width_px, height_px = width_f - 0.5, height_f - 0.5, int(width_f), int(height_f)
     pixel_index, weight_u, weight_v = footprints
     if model == MODEL_PINHOLE:
         for k in range(count):
@@ -144,20 +131,26 @@ def project_block(
             xd, yd, r2, det = pinhole_distortion(x_cam * inv_z, y_cam * inv_z, distortion, 1.0)
             u, v = to_pixels(xd, yd, pixel_parameters)
             front = z_cam > 0.0
-            valid = front & (r2 < limit) & (det > 0.0)
-            code, u, v, z, index, fu, fv = _point_outputs(u, v, z_cam, (finite, front, valid), image_bounds)
-            status[k], z_cam_m[k], uv_flat[2 * k], uv_flat[2 * k + 1] = code, z, u, v
-            pixel_index[k], weight_u[k], weight_v[k] = index, fu, fv
+            code, u, v = _classified(u, v, finite, front, front & (r2 < limit) & (det > 0.0), u_hi, v_hi)
+            status[k] = code
+            z_cam_m[k] = z_cam if finite else math.nan
+            uv_flat[2 * k], uv_flat[2 * k + 1] = u, v
+            pixel_index[k], weight_u[k], weight_v[k] = footprint(
+                u, v, code == STATUS_IN_IMAGE, width_px, height_px
+            )
     else:
         for k in range(count):
             finite, x_cam, y_cam, z_cam = _load_point(points_flat, k, rotation, translation)
             xd, yd, theta = fisheye_distortion(x_cam, y_cam, z_cam, distortion)
             u, v = to_pixels(xd, yd, pixel_parameters)
             front = z_cam > 0.0
-            valid = front & (theta < limit)
-            code, u, v, z, index, fu, fv = _point_outputs(u, v, z_cam, (finite, front, valid), image_bounds)
-            status[k], z_cam_m[k], uv_flat[2 * k], uv_flat[2 * k + 1] = code, z, u, v
-            pixel_index[k], weight_u[k], weight_v[k] = index, fu, fv
+            code, u, v = _classified(u, v, finite, front, front & (theta < limit), u_hi, v_hi)
+            status[k] = code
+            z_cam_m[k] = z_cam if finite else math.nan
+            uv_flat[2 * k], uv_flat[2 * k + 1] = u, v
+            pixel_index[k], weight_u[k], weight_v[k] = footprint(
+                u, v, code == STATUS_IN_IMAGE, width_px, height_px
+            )
 
 
 @jit_fast
