@@ -196,6 +196,7 @@ def _lookup_arguments(
     """The kernels' image, depth-test image and depth-test parameters."""
     image = np.ascontiguousarray(image_k, dtype=np.float64)
     nearest = cfg.footprint == "nearest"
+    depth_px: FloatArray
     if inv_depth is None:
         depth_px = np.zeros((2, 2))
     else:
@@ -437,6 +438,7 @@ def lean_frame(
     image = np.ascontiguousarray(image_k, dtype=np.float64)
     if image.ndim != 2:
         raise ValueError(f"image_k must be (H, W), got shape {image.shape}")
+    depth: Float32Array
     if inv_depth is None:
         depth = np.zeros((2, 2), dtype=np.float32)
         zbuf = None

@@ -15,6 +15,8 @@
 
 Results within ~1e-3 K of the float64 pass (:mod:`.per_point`); a point within float32 rounding of the
 image border or of the depth-test tolerance may get the other code.
+The block functions take their arrays one by one: packed in a tuple argument, they cost instructions in
+the loops.
 """
 
 from __future__ import annotations

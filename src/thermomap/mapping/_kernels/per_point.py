@@ -14,6 +14,9 @@ Points are handled in blocks of :data:`BLOCK` whose buffers stay in L1 cache. Pe
 3. :func:`mix_block`, branch-free: the bilinear mix and the depth test; :func:`nan_fix_block` then
    re-reads the rare shown readings that came out NaN from their pixels of non-zero weight.
 
+:func:`read_block` runs steps 2 and 3 (the nearest footprint's depth test, which reads the rounded
+pixel, in one loop of its own).
+
 :func:`map_points_kernel` does it all in one pass for a z-buffer known in advance;
 :func:`project_kernel` and :func:`lookup_kernel` are its two halves. Point status codes are the
 ``STATUS_*`` constants. The depth test's parameters travel as one tuple
@@ -56,8 +59,11 @@ __all__ = [
     "STATUS_OUTSIDE_FOV",
     "STATUS_OUTSIDE_IMAGE",
     "footprint_block",
+    "gather_block",
     "lookup_kernel",
     "map_points_kernel",
+    "mix_block",
+    "nan_fix_block",
     "project_block",
     "project_kernel",
     "project_range",
