@@ -60,7 +60,7 @@ from thermomap.mapping import (  # noqa: E402
     map_temperatures,
     scan_depth_image,
 )
-from thermomap.mapping._kernels import lean, lens, per_point, texel  # noqa: E402
+from thermomap.mapping._kernels import bilinear, lean, lens, per_point, texel  # noqa: E402
 from thermomap.mapping._kernels.jit import HAVE_NUMBA  # noqa: E402
 from thermomap.mapping.backends import (  # noqa: E402
     LEAN_CODES,
@@ -220,7 +220,7 @@ def _lean_stage_ns(points: PointsArray, case: ParallaxCase, frame: LeanFrame) ->
             if stage >= 1:
                 lean.project_block(cam, planar, m, False, bidx, didx, bfu, bfv, bz, bcode)
             if stage >= 2:
-                lean.gather_block(bidx, didx, m, img, width, zb, True, g)
+                bilinear.gather_block(bidx, didx, m, img, width, zb, True, g)
             if stage >= 3:
                 lean.mix_block(
                     g, bfu, bfv, bz, bcode, m, True, noise, rel, t[start : start + m], c[start : start + m]

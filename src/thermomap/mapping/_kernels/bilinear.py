@@ -23,6 +23,7 @@ __all__ = [
     "depth_footprint_kernel",
     "footprint",
     "footprint_buffers",
+    "gather_block",
     "hidden_by_depth",
     "nonzero_weight_reading",
     "shown_reading",
@@ -91,6 +92,38 @@ def nonzero_weight_reading(
 def hidden_by_depth(inv_depth: float, z_cam: float, noise_m: float, relative_tolerance: float) -> bool:
     """The depth test: the surface of ``inv_depth`` lies nearer than ``z_cam`` by more than the tolerance."""
     return inv_depth * (z_cam - (noise_m + relative_tolerance * z_cam)) > 1.0
+
+
+@jit
+def gather_block(
+    pixel_index: Any,
+    depth_index: Any,
+    count: int,
+    image_flat: Any,
+    width_px: int,
+    depth_flat: Any,
+    use_depth: bool,
+    gathered: Any,
+) -> None:
+    """The four pixels of each reading, and its depth-test value, into the rows of ``gathered`` (5, >= count).
+
+    ``pixel_index``: the readings' top-left pixels, ``depth_index``: their depth-test pixels (flat
+    indices into ``image_flat`` and ``depth_flat``). Nothing but loads and stores, so that the
+    out-of-order core overlaps the scattered reads; the arithmetic follows in a SIMD loop.
+    """
+    row = np.uint64(width_px)  # unsigned indices: no negative-index wraparound per read
+    one = np.uint64(1)
+    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
+    depth_value = gathered[4]
+    for k in range(count):
+        i = np.uint64(pixel_index[k])
+        top_left[k] = image_flat[i]
+        top_right[k] = image_flat[i + one]
+        bottom_left[k] = image_flat[i + row]
+        bottom_right[k] = image_flat[i + row + one]
+    if use_depth:
+        for k in range(count):
+            depth_value[k] = depth_flat[np.uint64(depth_index[k])]
 
 
 @jit

@@ -8,7 +8,7 @@
 2. :func:`project_block`: the projection in float32 arithmetic, one branch-free SIMD loop
    (``fastmath``; the camera model of :mod:`.lens` with float32 constants, so nothing widens), writing
    each reading's top-left pixel index (int32), weights, depth-test pixel, depth and code;
-3. :func:`gather_block`: four float32 pixels and one float32 depth-test value per point;
+3. :func:`.bilinear.gather_block`: four float32 pixels and one float32 depth-test value per point;
 4. :func:`mix_block`: the bilinear mix and the depth test, branch-free, writing float32 kelvin and a
    uint8 ``LEAN_*`` code per point; :func:`nan_fix_block` re-reads the rare shown readings that came out
    NaN from their pixels of non-zero weight (still NaN: :data:`LEAN_NO_DATA`).
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from thermomap.mapping._kernels.bilinear import bilinear_mix, nonzero_weight_reading
+from thermomap.mapping._kernels.bilinear import bilinear_mix, gather_block, nonzero_weight_reading
 from thermomap.mapping._kernels.jit import jit, jit_fast
 from thermomap.mapping._kernels.lens import (
     camera_parameters,
@@ -44,7 +44,6 @@ __all__ = [
     "LEAN_OCCLUDED",
     "LEAN_OK",
     "LEAN_OUTSIDE",
-    "gather_block",
     "map_points_lean_kernel",
     "mix_block",
     "nan_fix_block",
@@ -142,36 +141,6 @@ def planar_block(points_flat: Any, count: int, out: Any) -> None:
         xs[k] = np.float32(points_flat[3 * k])
         ys[k] = np.float32(points_flat[3 * k + 1])
         zs[k] = np.float32(points_flat[3 * k + 2])
-
-
-@jit
-def gather_block(
-    pixel_index: Any,
-    depth_index: Any,
-    count: int,
-    image_flat: Any,
-    width_px: int,
-    depth_flat: Any,
-    use_depth: bool,
-    gathered: Any,
-) -> None:
-    """The four float32 pixels of each reading and its float32 depth-test value into ``gathered`` (5, >= count).
-
-    ``pixel_index`` and ``depth_index``: the readings' top-left and depth-test pixels (:func:`project_block`).
-    """
-    row = np.uint64(width_px)
-    one = np.uint64(1)
-    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
-    depth_value = gathered[4]
-    for k in range(count):
-        i = np.uint64(pixel_index[k])
-        top_left[k] = image_flat[i]
-        top_right[k] = image_flat[i + one]
-        bottom_left[k] = image_flat[i + row]
-        bottom_right[k] = image_flat[i + row + one]
-    if use_depth:
-        for k in range(count):
-            depth_value[k] = depth_flat[np.uint64(depth_index[k])]
 
 
 @jit_fast

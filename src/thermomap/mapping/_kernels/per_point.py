@@ -8,7 +8,7 @@ Points are handled in blocks of :data:`BLOCK` whose buffers stay in L1 cache. Pe
    their (N, 3) rows (float64, or float32 as a VLP-16 driver delivers them, widened per point),
    projects them, writes pixels, status and depth, and takes each reading's bilinear footprint
    (top-left pixel index, unsigned, and the two weights);
-2. :func:`gather_block`, scalar loads only: the four image pixels and one depth-test value per point
+2. :func:`.bilinear.gather_block`, scalar loads only: the four image pixels and one depth-test value per point
    (:func:`.bilinear.depth_footprint_kernel` precomputes, per frame, the largest of the four z-buffer
    pixels a reading covers);
 3. :func:`mix_block`, branch-free: the bilinear mix and the depth test; :func:`nan_fix_block` then
@@ -36,6 +36,7 @@ from thermomap.mapping._kernels.bilinear import (
     bilinear_mix,
     footprint,
     footprint_buffers,
+    gather_block,
     hidden_by_depth,
     nonzero_weight_reading,
     shown_reading,
@@ -59,7 +60,6 @@ __all__ = [
     "STATUS_OUTSIDE_FOV",
     "STATUS_OUTSIDE_IMAGE",
     "footprint_block",
-    "gather_block",
     "lookup_kernel",
     "map_points_kernel",
     "mix_block",
@@ -172,35 +172,6 @@ def footprint_block(
 
 
 @jit
-def gather_block(
-    pixel_index: Any,
-    count: int,
-    image_flat: Any,
-    width_px: int,
-    depth_flat: Any,
-    use_depth: bool,
-    gathered: Any,
-) -> None:
-    """The four pixels of each footprint, and its depth-test value, into the rows of ``gathered`` (5, >= count).
-
-    Nothing but loads and stores, so that the out-of-order core overlaps the scattered reads; the
-    arithmetic follows in :func:`mix_block` as a SIMD loop.
-    """
-    row = np.uint64(width_px)
-    one = np.uint64(1)
-    top_left, top_right, bottom_left, bottom_right = gathered[0], gathered[1], gathered[2], gathered[3]
-    depth_value = gathered[4]
-    for k in range(count):
-        i = pixel_index[k]
-        top_left[k] = image_flat[i]
-        top_right[k] = image_flat[i + one]
-        bottom_left[k] = image_flat[i + row]
-        bottom_right[k] = image_flat[i + row + one]
-        if use_depth:
-            depth_value[k] = depth_flat[i]
-
-
-@jit
 def mix_block(
     gathered: Any,
     footprints: Any,
@@ -210,7 +181,7 @@ def mix_block(
     temperature_k: Any,
     occluded: Any,
 ) -> int:
-    """Bilinear mix and depth test of gathered footprints (:func:`gather_block`); branch-free.
+    """Bilinear mix and depth test of gathered footprints (:func:`.bilinear.gather_block`); branch-free.
 
     The expressions of :func:`read_block`'s single loop in the same order (no ``fastmath``: identical
     results).
@@ -271,7 +242,7 @@ def read_block(
     ``image_k`` (H, W) kelvin; ``depth_px`` (H, W) from :func:`.bilinear.depth_footprint_kernel`;
     ``gathered`` (5, >= count) scratch. The operations and their order are those of
     :func:`.occlusion.occluded_points` and :func:`.sampling.sample_bilinear`, so the results agree
-    exactly. A pure gather (:func:`gather_block`), then a SIMD mix (:func:`mix_block`); the nearest
+    exactly. A pure gather (:func:`.bilinear.gather_block`), then a SIMD mix (:func:`mix_block`); the nearest
     footprint's depth read depends on the rounded pixel, not the footprint: one loop of its own,
     branch-free but for the rare NaN pixel.
     """
@@ -279,7 +250,10 @@ def read_block(
     image_flat = image_k.reshape(image_k.size)
     depth_flat = depth_px.reshape(depth_px.size)
     if not (use_depth and nearest_footprint):
-        gather_block(footprints[0], count, image_flat, image_k.shape[1], depth_flat, use_depth, gathered)
+        pixel_index = footprints[0]  # the depth test reads the reading's own top-left pixel
+        gather_block(
+            pixel_index, pixel_index, count, image_flat, image_k.shape[1], depth_flat, use_depth, gathered
+        )
         if mix_block(gathered, footprints, projection, count, depth_test, temperature_k, occluded):
             nan_fix_block(gathered, footprints, projection[3], count, occluded, temperature_k)
         return
