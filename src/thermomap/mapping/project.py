@@ -314,10 +314,7 @@ def lookup_temperatures(
     backend
         ``"auto"``, ``"numpy"`` or ``"kernels"``.
     """
-    P = _check_points_keep_float32(points_lidar)
-    width, height = _image_size(camera)
-    image = check_frame_kelvin(frame_kelvin, width, height)
-    zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
+    P, image, zbuf = _lookup_inputs(points_lidar, frame_kelvin, camera, inv_depth)
     T = _as_transform(T_cam_lidar)
     uv, status, temperature, occluded = map_points(P, camera, T, image, zbuf, occlusion, backend)
     return PointTemperatures(temperature, uv, status == STATUS_IN_IMAGE, occluded)
@@ -354,12 +351,23 @@ def lookup_temperatures_lean(
         (N,) uint8 :data:`thermomap.mapping.backends.LEAN_CODES` (ok, outside, behind, occluded,
         invalid, no_data).
     """
+    P, image, zbuf = _lookup_inputs(points_lidar, frame_kelvin, camera, inv_depth)
+    frame = lean_frame(image, zbuf, occlusion)
+    return map_points_lean(P, camera, _as_transform(T_cam_lidar), frame, backend)
+
+
+def _lookup_inputs(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    inv_depth: npt.ArrayLike | None,
+) -> tuple[npt.NDArray[np.float64] | npt.NDArray[np.float32], FloatArray, FloatArray | None]:
+    """The checked points (float32 kept), frame (kelvin) and z-buffer of :func:`lookup_temperatures`."""
     P = _check_points_keep_float32(points_lidar)
     width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
     zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
-    frame = lean_frame(image, zbuf, occlusion)
-    return map_points_lean(P, camera, _as_transform(T_cam_lidar), frame, backend)
+    return P, image, zbuf
 
 
 def _check_points_keep_float32(
