@@ -225,7 +225,8 @@ def test_lean_kernel_as_plain_python_agrees_with_its_compiled_form(rng: np.rando
         kernel = getattr(lean.map_points_lean_kernel, "py_func", lean.map_points_lean_kernel)
         kernel(
             _camera_vector(camera, T).astype(np.float32), points, frame.image_f32, frame.depth_f32,
-            (True, config.footprint == "nearest", float(config.tolerance_m(0.0)), config.relative_tolerance), *plain,
+            (True, config.footprint == "nearest", float(config.tolerance_m(0.0)), config.relative_tolerance),
+            *plain,
         )  # fmt: skip
         np.testing.assert_array_equal(plain[0], compiled[0])
         np.testing.assert_array_equal(plain[1], compiled[1])

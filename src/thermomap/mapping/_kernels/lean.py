@@ -248,7 +248,7 @@ def map_points_lean_kernel(
         gather_block(pixel_index, depth_index, count, image_flat, width, depth_flat, use_depth, gathered)
         block_temperature, block_code = temperature_k[start:stop], code[start:stop]
         if mix_block(
-            gathered, weight_u, weight_v, z_block, code_block, count, use_depth, noise_f32, relative_f32, block_temperature,
-            block_code,
+            gathered, weight_u, weight_v, z_block, code_block, count, use_depth, noise_f32, relative_f32,
+            block_temperature, block_code,
         ):  # fmt: skip
             nan_fix_block(gathered, weight_u, weight_v, count, block_temperature, block_code)

@@ -151,8 +151,9 @@ def fisheye_distortion(
 ) -> tuple[float, float, float]:
     """OpenCV's fisheye (equidistant) model of a camera-frame point, float64: ``(x_d, y_d, θ)``.
 
-    As ``FisheyeCamera._project_chunk``: ``θ = atan2(ρ, Z)``, ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)``,
-    ``(x_d, y_d) = θ_d / ρ · (X, Y)`` (``1 / Z`` on the axis). ``distortion`` = ``(k1, k2, k3, k4, 0)``.
+    As ``FisheyeCamera._project_chunk``: ``θ = atan2(ρ, Z)``,
+    ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)``, ``(x_d, y_d) = θ_d / ρ · (X, Y)`` (``1 / Z`` on the
+    axis). ``distortion`` = ``(k1, k2, k3, k4, 0)``.
     """
     k1, k2, k3, k4 = distortion[0], distortion[1], distortion[2], distortion[3]
     rho = math.hypot(x_cam, y_cam)
@@ -166,6 +167,7 @@ def fisheye_distortion(
 
 @jit_inline
 def to_pixels(xd: Any, yd: Any, pixel_parameters: Any) -> tuple[Any, Any]:
-    """Pixel ``(u, v)`` of distorted normalised coordinates: ``u = fx x_d + s y_d + cx``, ``v = fy y_d + cy``."""
+    """Pixel ``(u, v)`` of distorted normalised coordinates: ``u = fx x_d + s y_d + cx``,
+    ``v = fy y_d + cy``."""
     fx, fy, skew, cx, cy = pixel_parameters
     return fx * xd + skew * yd + cx, fy * yd + cy

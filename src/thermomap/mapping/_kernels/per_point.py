@@ -242,9 +242,9 @@ def read_block(
     ``image_k`` (H, W) kelvin; ``depth_px`` (H, W) from :func:`.bilinear.depth_footprint_kernel`;
     ``gathered`` (5, >= count) scratch. The operations and their order are those of
     :func:`.occlusion.occluded_points` and :func:`.sampling.sample_bilinear`, so the results agree
-    exactly. A pure gather (:func:`.bilinear.gather_block`), then a SIMD mix (:func:`mix_block`); the nearest
-    footprint's depth read depends on the rounded pixel, not the footprint: one loop of its own,
-    branch-free but for the rare NaN pixel.
+    exactly. A pure gather (:func:`.bilinear.gather_block`), then a SIMD mix (:func:`mix_block`); the
+    nearest footprint's depth read depends on the rounded pixel, not the footprint: one loop of its
+    own, branch-free but for the rare NaN pixel.
     """
     use_depth, nearest_footprint, noise_m, relative_tolerance = depth_test
     image_flat = image_k.reshape(image_k.size)
