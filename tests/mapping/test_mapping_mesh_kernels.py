@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from thermomap.mapping import OcclusionConfig, RangeImage
-from thermomap.mapping import _kernels as kernels
+from thermomap.mapping import OcclusionConfig, RangeImage, find_silhouettes
+from thermomap.mapping._kernels import surfaces
 from thermomap.mapping.backends import silhouette_fractions
 from thermomap.testing.parallax_room import ParallaxCase
 
@@ -42,7 +42,7 @@ def test_compiled_mesh_equals_the_numpy_mesh(images: tuple[RangeImage, RangeImag
     np.testing.assert_array_equal(np.isnan(normals_k), np.isnan(normals))
     assert 0 < np.isnan(normals[:, 0]).sum() < normals.shape[0] // 2
     np.testing.assert_allclose(normals_k, normals, rtol=0, atol=1e-12, equal_nan=True)
-    sil, sil_k = numpy_image.silhouettes(normals), compiled_image.silhouettes(normals_k)
+    sil, sil_k = find_silhouettes(numpy_image, normals), find_silhouettes(compiled_image, normals_k)
     np.testing.assert_array_equal(sil_k.near, sil.near)
     np.testing.assert_array_equal(sil_k.strips, sil.strips)
 
@@ -53,14 +53,14 @@ def test_the_mesh_kernels_as_plain_python_agree(images: tuple[RangeImage, RangeI
     a, b = a[:500], b[:500]
     out, out_plain = np.empty(a.size, bool), np.empty(a.size, bool)
     args = (image.azimuth, image.range_m, image.unit, a, b, image.max_gap_rad, np.deg2rad(80.0), 0.06)
-    kernels.joined_kernel(*args, out)
-    _plain(kernels.joined_kernel)(*args, out_plain)
+    surfaces.joined_kernel(*args, out)
+    _plain(surfaces.joined_kernel)(*args, out_plain)
     np.testing.assert_array_equal(out_plain, out)
     rng = np.random.default_rng(5)
     for matrix in (rng.normal(size=(3, 3)), np.diag([1.0, 1.0, 2.0]), np.zeros((3, 3))):
         A = matrix @ matrix.T
-        values = kernels._smallest_eigenvector(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
-        plain = _plain(kernels._smallest_eigenvector)(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+        values = surfaces.smallest_eigenvector(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+        plain = _plain(surfaces.smallest_eigenvector)(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
         np.testing.assert_array_equal(plain, values)
         np.testing.assert_allclose(values[:3], np.linalg.eigvalsh(A), atol=1e-9)
         vector = np.array(values[3:])
@@ -74,7 +74,7 @@ def test_compiled_silhouette_fractions_equal_the_numpy_ones(
 ) -> None:
     case = parallax_case
     image = images[1]
-    silhouettes = image.silhouettes(image.normals()).reindexed(image.index)
+    silhouettes = find_silhouettes(image, image.normals()).reindexed(image.index)
     fractions = [
         silhouette_fractions(
             case.points_lidar, silhouettes, case.camera, case.T_cam_lidar, case.frame_k, None, b

@@ -20,7 +20,7 @@ import numpy.typing as npt
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_array, check_points
-from thermomap.mapping._kernels import (
+from thermomap.mapping._kernels.per_point import (
     STATUS_BEHIND,
     STATUS_IN_IMAGE,
     STATUS_INVALID,
@@ -45,7 +45,7 @@ from thermomap.mapping.occlusion import (
     splat_depth_image,
 )
 from thermomap.mapping.sampling import check_frame_kelvin
-from thermomap.mapping.silhouettes import Silhouettes
+from thermomap.mapping.silhouettes import Silhouettes, find_silhouettes
 from thermomap.types import ThermalFrame
 
 __all__ = [
@@ -314,10 +314,7 @@ def lookup_temperatures(
     backend
         ``"auto"``, ``"numpy"`` or ``"kernels"``.
     """
-    P = _check_points_keep_float32(points_lidar)
-    width, height = _image_size(camera)
-    image = check_frame_kelvin(frame_kelvin, width, height)
-    zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
+    P, image, zbuf = _lookup_inputs(points_lidar, frame_kelvin, camera, inv_depth)
     T = _as_transform(T_cam_lidar)
     uv, status, temperature, occluded = map_points(P, camera, T, image, zbuf, occlusion, backend)
     return PointTemperatures(temperature, uv, status == STATUS_IN_IMAGE, occluded)
@@ -336,8 +333,8 @@ def lookup_temperatures_lean(
     """:func:`lookup_temperatures` for a caller that needs only the temperatures and why some are missing.
 
     The lean path (:func:`thermomap.mapping.backends.map_points_lean`): float32 arithmetic on float32
-    copies of the frame, 5 bytes out per point; within ~1e-3 K of :func:`lookup_temperatures`, at
-    1.5–2.8× its rate (90–160 M points/s on one core here). A streaming caller that maps several
+    copies of the frame, 5 bytes out per point; within ~1e-3 K of :func:`lookup_temperatures`, at a
+    higher rate (``docs/mapping-performance.md``). A streaming caller that maps several
     clouds against one frame builds :func:`~thermomap.mapping.backends.lean_frame` once and calls
     ``map_points_lean`` directly.
 
@@ -354,12 +351,23 @@ def lookup_temperatures_lean(
         (N,) uint8 :data:`thermomap.mapping.backends.LEAN_CODES` (ok, outside, behind, occluded,
         invalid, no_data).
     """
+    P, image, zbuf = _lookup_inputs(points_lidar, frame_kelvin, camera, inv_depth)
+    frame = lean_frame(image, zbuf, occlusion)
+    return map_points_lean(P, camera, _as_transform(T_cam_lidar), frame, backend)
+
+
+def _lookup_inputs(
+    points_lidar: npt.ArrayLike,
+    frame_kelvin: npt.ArrayLike | ThermalFrame,
+    camera: CameraModel,
+    inv_depth: npt.ArrayLike | None,
+) -> tuple[npt.NDArray[np.float64] | npt.NDArray[np.float32], FloatArray, FloatArray | None]:
+    """The checked points (float32 kept), frame (kelvin) and z-buffer of :func:`lookup_temperatures`."""
     P = _check_points_keep_float32(points_lidar)
     width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
     zbuf = None if inv_depth is None else check_array(inv_depth, (height, width), "inv_depth")
-    frame = lean_frame(image, zbuf, occlusion)
-    return map_points_lean(P, camera, _as_transform(T_cam_lidar), frame, backend)
+    return P, image, zbuf
 
 
 def _check_points_keep_float32(
@@ -447,7 +455,7 @@ def _ring_mesh(
     if not surfaces:
         return _RingMesh(np.zeros((0, 3), dtype=np.intp), normals, Silhouettes.empty())
     triangles = idx[range_image.triangles()]
-    local = range_image.silhouettes(local_normals)
+    local = find_silhouettes(range_image, local_normals)
     return _RingMesh(triangles, normals, local.reindexed(idx))
 
 
