@@ -5,18 +5,23 @@ model); without it they stay plain Python functions, far too slow for real cloud
 which is how the tests check them against the NumPy path on small inputs. :data:`HAVE_NUMBA` says which
 is the case.
 
-numba's disk cache checks only the source file of the function it compiled: a kernel that inlines a
-function of another module (:mod:`.lens` into :mod:`.per_point` and :mod:`.lean`) keeps its cached
-machine code when only that other module changes. After editing :mod:`.lens`, delete the kernels'
-``__pycache__/*.nbi`` and ``*.nbc`` files (a fresh checkout has none).
+numba's disk cache checks only the source file of the function it compiled: a kernel that inlines or
+calls a function of another module (:mod:`.lens` into :mod:`.per_point` and :mod:`.lean`) would keep its
+cached machine code when only that other module changed (an edit, an upgrade over an old install). So on
+import the package's sources are fingerprinted, and the cached kernels in its ``__pycache__`` are dropped
+whenever the fingerprint differs from the one they were compiled with (:func:`drop_stale_cache`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
-__all__ = ["FASTMATH", "HAVE_NUMBA", "jit", "jit_fast", "jit_inline"]
+__all__ = ["FASTMATH", "HAVE_NUMBA", "drop_stale_cache", "jit", "jit_fast", "jit_inline"]
 
 try:  # pragma: no cover - depends on the environment
     import numba
@@ -25,6 +30,45 @@ except ImportError:  # pragma: no cover
 HAVE_NUMBA = numba is not None
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_STAMP = "kernel-sources.sha256"
+
+
+def drop_stale_cache(package_dir: Path = Path(__file__).parent) -> bool:
+    """Delete the numba cache files of ``package_dir`` compiled from other sources than the present ones.
+
+    The fingerprint is the SHA-256 of every ``*.py`` file of the package; it is kept beside the cache
+    (``__pycache__/kernel-sources.sha256``). A folder that cannot be written (a read-only install) is left
+    alone: numba then caches elsewhere. Returns whether stale files were dropped.
+    """
+    digest = hashlib.sha256()
+    for source in sorted(package_dir.glob("*.py")):
+        digest.update(source.name.encode())
+        digest.update(source.read_bytes())
+    fingerprint = digest.hexdigest()
+    cache = package_dir / "__pycache__"
+    stamp = cache / _STAMP
+    try:
+        if stamp.read_text(encoding="ascii") == fingerprint:
+            return False
+    except OSError:
+        pass
+    try:
+        stale = [*cache.glob("*.nbi"), *cache.glob("*.nbc")]
+        for path in stale:
+            path.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=cache, prefix=".stamp-")
+        with os.fdopen(handle, "w", encoding="ascii") as stream:
+            stream.write(fingerprint)
+        Path(temporary).replace(stamp)
+    except OSError:
+        return False
+    return bool(stale)
+
+
+if HAVE_NUMBA:
+    drop_stale_cache()
 
 # fastmath without "nnan" / "ninf": NaN and infinity keep their meaning (invalid points, the status
 # tests); what is left allows fused multiply-adds and reassociation, which moves projections by
