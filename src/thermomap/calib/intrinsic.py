@@ -30,15 +30,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.calib.views import (
-    CollectOptions,
-    Progress,
-    SelectOptions,
-    ViewCandidate,
-    ViewSelection,
-    collect_views,
-    select_views,
-)
+from thermomap.calib import views
 from thermomap.camera.intrinsics import CameraModelName, Intrinsics
 from thermomap.detect.preprocess import PolarityChoice
 from thermomap.errors import CalibrationError, InputError
@@ -404,7 +396,7 @@ class SequenceCalibration:
     """
 
     result: IntrinsicResult
-    selection: ViewSelection
+    selection: views.ViewSelection
     n_frames: int
 
 
@@ -416,9 +408,9 @@ def calibrate_sequence(
     initial: Intrinsics | None = None,
     polarity: PolarityChoice | None = None,
     clahe: bool = False,
-    collect_options: CollectOptions | None = None,
-    select_options: SelectOptions | None = None,
-    progress: Progress | None = None,
+    collect_options: views.CollectOptions | None = None,
+    select_options: views.SelectOptions | None = None,
+    progress: views.Progress | None = None,
     total: int = 0,
 ) -> SequenceCalibration:
     """Calibrate a camera from a sequence of frames of a checkerboard plate.
@@ -457,7 +449,7 @@ def calibrate_sequence(
             counted[0] += 1
             yield frame
 
-    candidates = collect_views(
+    candidates = views.collect_views(
         counting(),
         pattern.inner_corners,
         polarity=polarity or pattern.polarity,
@@ -468,11 +460,11 @@ def calibrate_sequence(
     )
     if counted[0] == 0:
         raise InputError("no frames to calibrate from")
-    select = select_options or SelectOptions()
-    selection = select_views(candidates, select)
-    views: list[ViewCandidate] = selection.selected
-    image_points = [v.detection.corners_uv for v in views if v.detection is not None]
-    width, height = views[0].detection.image_size if views[0].detection is not None else (0, 0)
+    select = select_options or views.SelectOptions()
+    selection = views.select_views(candidates, select)
+    selected: list[views.ViewCandidate] = selection.selected
+    image_points = [v.detection.corners_uv for v in selected if v.detection is not None]
+    width, height = selected[0].detection.image_size if selected[0].detection is not None else (0, 0)
     result = calibrate_intrinsics(
         image_points,
         pattern.object_points(),

@@ -14,21 +14,6 @@ import numpy.typing as npt
 
 from thermomap.geometry.checks import check_array
 
-__all__ = [
-    "average_rotations",
-    "check_rotation",
-    "hat",
-    "nearest_rotation",
-    "quat_xyzw_from_rotation",
-    "rotation_angle",
-    "rotation_from_quat_xyzw",
-    "rotation_from_rpy",
-    "rpy_from_rotation",
-    "so3_exp",
-    "so3_log",
-    "vee",
-]
-
 logger = logging.getLogger(__name__)
 
 Array = npt.NDArray[np.float64]

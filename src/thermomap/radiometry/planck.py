@@ -37,20 +37,6 @@ import yaml
 from thermomap.errors import InputError
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT
 
-__all__ = [
-    "DEFAULT_CONSTANTS",
-    "PlanckConstants",
-    "apparent_temperature",
-    "constants_from_dict",
-    "constants_to_dict",
-    "counts_from_kelvin",
-    "kelvin_from_counts",
-    "load_constants",
-    "signal_derivative",
-    "signal_from_temperature",
-    "temperature_from_signal",
-]
-
 FloatArray = npt.NDArray[np.float64]
 _UINT16_MAX = np.iinfo(np.uint16).max
 
