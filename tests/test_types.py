@@ -5,7 +5,7 @@ import pytest
 
 from thermomap.camera.intrinsics import Intrinsics
 from thermomap.errors import InputError, ThermomapError
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, ring_numbers
 
 
 def test_pointcloud_validates_shapes_and_selects_fields() -> None:
@@ -54,3 +54,14 @@ def test_intrinsics_validation_and_padding() -> None:
         Intrinsics("orthographic", K, np.zeros(5))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="positive"):
         Intrinsics("pinhole", -K, np.zeros(5))
+
+
+def test_ring_numbers_checks_the_ring_field_once_for_every_stage() -> None:
+    np.testing.assert_array_equal(ring_numbers([1.0, 2.0], 2), [1, 2])
+    np.testing.assert_array_equal(ring_numbers(np.array([15, 0], dtype=np.uint16), 2), [15, 0])
+    assert ring_numbers(np.array([], dtype=np.float32), 0).dtype == np.intp
+    with pytest.raises(ValueError, match=r"ring must have shape \(3,\), got \(2,\)"):
+        ring_numbers([1, 2], 3)
+    for bad in ([1.5, 2.0], [np.nan, 1.0], [-1.0, 2.0], np.array([-1, 2]), np.array([True, False])):
+        with pytest.raises(ValueError, match=r"laser numbers \(whole numbers >= 0\)"):
+            ring_numbers(bad, 2)

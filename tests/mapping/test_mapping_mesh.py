@@ -5,7 +5,7 @@ import numpy.typing as npt
 import pytest
 
 from thermomap.mapping import MeshOptions, RangeImage, find_silhouettes, triangulate_rings, vertex_normals
-from thermomap.mapping.mesh import check_ring, smallest_eigenvector
+from thermomap.mapping.mesh import smallest_eigenvector
 
 Array = npt.NDArray[np.float64]
 ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)  # ring r at ELEVATIONS_DEG[r]
@@ -157,12 +157,7 @@ def test_a_floor_seen_grazing_is_not_a_silhouette() -> None:
     assert len(sil) > 0 and (sil.far < 0).all()  # only the virtual ones at the outermost rings
 
 
-def test_check_ring() -> None:
-    np.testing.assert_array_equal(check_ring([1.0, 2.0], 2), [1, 2])
-    with pytest.raises(ValueError, match=r"shape \(3,\)"):
-        check_ring([1, 2], 3)
-    with pytest.raises(ValueError, match="whole numbers"):
-        check_ring([1.5, 2.0], 2)
+def test_mesh_options_refuse_a_grazing_limit() -> None:
     with pytest.raises(ValueError, match="max_incidence_deg"):
         MeshOptions(max_incidence_deg=90.0)
 

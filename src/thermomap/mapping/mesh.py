@@ -28,14 +28,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.geometry.checks import check_array, check_points
+from thermomap.geometry.checks import check_points
 from thermomap.mapping._kernels import surfaces
 from thermomap.mapping._kernels.jit import HAVE_NUMBA
+from thermomap.types import ring_numbers
 
 __all__ = [
     "MeshOptions",
     "RangeImage",
-    "check_ring",
     "smallest_eigenvector",
     "triangulate_rings",
     "vertex_normals",
@@ -90,25 +90,6 @@ class MeshOptions:
     def noise_slack_m(self) -> float:
         """Range difference the noise of two samples explains, metres."""
         return self.noise_sigmas * math.sqrt(2.0) * self.range_noise_m
-
-
-def check_ring(ring: npt.ArrayLike, n_points: int) -> IntArray:
-    """Return ``ring`` as an (N,) integer array.
-
-    Raises
-    ------
-    ValueError
-        When the shape is not ``(n_points,)`` or the values are not whole numbers.
-    """
-    r = np.asarray(ring)
-    if r.shape != (n_points,):
-        raise ValueError(f"ring must have shape ({n_points},), got {r.shape}")
-    if r.dtype.kind not in "iu":
-        as_float = check_array(r, (n_points,), "ring")
-        if not np.array_equal(as_float, np.round(as_float)):
-            raise ValueError("ring must hold whole numbers (laser indices)")
-        r = as_float
-    return r.astype(np.intp)
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,7 +165,7 @@ class RangeImage:
         """
         opts = options or MeshOptions()
         P = check_points(points_lidar, "points_lidar", finite=False)
-        rings = check_ring(ring, P.shape[0])
+        rings = ring_numbers(ring, P.shape[0])
         range_m = np.sqrt(np.einsum("ij,ij->i", P, P))
         keep = np.flatnonzero(np.isfinite(range_m) & (range_m > 0.0))
         P, range_m, rings = P[keep], range_m[keep], rings[keep]

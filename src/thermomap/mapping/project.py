@@ -38,7 +38,7 @@ from thermomap.mapping.backends import (
     resolve_backend,
     silhouette_fractions,
 )
-from thermomap.mapping.mesh import RangeImage, check_ring
+from thermomap.mapping.mesh import RangeImage
 from thermomap.mapping.occlusion import (
     OcclusionConfig,
     extend_silhouettes,
@@ -46,7 +46,7 @@ from thermomap.mapping.occlusion import (
 )
 from thermomap.mapping.sampling import check_frame_kelvin
 from thermomap.mapping.silhouettes import Silhouettes, find_silhouettes
-from thermomap.types import ThermalFrame
+from thermomap.types import ThermalFrame, ring_numbers
 
 __all__ = [
     "COUNT_KEYS",
@@ -183,7 +183,7 @@ def map_temperatures(
     n = P.shape[0]
     width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
-    rings = None if ring is None else check_ring(ring, n)
+    rings = None if ring is None else ring_numbers(ring, n)
     config = _occlusion_config(occlusion)
     resolve_backend(backend)
     T = _as_transform(T_cam_lidar)
@@ -274,7 +274,7 @@ def scan_depth_image(
     P = check_points(points_lidar, "points_lidar", finite=False)
     width, height = _image_size(camera)
     image = check_frame_kelvin(frame_kelvin, width, height)
-    rings = None if ring is None else check_ring(ring, P.shape[0])
+    rings = None if ring is None else ring_numbers(ring, P.shape[0])
     config = occlusion or OcclusionConfig()
     T = _as_transform(T_cam_lidar)
     uv, z_cam, status = project(P, camera, T, backend)
