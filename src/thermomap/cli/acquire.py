@@ -31,14 +31,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-dt-ms",
         type=float,
         default=20.0,
-        help="largest time difference between a cloud and its image, milliseconds (default 20)",
+        help="largest time difference between a cloud and its image, milliseconds (default: %(default)g)",
     )
-    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags)")
-    parser.add_argument("--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (bags)")
+    parser.add_argument(
+        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags; default: %(default)s)"
+    )
+    parser.add_argument(
+        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (bags; default: %(default)s)"
+    )
     parser.add_argument(
         "--cloud-suffix",
         default=None,
-        help="what cloud file names add to the image name (folders, e.g. _full)",
+        help="what cloud file names add to the image name (folders, e.g. _full; default: detected from the file names)",
     )
     parser.add_argument(
         "--per-scan",
@@ -55,18 +59,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-baseline-m",
         type=float,
         default=0.5,
-        help="largest distance between the two sensors, metres (identifies the target; default 0.5)",
+        help="largest distance between the two sensors, metres (identifies the target; default: %(default)g)",
     )
     parser.add_argument(
         "--prior",
         type=Path,
         default=None,
-        help="a rough calibration_file.yml: its rotation decides trihedron face correspondences",
+        help="a rough calibration_file.yml: its rotation decides trihedron face correspondences (default: none)",
     )
     parser.add_argument(
-        "--kelvin-per-count", type=float, default=0.01, help="scale of mono16 images (default 0.01 K/count)"
+        "--kelvin-per-count",
+        type=float,
+        default=0.01,
+        help="scale of mono16 images, K/count (default: %(default)g)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the plane segmentation")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="random seed of the plane segmentation (default: %(default)s)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -10,9 +10,12 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--out", type=Path, default=Path("out/demo"), help="output folder (replaced; out/demo)"
+        "--out",
+        type=Path,
+        default=Path("out/demo"),
+        help="output folder, replaced if it exists (default: %(default)s)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="simulation seed (0)")
+    parser.add_argument("--seed", type=int, default=0, help="simulation seed (default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:

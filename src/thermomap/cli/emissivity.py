@@ -24,29 +24,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--contact-sigma-k",
         type=float,
         default=None,
-        help="regions are in thermal contact: prior sigma of their mean temperature difference, kelvin",
+        help="regions are in thermal contact: prior sigma of their mean temperature difference, kelvin "
+        "(default: none, no such prior)",
     )
-    parser.add_argument("--ambient-k", type=float, default=None, help="known reflected temperature, kelvin")
     parser.add_argument(
-        "--ambient-sigma-k", type=float, default=None, help="sigma of the --ambient-k prior, kelvin (inf)"
+        "--ambient-k",
+        type=float,
+        default=None,
+        help="known reflected temperature, kelvin (default: none, estimated)",
+    )
+    parser.add_argument(
+        "--ambient-sigma-k",
+        type=float,
+        default=None,
+        help="sigma of the --ambient-k prior, kelvin (default: inf, only a starting point)",
     )
     parser.add_argument(
         "--angles-from",
         choices=("markers", "lidar"),
         default="markers",
-        help="viewing angles from the markers' plate poses or from the LiDAR's plate plane (needs the extrinsic)",
+        help="viewing angles from the markers' plate poses or from the LiDAR's plate plane (needs the extrinsic; "
+        "default: %(default)s)",
     )
-    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic")
     parser.add_argument(
-        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (--angles-from lidar)"
+        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (default: %(default)s)"
     )
-    parser.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
+    parser.add_argument(
+        "--cloud-topic",
+        default=DEFAULT_CLOUD_TOPIC,
+        help="point cloud topic (--angles-from lidar; default: %(default)s)",
+    )
+    parser.add_argument(
+        "--max-frames", type=int, default=None, help="use at most this many frames (default: all)"
+    )
     parser.add_argument(
         "--baseline-stride",
         type=int,
         default=None,
         metavar="N",
-        help="also run the seed's per-pixel method on every N-th row/column (baseline_k.tiff)",
+        help="also run the seed's per-pixel method on every N-th row/column (baseline_k.tiff; default: not run)",
     )
 
 

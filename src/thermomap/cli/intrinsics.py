@@ -31,7 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, required=True, help="calibration file to write (thermal_intrinsics.yml)"
     )
-    parser.add_argument("--initial", type=Path, default=None, help="initial guess (initial_intrinsics.yml)")
+    parser.add_argument(
+        "--initial",
+        type=Path,
+        default=None,
+        help="initial guess (initial_intrinsics.yml; default: none, OpenCV's own start)",
+    )
     parser.add_argument(
         "--model",
         choices=("pinhole", "fisheye"),
@@ -60,9 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "sequence", "snapshots"),
         default="auto",
         help="a recorded sequence (views must stay still for 3 frames) or snapshots (every image a view); "
-        "auto: bags and time-stamped file names are sequences",
+        "auto: bags and time-stamped file names are sequences (default: %(default)s)",
     )
-    parser.add_argument("--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here")
+    parser.add_argument(
+        "--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here (default: none)"
+    )
     parser.add_argument("--no-report", action="store_true", help="do not write the report picture")
 
 

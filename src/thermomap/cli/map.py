@@ -18,32 +18,61 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--calibration", type=Path, required=True, help="calibration_file.yml (intrinsics + extrinsic)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC)
-    parser.add_argument("--cloud-topic", default=DEFAULT_CLOUD_TOPIC)
     parser.add_argument(
-        "--max-dt-ms", type=float, default=30.0, help="largest image-cloud time difference (30)"
+        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags; default: %(default)s)"
     )
     parser.add_argument(
-        "--range", nargs=2, type=float, metavar=("LO_K", "HI_K"), help="fixed colour range, kelvin"
+        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="cloud topic (bags; default: %(default)s)"
     )
     parser.add_argument(
-        "--format", choices=("pcd", "ply", "bag"), default="pcd", help="per-frame output (pcd)"
+        "--max-dt-ms",
+        type=float,
+        default=30.0,
+        help="largest image-cloud time difference, milliseconds (default: %(default)g)",
+    )
+    parser.add_argument(
+        "--range",
+        nargs=2,
+        type=float,
+        metavar=("LO_K", "HI_K"),
+        help="fixed colour range, kelvin (default: percentiles 1-99 of the first frames)",
+    )
+    parser.add_argument(
+        "--format",
+        choices=("pcd", "ply", "bag"),
+        default="pcd",
+        help="per-frame output (default: %(default)s)",
     )
     parser.add_argument("--no-occlusion", action="store_true", help="naive projection (no depth test)")
     parser.add_argument("--fuse", action="store_true", help="also fuse all frames into one voxel map")
     parser.add_argument(
         "--poses", default=None, help="'tf' (the bag's /tf, default) or a TUM trajectory file"
     )
-    parser.add_argument("--voxel-m", type=float, default=0.05, help="voxel size of the fused map (0.05 m)")
-    parser.add_argument("--kelvin-per-count", type=float, default=0.01, help="mono16 scale (0.01 K/count)")
-    parser.add_argument("--cloud-suffix", default=None, help="folders: cloud stem = image stem + suffix")
+    parser.add_argument(
+        "--voxel-m",
+        type=float,
+        default=0.05,
+        help="voxel size of the fused map, metres (default: %(default)g)",
+    )
+    parser.add_argument(
+        "--kelvin-per-count",
+        type=float,
+        default=0.01,
+        help="scale of mono16 images, K/count (default: %(default)g)",
+    )
+    parser.add_argument(
+        "--cloud-suffix",
+        default=None,
+        help="folders: cloud stem = image stem + suffix (default: detected from the file names)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from thermomap.cli.progress import bar
     from thermomap.errors import InputError
-    from thermomap.pipeline.mapping import MapRunOptions, map_recording
 
+    # Refuse at once, before the slow imports of the pipeline (map_recording checks it again).
+    if args.out.exists():
+        raise InputError("exists already (choose another --out)", args.out)
     if not 0 < args.max_dt_ms <= 1000:
         raise InputError(f"--max-dt-ms must be in (0, 1000], got {args.max_dt_ms}")
     if args.voxel_m <= 0:
@@ -52,8 +81,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--range needs LO < HI, got {args.range}")
     if not args.calibration.exists():
         raise InputError("no such file", args.calibration)
-    if args.out.exists():
-        raise InputError("exists already (choose another --out)", args.out)
+    from thermomap.cli.progress import bar
+    from thermomap.pipeline.mapping import MapRunOptions, map_recording
+
     options = MapRunOptions(
         image_topic=args.image_topic,
         cloud_topic=args.cloud_topic,

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--topics",
         nargs="+",
         default=None,
-        help="topics to publish (default: /camnode/image_raw /velodyne_points)",
+        help=f"topics to publish (default: {DEFAULT_IMAGE_TOPIC} {DEFAULT_CLOUD_TOPIC}, those in the bag)",
     )
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     parser.add_argument(

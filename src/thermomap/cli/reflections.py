@@ -25,30 +25,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", type=Path, help="a .bag file or ROS 2 bag folder with thermal frames")
     parser.add_argument("--target", type=Path, required=True, help="target.yml of a marked_plate")
     parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    parser.add_argument("--calibration", type=Path, default=None, help="intrinsics or calibration .yml")
-    parser.add_argument("--method", choices=("envelope", "paper"), default="envelope", help="remover")
-    parser.add_argument("--w-fast", type=float, default=None, help="paper: weight of I_avg1 (0.3)")
-    parser.add_argument("--w-slow", type=float, default=None, help="paper: weight of I_avg2 (0.1)")
-    parser.add_argument("--threshold-k", type=float, default=None, help="mask threshold, kelvin")
-    parser.add_argument("--window", type=int, default=None, help="envelope: frames (24)")
     parser.add_argument(
-        "--edge-px", type=float, default=None, help="registration tolerance at edges, reference px (0.5)"
+        "--calibration",
+        type=Path,
+        default=None,
+        help="intrinsics or calibration .yml (default: none, no lens distortion)",
+    )
+    parser.add_argument(
+        "--method",
+        choices=("envelope", "paper"),
+        default="envelope",
+        help="remover: envelope or the paper's two moving averages (default: %(default)s)",
+    )
+    parser.add_argument("--w-fast", type=float, default=None, help="paper: weight of I_avg1 (default: 0.3)")
+    parser.add_argument("--w-slow", type=float, default=None, help="paper: weight of I_avg2 (default: 0.1)")
+    parser.add_argument(
+        "--threshold-k", type=float, default=None, help="mask threshold, kelvin (default: 0.15)"
+    )
+    parser.add_argument("--window", type=int, default=None, help="envelope: frames (default: 24)")
+    parser.add_argument(
+        "--edge-px",
+        type=float,
+        default=None,
+        help="registration tolerance at edges, reference px (default: 0.5)",
     )
     parser.add_argument(
         "--registration",
         choices=("markers", "lidar"),
         default="markers",
-        help="markers: find the plate's markers per frame; lidar: plate pose from the clouds (needs --calibration)",
+        help="markers: find the plate's markers per frame; lidar: plate pose from the clouds (needs --calibration; "
+        "default: %(default)s)",
     )
     parser.add_argument(
         "--refine",
         choices=("ecc", "none"),
         default="ecc",
-        help="--registration lidar: refine by the plate's texture (ecc) or use the LiDAR pose as is (none)",
+        help="--registration lidar: refine by the plate's texture (ecc) or use the LiDAR pose as is (none; "
+        "default: %(default)s)",
     )
-    parser.add_argument("--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic")
     parser.add_argument(
-        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="cloud topic (--registration lidar)"
+        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--cloud-topic",
+        default=DEFAULT_CLOUD_TOPIC,
+        help="cloud topic (--registration lidar; default: %(default)s)",
     )
     parser.add_argument("--bag", action="store_true", help="also write OUT/corrected.bag")
 

@@ -16,15 +16,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, required=True, help="output folder (bag, target.yml, ground truth)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
-        "--lens", choices=("seed", "mild", "fisheye"), default="seed", help="thermal lens model"
+        "--lens",
+        choices=("seed", "mild", "fisheye"),
+        default="seed",
+        help="thermal lens model (default: %(default)s)",
     )
     parser.add_argument(
-        "--poses", type=int, default=None, help="number of static target poses (scene: rig stops)"
+        "--poses",
+        type=int,
+        default=None,
+        help="number of static target poses (scene: rig stops; default: the scenario's)",
     )
-    parser.add_argument("--frames", type=int, default=None, help="frames (reflection: 48, emissivity: 60)")
-    parser.add_argument("--board", choices=("default", "small"), default="default", help="intrinsics board")
+    parser.add_argument(
+        "--frames", type=int, default=None, help="frames (default: reflection 48, emissivity 60)"
+    )
+    parser.add_argument(
+        "--board",
+        choices=("default", "small"),
+        default="default",
+        help="intrinsics board (default: %(default)s)",
+    )
     parser.add_argument("--ros2", action="store_true", help="also write a ROS 2 bag (mcap storage)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
 
