@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import logging
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from thermomap.cli.main import main
+from thermomap.errors import InputError
 from thermomap.io.clouds import read_cloud
+from thermomap.pipeline.mapping import map_recording
 from thermomap.sim.recording import write_recording
 from thermomap.sim.scenarios import SceneOptions, simulate_scene
 
@@ -80,3 +86,54 @@ def test_map_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureF
         ["map", bag, "--calibration", calib, "--out", str(tmp_path / "d"), "--fuse", "--poses", str(tum)]
     )
     _one_line_exit_2(code, capsys.readouterr().err, "8 columns")
+
+
+def test_map_logs_its_colour_range_once(
+    scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="thermomap")
+    out = tmp_path / "mapped"
+    args = ["map", str(scene_dir / "scene.bag"), "--calibration", str(scene_dir / "true_calibration.yml")]
+    code = main([*args, "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    ranges = [r.getMessage() for r in caplog.records if "colour range" in r.getMessage()]
+    assert len(ranges) == 1, ranges
+    # The one logged is the one the clouds were coloured with and the summary holds.
+    lo, hi = yaml.safe_load((out / "summary.yml").read_text())["colour_range_k"]
+    assert f"{lo:.2f} K to {hi:.2f} K" in ranges[0]
+    assert (out / "overlay.png").stat().st_size > 10_000
+    # A fixed --range computes no automatic range at all.
+    caplog.clear()
+    code = main([*args, "--out", str(tmp_path / "fixed"), "--range", "290", "310"])
+    assert code == 0, capsys.readouterr().err
+    assert not [r for r in caplog.records if "colour range" in r.getMessage()]
+
+
+def test_map_refuses_an_existing_out_before_reading_anything(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    missing = tmp_path / "no_such.bag"
+    code = main(["map", str(missing), "--calibration", str(tmp_path / "no_such.yml"), "--out", str(out)])
+    _one_line_exit_2(code, capsys.readouterr().err, "exists already (choose another --out)")
+    # The application layer checks it first too, before the calibration and the source.
+    with pytest.raises(InputError, match="exists already") as caught:
+        map_recording(missing, tmp_path / "no_such.yml", out)
+    assert caught.value.path == str(out)
+
+
+def test_map_into_an_existing_out_does_not_load_the_pipeline(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    script = (
+        "import sys\n"
+        "from thermomap.cli.main import main\n"
+        f"code = main(['map', 'no_such.bag', '--calibration', 'no_such.yml', '--out', {str(out)!r}])\n"
+        "print(code, 'thermomap.pipeline.mapping' in sys.modules, 'numpy' in sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=60, cwd=tmp_path
+    )
+    assert done.stdout.split() == ["2", "False", "False"], done.stdout + done.stderr
+    assert "exists already" in done.stderr

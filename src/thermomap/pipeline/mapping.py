@@ -175,7 +175,14 @@ def map_recording(
     corrected once as it comes in (:meth:`Calibration.lidar_points`): the temperatures are looked up, and the
     clouds and the fused map written, at the corrected points (the points the extrinsic was estimated for);
     ``summary.yml`` says how many rings carried an offset.
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` exists (checked first, before anything is read), a bad calibration, source or option.
     """
+    if Path(out_dir).exists():
+        raise InputError("exists already (choose another --out)", out_dir)
     cal = as_calibration(calibration)
     cal.extrinsic("map")
     if cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
@@ -186,6 +193,7 @@ def map_recording(
     track: PoseTrack | None = None
     range_k = options.range_k
     pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
+    first: tuple[npt.NDArray[np.float64], MappingResult] | None = None
     with atomic_dir(out_dir) as tmp:
         bag = BagWriter(tmp / "mapped.bag") if options.cloud_format == "bag" else None
         if options.cloud_format != "bag":
@@ -211,6 +219,15 @@ def map_recording(
                 write_cloud(tmp / "pointcloud_rgb" / name, rgb_cloud)
                 write_cloud(tmp / "pointcloud_intensity" / name, int_cloud)
 
+        def flush() -> tuple[float, float]:
+            # The automatic colour range, once (colorize logs it), from the pending frames; then write them.
+            nonlocal range_k
+            _, range_k = colorize(np.concatenate([t for _, t in pending]))
+            for p, t in pending:
+                emit(p, t)
+            pending.clear()
+            return range_k
+
         try:
             for pair in synced_pairs(
                 source,
@@ -228,11 +245,7 @@ def map_recording(
                 for key in COUNT_KEYS:
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
-                    from thermomap.report.mapping_pictures import overlay_picture
-
-                    result.pictures.append(
-                        overlay_picture(tmp / "overlay.png", pair.frame.temperature_k(), mapped, range_k)
-                    )
+                    first = (pair.frame.temperature_k(), mapped)
                 if fused is not None:
                     if track is None:
                         track = _pose_track(source, options, pair.cloud.frame_id or "velodyne")
@@ -244,18 +257,13 @@ def map_recording(
                 if range_k is None:
                     pending.append((pair, mapped.temperature_k))
                     if len(pending) >= _RANGE_FRAMES:
-                        _, range_k = colorize(np.concatenate([t for _, t in pending]))
-                        for p, t in pending:
-                            emit(p, t)
-                        pending.clear()
+                        range_k = flush()
                 else:
                     emit(pair, mapped.temperature_k)
                 if progress:
                     progress(result.frames, 0)
             if pending:
-                _, range_k = colorize(np.concatenate([t for _, t in pending]))
-                for p, t in pending:
-                    emit(p, t)
+                range_k = flush()
         finally:
             if bag is not None:
                 bag.close()
@@ -267,6 +275,12 @@ def map_recording(
             )
         result.range_k = range_k
         result.counts = totals
+        from thermomap.report.mapping_pictures import cloud_view_picture, overlay_picture
+
+        # Drawn now, in the clouds' colour range: colouring the first frame alone would compute (and log)
+        # a second automatic range.
+        assert first is not None
+        result.pictures.append(overlay_picture(tmp / "overlay.png", first[0], first[1], range_k))
         if fused is not None:
             fmap = fused.finalize()
             result.fused_voxels = len(fmap)
@@ -282,8 +296,6 @@ def map_recording(
                     frame_id=track.frame_id if track else "map",
                 ),
             )
-        from thermomap.report.mapping_pictures import cloud_view_picture
-
         result.pictures.append(cloud_view_picture(tmp / "cloud_view.png", last[0], range_k))
         import yaml
 
