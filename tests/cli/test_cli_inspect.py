@@ -5,6 +5,7 @@ Every bad input gives exactly one line on stderr naming the file, exit code 2, n
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,12 +13,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
+from thermomap.acquisition.dataset import MANIFEST
 from thermomap.cli.main import SUBCOMMANDS, main
 from thermomap.io.bags import BagWriter
 from thermomap.io.clouds import write_cloud
 from thermomap.io.images import write_image
 from thermomap.io.ros_messages import typestore_for
+from thermomap.testing.acquire_runs import plate_dataset
 from thermomap.types import PointCloud, ThermalFrame
 
 SEED_CALIBRATION = """%YAML:1.0
@@ -185,3 +189,33 @@ def test_unknown_file_kind(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     path.write_text("hello")
     code, _, err = run_cli(["inspect", str(path)], capsys)
     assert_one_line_error(code, err, path, "unknown kind")
+
+
+def test_a_dataset_folder_is_described(
+    tmp_path_factory: pytest.TempPathFactory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dataset = Path(shutil.copytree(plate_dataset(tmp_path_factory.getbasetemp()), tmp_path / "out" / "ds"))
+    manifest = yaml.safe_load((dataset / MANIFEST).read_text())
+    manifest["pairs"][0]["status"] = "rejected"  # as a review with thermomap verify --serve leaves it
+    (dataset / MANIFEST).write_text(yaml.safe_dump(manifest, sort_keys=False))
+    code, out, err = run_cli(["inspect", str(dataset)], capsys)
+    assert code == 0, err
+    n = len(manifest["pairs"])
+    assert n == 6
+    assert f"{n} calibration pairs, 1 rejected in review, {n - 1} used by thermomap calibrate" in out
+    assert "target: plate" in out
+    width, height = manifest["intrinsics"]["width"], manifest["intrinsics"]["height"]
+    assert f"intrinsics: pinhole {width}x{height}" in out
+    assert f"source: bag {manifest['source']['path']}" in out
+    # acquire's --out folder holding the dataset: the same, naming the dataset folder.
+    code, out_parent, err = run_cli(["inspect", str(dataset.parent)], capsys)
+    assert code == 0, err
+    assert f"dataset {dataset}" in out_parent and f"{n} calibration pairs" in out_parent
+
+
+def test_a_folder_that_is_no_dataset_nor_bag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "photos"
+    path.mkdir()
+    (path / "a.png").write_bytes(b"")
+    code, _, err = run_cli(["inspect", str(path)], capsys)
+    assert_one_line_error(code, err, path, "neither a ROS 2 bag nor a dataset folder")

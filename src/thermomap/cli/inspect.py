@@ -1,4 +1,4 @@
-"""``thermomap inspect PATH``: summarise a bag, cloud, image, calibration or target file.
+"""``thermomap inspect PATH``: summarise a bag, dataset folder, cloud, image, calibration or target file.
 
 A quick way to check that a file is what it should be; bad files give one line and exit 2.
 """
@@ -12,7 +12,11 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", type=Path, help="a .bag file, a ROS 2 bag folder, .pcd/.ply, image, or .yml")
+    parser.add_argument(
+        "path",
+        type=Path,
+        help="a .bag file, a ROS 2 bag folder, a dataset folder (thermomap acquire), .pcd/.ply, image, or .yml",
+    )
     parser.add_argument(
         "--image-topic",
         default=None,

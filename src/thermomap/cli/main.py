@@ -20,7 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run the whole chain on simulated data and score it against the truth"),
     "simulate": ("simulate", "simulate a recording of the sensor stack with exact ground truth"),
     "map": ("map", "map thermal images onto LiDAR clouds: coloured and temperature clouds, fused 3D map"),
-    "inspect": ("inspect", "summarise a bag, cloud, image, calibration or target file"),
+    "inspect": ("inspect", "summarise a bag, dataset folder, cloud, image, calibration or target file"),
     "acquire": ("acquire", "find valid calibration pairs in a bag or folder and write a dataset folder"),
     "calibrate": ("calibrate", "compute the LiDAR-to-camera calibration of a dataset folder"),
     "reflections": ("reflections", "remove moving thermal reflections from frames of a marked plate"),

@@ -1,4 +1,5 @@
-"""What a file holds, in a few lines: a bag, a cloud, an image, a calibration, camera_info or target file.
+"""What a file holds, in a few lines: a bag, a dataset folder, a cloud, an image, a calibration, camera_info or
+target file.
 
 :func:`describe_file` is what ``thermomap inspect`` prints: a quick way to check that a file is what it
 should be; a bad file raises :class:`~thermomap.errors.InputError` naming it.
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from thermomap.acquisition.dataset import MANIFEST, read_dataset
 from thermomap.errors import InputError
 from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.calibration_file import read_calibration
@@ -36,8 +38,10 @@ def describe_file(
     Parameters
     ----------
     path
-        A ``.bag`` file or ROS 2 bag folder (its topics, the first image and cloud), a ``.pcd``/``.ply`` cloud,
-        an image, or a ``.yml`` calibration, camera_info or target file.
+        A ``.bag`` file or ROS 2 bag folder (its topics, the first image and cloud), a dataset folder that
+        ``thermomap acquire`` wrote (its calibration pairs, target, camera and source; or the ``--out``
+        folder holding it), a ``.pcd``/``.ply`` cloud, an image, or a ``.yml`` calibration, camera_info or
+        target file.
     image_topic, cloud_topic
         Bags: the topics to decode the first message of (default: the seed's topics when present); a topic
         asked for must exist.
@@ -53,6 +57,14 @@ def describe_file(
     suffix = p.suffix.lower()
     if is_bag(p):
         return _summarise_bag(p, image_topic, cloud_topic)
+    if p.is_dir():
+        if not any((d / MANIFEST).is_file() for d in (p, *(c for c in p.iterdir() if c.is_dir()))):
+            raise InputError(
+                f"a folder that is neither a ROS 2 bag nor a dataset folder (no {MANIFEST}; "
+                "thermomap acquire writes one)",
+                p,
+            )
+        return _summarise_dataset(p)
     if suffix in _CLOUD:
         return _summarise_cloud(p)
     if suffix in _IMAGE:
@@ -84,6 +96,41 @@ def _summarise_bag(path: Path, image_topic: str | None, cloud_topic: str | None)
             lines.append(
                 f"first cloud: {len(cloud)} points, fields {sorted(cloud.fields)}, stamp {cloud.stamp_ns} ns"
             )
+    return lines
+
+
+def _summarise_dataset(path: Path) -> list[str]:
+    dataset = read_dataset(path)
+    lines = [] if dataset.root == path else [f"dataset {dataset.root}"]
+    rejected = len(dataset.pairs) - len(dataset.usable_pairs)
+    lines.append(
+        f"{len(dataset.pairs)} calibration pairs, {rejected} rejected in review, "
+        f"{len(dataset.usable_pairs)} used by thermomap calibrate"
+    )
+    summary = dataset.summary
+    if "synchronised_pairs" in summary:
+        lines.append(
+            f"acquired from {summary['synchronised_pairs']} synchronised pairs, "
+            f"{summary.get('valid_pairs', '?')} valid; left out: {dataset.rejection_summary()}"
+        )
+    kind = dataset.manifest.get("target", {}).get("type", "?")
+    lines.append(f"target: {kind}, {dataset.target!r}")
+    intr = dataset.intrinsics
+    lines.append(
+        f"intrinsics: {intr.model} {intr.width}x{intr.height}, fx {intr.fx:.2f} fy {intr.fy:.2f} "
+        f"cx {intr.cx:.2f} cy {intr.cy:.2f}"
+    )
+    source = dataset.manifest.get("source")
+    if isinstance(source, dict):
+        where = source.get("path", "?")
+        kind = source.get("kind", "recording")
+        topics = ", ".join(str(source[k]) for k in ("image_topic", "cloud_topic") if source.get(k))
+        lines.append(f"source: {kind} {where}" + (f" ({topics})" if topics else ""))
+    elif source is not None:
+        lines.append(f"source: {source}")
+    created = dataset.manifest.get("created")
+    if created:
+        lines.append(f"created {created} by {dataset.manifest.get('generator', 'thermomap')}")
     return lines
 
 
