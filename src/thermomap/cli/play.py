@@ -3,7 +3,8 @@
 The bag is read with :class:`thermomap.io.bags.BagReader` (ROS 1 or ROS 2 bags alike) and its
 ``sensor_msgs/Image`` and ``sensor_msgs/PointCloud2`` topics are published at their recorded
 receive times (scaled by ``--rate``), header stamps unchanged, so that the nodes synchronise them
-as they would live. ``rosbag play`` does the same for ROS 1 bags.
+as they would live. ``rosbag play`` does the same for ROS 1 bags. Without a master answering at
+``ROS_MASTER_URI`` it stops at once with one line (exit code 2) instead of waiting for one.
 """
 
 from __future__ import annotations
@@ -44,12 +45,13 @@ def run(args: argparse.Namespace) -> int:
 
     from thermomap.errors import InputError
     from thermomap.io.bags import BagReader
-    from thermomap.ros._node import Ros
+    from thermomap.ros._node import Ros, require_master
     from thermomap.ros.convert import cloud_to_genpy, image_to_genpy
     from thermomap.types import PointCloud, ThermalFrame
 
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
+    require_master()  # before rospy is imported (it logs); rospy.init_node would wait for a master forever
     ros = Ros()
     rospy, msgs = ros.rospy, ros.sensor_msgs
     with BagReader(args.bag) as bag:

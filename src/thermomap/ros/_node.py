@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import socket
 import sys
 import threading
 import time
@@ -10,13 +11,13 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, Protocol, TypeVar
 
-from thermomap.errors import ThermomapError
+from thermomap.errors import InputError, ThermomapError
 from thermomap.ros._rospy import import_ros
 from thermomap.ros.convert import stamp_ns_of
 from thermomap.ros.sync import ApproximatePairer, Pair
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
-__all__ = ["Ros", "SyncedInputs", "Worker", "param", "spin_node", "start_node"]
+__all__ = ["Ros", "SyncedInputs", "Worker", "param", "require_master", "spin_node", "start_node"]
 
 logger = logging.getLogger(__name__)
 
@@ -34,6 +35,36 @@ class Ros:
         self.rospy: Any = import_ros("rospy")
         self.sensor_msgs: Any = import_ros("sensor_msgs.msg")
         self.get_message_class: Callable[[str], Any] = import_ros("genpy.message").get_message_class
+
+
+def require_master(timeout_s: float = 3.0) -> str:
+    """The ROS master's URI, after checking that it answers within ``timeout_s`` seconds.
+
+    ``rospy.init_node`` waits for a master forever; a command the user runs by hand (``thermomap play``)
+    checks first and stops with one line instead.
+
+    Raises
+    ------
+    InputError
+        No master answers at ``ROS_MASTER_URI`` (or the ``__master:=`` argument), or that is no URI.
+    RosUnavailableError
+        ROS 1's ``rosgraph`` cannot be imported.
+    """
+    rosgraph = import_ros("rosgraph")
+    try:
+        uri = str(rosgraph.get_master_uri())
+        master = rosgraph.Master("/thermomap", master_uri=uri)
+    except ValueError as err:
+        raise InputError(f"ROS_MASTER_URI is not usable: {err}") from err
+    previous = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(timeout_s)  # xmlrpc's connection takes the default; no other thread runs yet
+    try:
+        online = bool(master.is_online())
+    finally:
+        socket.setdefaulttimeout(previous)
+    if not online:
+        raise InputError(f"no ROS master at {uri}; start roscore first")
+    return uri
 
 
 def start_node(name: str, make: Callable[[Ros], N], argv: Sequence[str] | None) -> tuple[Ros, N] | None:
