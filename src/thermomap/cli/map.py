@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         type=float,
         metavar=("LO_K", "HI_K"),
-        help="fixed colour range, kelvin (default: percentiles 1-99 of the first frames)",
+        help="fixed colour range, kelvin (default: the 1st-99th percentiles of the first 10 frames)",
     )
     parser.add_argument(
         "--format",
