@@ -3,7 +3,8 @@
 The bag is read with :class:`thermomap.io.bags.BagReader` (ROS 1 or ROS 2 bags alike) and its
 ``sensor_msgs/Image`` and ``sensor_msgs/PointCloud2`` topics are published at their recorded
 receive times (scaled by ``--rate``), header stamps unchanged, so that the nodes synchronise them
-as they would live. ``rosbag play`` does the same for ROS 1 bags.
+as they would live. ``rosbag play`` does the same for ROS 1 bags. Without a master answering at
+``ROS_MASTER_URI`` it stops at once with one line (exit code 2) instead of waiting for one.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--topics",
         nargs="+",
         default=None,
-        help="topics to publish (default: /camnode/image_raw /velodyne_points)",
+        help=f"topics to publish (default: {DEFAULT_IMAGE_TOPIC} {DEFAULT_CLOUD_TOPIC}, those in the bag)",
     )
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     parser.add_argument(
@@ -44,12 +45,13 @@ def run(args: argparse.Namespace) -> int:
 
     from thermomap.errors import InputError
     from thermomap.io.bags import BagReader
-    from thermomap.ros._node import Ros
+    from thermomap.ros._node import Ros, require_master
     from thermomap.ros.convert import cloud_to_genpy, image_to_genpy
     from thermomap.types import PointCloud, ThermalFrame
 
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
+    require_master()  # before rospy is imported (it logs); rospy.init_node would wait for a master forever
     ros = Ros()
     rospy, msgs = ros.rospy, ros.sensor_msgs
     with BagReader(args.bag) as bag:
