@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import pkgutil
 import sys
 import time
@@ -22,7 +23,11 @@ def main(argv: list[str]) -> int:
         print(f"== {name} ==", flush=True)
         start = time.perf_counter()
         module = importlib.import_module(f"bench.{name}")
-        module.main()
+        # a benchmark with options gets none here (its own defaults), not this command's arguments
+        if inspect.signature(module.main).parameters:
+            module.main([])
+        else:
+            module.main()
         print(f"   ({time.perf_counter() - start:.1f} s)\n", flush=True)
     return 0
 
