@@ -1,4 +1,4 @@
-"""``target.yml`` (contract): one YAML document describing one calibration target.
+"""``target.yml``: one YAML document describing one calibration target (user reference: ``docs/targets.md``).
 
 Three types::
 
