@@ -1,6 +1,6 @@
 """Flat targets: the heated checkerboard plate and the marked plate for reflection/emissivity work.
 
-Plate frame (contract): origin at the plate's top-left corner, ``x`` to the right, ``y`` down,
+Plate frame (``docs/targets.md``): origin at the plate's top-left corner, ``x`` to the right, ``y`` down,
 ``z`` into the plate; the front face is the plane ``z = 0`` and its normal towards the sensors
 is ``-z``.
 """
@@ -228,7 +228,7 @@ class MarkedPlateTarget:
 
     The markers (round tags, seen as ellipses) register images of the plate taken from
     different viewing angles; the optional shapes describe further high-emissivity areas
-    (the seed's duct-tape triangle, square and circle) as ground truth for material maps.
+    (the original SmokeBot plate's duct-tape triangle, square and circle) as ground truth for material maps.
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """The heated calibration trihedron: three mutually orthogonal square faces meeting at a concave corner.
 
-Trihedron frame (contract): origin at the inner corner, axes ``X, Y, Z`` along the three
+Trihedron frame (``docs/targets.md``): origin at the inner corner, axes ``X, Y, Z`` along the three
 edges. Face 0 spans ``(X, Y)``, face 1 ``(Y, Z)``, face 2 ``(Z, X)``; a face's pattern has its
 columns along the face's first axis and its rows along the second, so face point ``(a, b)``
 is ``a·first + b·second``. Each face's normal ``first × second`` (``+Z``, ``+X``, ``+Y``) points

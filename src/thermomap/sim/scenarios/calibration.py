@@ -56,7 +56,7 @@ class CalibrationOptions:
 
 
 def default_target(kind: str) -> Target:
-    """The contract's example targets (DESIGN.md)."""
+    """The example targets of ``docs/targets.md``."""
     if kind == "plate":
         return PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
     if kind == "trihedron":

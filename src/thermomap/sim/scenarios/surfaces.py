@@ -61,7 +61,7 @@ class SurfaceOptions:
 
 
 def marked_plate() -> MarkedPlateTarget:
-    """The seed's reflective plate: 0.56 × 0.70 m aluminium, four corner markers, three taped shapes."""
+    """The original SmokeBot reflective plate: 0.56 × 0.70 m aluminium, four corner markers, three taped shapes."""
     markers = np.array([[0.05, 0.05], [0.51, 0.05], [0.51, 0.65], [0.05, 0.65]])
     shapes = (
         PolygonShape(np.array([[0.10, 0.30], [0.26, 0.30], [0.18, 0.16]]), stroke_m=0.025, name="triangle"),
