@@ -28,7 +28,7 @@ from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_write_text
 from thermomap.io.calibration_file import RingRangeOffsets
 from thermomap.pipeline.calibration import Calibration
-from thermomap.report.overlay import overlay_points, write_overlay
+from thermomap.report.overlay import overlay_points, overlay_range_m, write_overlay
 from thermomap.types import PointCloud
 
 __all__ = [
@@ -256,8 +256,10 @@ def _write_overlays(calibration: Calibration, out: Path, dataset: Dataset, count
         except InputError as err:  # the file is written already; an overlay is no reason to fail
             logger.warning("overlay of pair %s without ring offsets: %s", pair.pair_id, err)
             points = scan.points
-        picture = overlay_points(image.image, points, T, calibration.intrinsics)
+        range_m = overlay_range_m(points, T, calibration.intrinsics)
+        picture = overlay_points(image.image, points, T, calibration.intrinsics, range_m=range_m)
         path = out.with_name(f"{out.stem}_overlay_{pair.pair_id}.png")
-        write_overlay(path, picture)
+        title = f"pair {pair.pair_id}: LiDAR points projected with the calibration, coloured by range"
+        write_overlay(path, picture, range_m=range_m, title=title)
         written.append(path)
     return written

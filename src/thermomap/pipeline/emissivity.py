@@ -45,6 +45,7 @@ from thermomap.io.bags import BagReader
 from thermomap.io.images import write_image, write_png8
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
+from thermomap.report.emissivity_pictures import materials_picture
 from thermomap.targets import MarkedPlateTarget, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
@@ -581,7 +582,7 @@ def correct_temperatures(
         run = emissivity_from_frames(frames, cal.camera(), plate, options, candidates)
     arrays = output_arrays(run.result)
     with atomic_dir(out) as tmp:
-        write_png8(tmp / "materials.png", arrays["materials_png"])
+        write_png8(tmp / "materials.png", materials_picture(run.result.labels))
         np.save(tmp / "materials.npy", arrays["materials"])
         np.save(tmp / "poses.npy", run.T_cam_plate)
         stamp = int(run.stamps_ns[0])

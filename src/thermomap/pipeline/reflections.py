@@ -17,13 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
 from thermomap.errors import InputError
 from thermomap.geometry import PoseTrack
 from thermomap.io import BagReader, BagWriter, atomic_dir, write_image, write_png8
+from thermomap.mapping.colormap import colormap_lut
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import (
     ReflectionPipeline,
@@ -35,6 +35,7 @@ from thermomap.reflection import (
     reference_m_per_px,
 )
 from thermomap.reflection.pipeline import Method
+from thermomap.report.framed import ColourBar, framed_picture
 from thermomap.targets import MarkedPlateTarget, Target, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
@@ -116,12 +117,21 @@ def lidar_plate_track(
 
 
 def before_after_picture(before_k: npt.ArrayLike, after_k: npt.ArrayLike) -> npt.NDArray[np.uint8]:
-    """A frame before and after removal side by side, false-coloured on the corrected frame's range."""
+    """A frame before and after removal side by side, false-coloured on the corrected frame's range.
+
+    Returns an RGB picture titled "before | after" with a colour bar in kelvin (inferno).
+    """
     a, b = np.asarray(before_k, dtype=np.float32), np.asarray(after_k, dtype=np.float32)
-    lo, hi = np.percentile(b, [1.0, 99.5])
-    both = np.hstack([a, b])
-    grey = np.clip((both - lo) / max(hi - lo, 1e-3) * 255, 0, 255).astype(np.uint8)
-    return np.asarray(cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO), dtype=np.uint8)
+    finite = b[np.isfinite(b)]
+    lo, hi = (float(v) for v in np.percentile(finite, [1.0, 99.5])) if finite.size else (0.0, 1.0)
+    hi = max(hi, lo + 1e-3)
+    gap = np.full((a.shape[0], 6), np.nan, dtype=np.float32)
+    both = np.hstack([a, gap, b])
+    level = np.clip(np.nan_to_num((both - lo) / (hi - lo) * 255, nan=0.0), 0, 255).astype(np.intp)
+    rgb = colormap_lut("inferno")[level]
+    rgb[:, a.shape[1] : a.shape[1] + gap.shape[1]] = 255
+    title = "before | after: the reflection removed (same colour scale)"
+    return framed_picture(rgb, title, colour_bar=ColourBar("inferno", lo, hi, "temperature (K)"))
 
 
 def _marked_plate(target: Target | PathLike) -> MarkedPlateTarget:

@@ -52,19 +52,23 @@ def cloud_view_picture(path: Path, cloud: PointCloud, range_k: tuple[float, floa
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
 
     colours = unpack_rgb(np.asarray(cloud.fields["rgb"])) / 255.0
     p = cloud.points
     near = np.linalg.norm(p, axis=1) < 12.0
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     axes[0].scatter(-p[near, 1], p[near, 0], c=colours[near], s=1)
     axes[0].set(xlabel="right (m)", ylabel="forward (m)", title="top view", aspect="equal")
     front = near & (p[:, 0] > 0)
     axes[1].scatter(-p[front, 1], p[front, 2], c=colours[front], s=2)
     axes[1].set(xlabel="right (m)", ylabel="up (m)", title="front view (points ahead)", aspect="equal")
     lo, hi = range_k if range_k else (float("nan"), float("nan"))
-    fig.suptitle(f"false-coloured cloud, {lo:.1f}-{hi:.1f} K (inferno)")
-    fig.tight_layout()
+    if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+        bar = fig.colorbar(ScalarMappable(Normalize(lo, hi), "inferno"), ax=list(axes), shrink=0.85)
+        bar.set_label("temperature (K)")
+    fig.suptitle(f"LiDAR cloud coloured by temperature, {lo:.1f}-{hi:.1f} K (grey: no temperature)")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90)
     plt.close(fig)

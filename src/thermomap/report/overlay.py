@@ -19,8 +19,9 @@ from thermomap.geometry import Transform
 from thermomap.geometry.checks import check_points
 from thermomap.io.images import write_png8
 from thermomap.mapping.colormap import colormap_lut
+from thermomap.report.framed import ColourBar, framed_picture
 
-__all__ = ["display_gray", "overlay_points", "write_overlay"]
+__all__ = ["display_gray", "overlay_points", "overlay_range_m", "write_overlay"]
 
 U8Image = npt.NDArray[np.uint8]
 
@@ -88,20 +89,13 @@ def overlay_points(
     h, w = pixels.shape[:2]
     if (cam.width, cam.height) != (w, h):
         raise ValueError(f"image is {w}x{h} px but the camera is {cam.width}x{cam.height}")
-    points = check_points(points_lidar, "points_lidar", finite=False)
     picture = np.repeat(display_gray(pixels)[:, :, None], 3, axis=2)
     picture = (picture * 0.7).astype(np.uint8)  # dim the background so the colours stand out
-    ok = np.isfinite(points).all(axis=1)
-    points = points[ok]
-    uv, visible = cam.project(T_cam_lidar.apply(points))
-    visible &= np.isfinite(uv).all(axis=1)
-    uv, ranges = uv[visible], np.linalg.norm(points[visible], axis=1)
-    inside = (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
-    uv, ranges = uv[inside], ranges[inside]
+    uv, ranges = _in_view(points_lidar, T_cam_lidar, cam)
     col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
     row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
     if ranges.size:
-        near, far = range_m if range_m is not None else tuple(np.percentile(ranges, [2.0, 98.0]))
+        near, far = range_m if range_m is not None else _default_range(ranges)
         span = max(far - near, 1e-6)
         lut = colormap_lut(colormap)
         level = np.clip(np.rint((ranges - near) / span * 255.0), 0, 255).astype(np.intp)
@@ -117,6 +111,33 @@ def overlay_points(
     return picture
 
 
+def _in_view(
+    points_lidar: npt.ArrayLike, T_cam_lidar: Transform, cam: CameraModel
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    points = check_points(points_lidar, "points_lidar", finite=False)
+    points = points[np.isfinite(points).all(axis=1)]
+    uv, visible = cam.project(T_cam_lidar.apply(points))
+    visible &= np.isfinite(uv).all(axis=1)
+    uv, ranges = uv[visible], np.linalg.norm(points[visible], axis=1)
+    w, h = cam.width, cam.height
+    inside = (uv[:, 0] > -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < h - 0.5)
+    return uv[inside], ranges[inside]
+
+
+def _default_range(ranges: npt.NDArray[np.float64]) -> tuple[float, float]:
+    near, far = np.percentile(ranges, [2.0, 98.0])
+    return float(near), float(far)
+
+
+def overlay_range_m(
+    points_lidar: npt.ArrayLike, T_cam_lidar: Transform, camera: CameraModel | Intrinsics
+) -> tuple[float, float] | None:
+    """The colour scale :func:`overlay_points` uses by default: ``(near, far)`` metres, or None (no point seen)."""
+    cam = camera_from_intrinsics(camera) if isinstance(camera, Intrinsics) else camera
+    _, ranges = _in_view(points_lidar, T_cam_lidar, cam)
+    return _default_range(ranges) if ranges.size else None
+
+
 def _marks(picture: U8Image, uv: npt.NDArray[np.float64]) -> None:
     h, w = picture.shape[:2]
     uv = uv[np.isfinite(uv).all(axis=1)]
@@ -129,6 +150,22 @@ def _marks(picture: U8Image, uv: npt.NDArray[np.float64]) -> None:
     picture[rr[keep], cc[keep]] = 255
 
 
-def write_overlay(path: str | os.PathLike[str], picture: U8Image) -> None:
-    """Write an :func:`overlay_points` picture as PNG, atomically."""
-    write_png8(path, picture)
+def write_overlay(
+    path: str | os.PathLike[str],
+    picture: U8Image,
+    *,
+    range_m: tuple[float, float] | None = None,
+    title: str | None = None,
+    colormap: str = "turbo",
+) -> None:
+    """Write an :func:`overlay_points` picture as PNG, atomically.
+
+    With ``range_m`` (the colour scale the picture was drawn with) or ``title``, the picture is framed:
+    the title above (default: what the colours mean), a colour bar of the range in metres at the right.
+    """
+    if range_m is None and title is None:
+        write_png8(path, picture)
+        return
+    bar = None if range_m is None else ColourBar(colormap, range_m[0], range_m[1], "range from the LiDAR (m)")
+    text = title if title is not None else "LiDAR points over the camera image, coloured by range"
+    write_png8(path, framed_picture(picture, text, colour_bar=bar))
