@@ -1,4 +1,5 @@
-"""``thermomap demo [--out DIR]``: the whole chain on simulated data, with a table of results vs truth."""
+"""``thermomap demo [--out DIR] [--keep-bags]``: the whole chain on simulated data, with a table of results
+vs truth, saved with links to the key pictures as ``DIR/report.md``."""
 
 from __future__ import annotations
 
@@ -16,13 +17,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output folder, replaced if it exists (default: %(default)s)",
     )
     parser.add_argument("--seed", type=int, default=0, help="simulation seed (default: %(default)s)")
+    parser.add_argument(
+        "--keep-bags",
+        action="store_true",
+        help="keep the simulated bags (about 600 MB); by default they are removed at the end",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from thermomap.pipeline.demo import run_demo
 
-    report = run_demo(args.out, seed=args.seed)
+    report = run_demo(args.out, seed=args.seed, keep_bags=args.keep_bags)
     print()
     print(report.table())
-    print(f"\noutputs and pictures: {report.out_dir}")
+    print(
+        f"\noutputs and pictures: {report.out_dir}; the table explained, with the key pictures: "
+        f"{report.out_dir / 'report.md'}"
+    )
     return 0
