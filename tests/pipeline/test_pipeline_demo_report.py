@@ -32,6 +32,9 @@ def test_table_lines_stay_short_and_keep_every_number(tmp_path: Path) -> None:
     table = _report(tmp_path).table()
     assert all(len(line) <= 120 for line in table.splitlines())
     assert len(table.splitlines()) > 4  # the long result wrapped
+    assert not any(
+        re.match(r"\s*(%|K)\b", line) for line in table.splitlines()[2:]
+    )  # units stay with numbers
     body = " ".join(line.strip() for line in table.splitlines()[2:])
     for row in _report(tmp_path).rows:
         assert " ".join(_numbers(row.result)) in " ".join(_numbers(body))

@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--keep-bags",
         action="store_true",
-        help="keep the simulated bags (about 600 MB); by default they are removed at the end",
+        help="keep the simulated bags (about 800 MB); by default they are removed at the end",
     )
 
 

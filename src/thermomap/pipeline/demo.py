@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 import textwrap
 import threading
@@ -76,7 +77,9 @@ class DemoReport:
         result_w = max(width - len(indent), 30)
         lines = [f"{'stage':<{name_w}}  {'time':>6}  result", f"{'-' * name_w}  {'-' * 6}  {'-' * 40}"]
         for r in self.rows:
-            parts = textwrap.wrap(r.result, result_w, break_on_hyphens=False) or [""]
+            glued = _UNIT.sub("\\1\u00a0\\2", r.result)  # a number and its unit stay on one line
+            parts = [p.replace("\u00a0", " ") for p in textwrap.wrap(glued, result_w, break_on_hyphens=False)]
+            parts = parts or [""]
             lines.append(f"{r.stage:<{name_w}}  {r.seconds:5.1f}s  {parts[0]}")
             lines += [indent + part for part in parts[1:]]
         return "\n".join(lines)
@@ -127,6 +130,9 @@ class DemoReport:
         path = self.out_dir / "report.md"
         atomic_write_text(path, self.markdown())
         return path
+
+
+_UNIT = re.compile(r"(\d) (%|K|px|mm|deg|s)(?=\W|$)")
 
 
 def _mb(n: int) -> str:
@@ -450,7 +456,7 @@ _EMISSIVITY_FRAMES, _EMISSIVITY_BORDER_PX = 20, 3
 _HIDDEN = (
     "the naive projection (no depth test) scores a little higher on it because it also colours the points "
     "hidden from the camera by parallax, which the depth test rightly leaves without a temperature: the "
-    "hidden-points column (share of them coloured, with a wrong temperature) is the one to read"
+    "hidden-points column (the share of them coloured, each with a wrong temperature) is the one to read"
 )
 _MEANING = {
     "intrinsics": "The estimated focal lengths fx and fy of the thermal camera relative to the simulator's true "
@@ -466,7 +472,9 @@ _MEANING = {
     "the truth, with the estimated calibration and the depth test; " + _HIDDEN + ".",
     "map_true": "The same with the true calibration: the gap to the row above is the cost of the "
     "calibration's error.",
-    "map_naive": "The same with the true calibration and no depth test; " + _HIDDEN + ".",
+    "map_naive": "The same with the true calibration and no depth test: every hidden point gets the "
+    "temperature of the surface in front of it, which lifts the share within 0.5 K a little; the "
+    "hidden-points column shows the error the depth test avoids.",
     "reflections": "How much the RMS temperature error inside the moving reflection drops after "
     "removal (in %, and in kelvin), and how much error the removal adds outside the reflection.",
     "emissivity": "The share of the plate's pixels classified as the right material (bare metal or tape), "
