@@ -169,9 +169,9 @@ def finish_demo(report: DemoReport, *, keep_bags: bool = False, say: Callable[[s
     path = report.write_markdown()
     report.disk_bytes = disk_bytes(report.out_dir)
     kept = (
-        "bags kept"
+        "the simulated bags kept"
         if keep_bags
-        else f"{_mb(report.removed_bag_bytes)} of simulated bags removed (--keep-bags keeps them)"
+        else f"{_mb(report.removed_bag_bytes)} of simulated bags removed, --keep-bags keeps them"
     )
     say(f"[demo] {_mb(report.disk_bytes)} on disk in {report.out_dir} ({kept}); report: {path}")
     return path
