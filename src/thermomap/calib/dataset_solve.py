@@ -19,11 +19,11 @@ import numpy.typing as npt
 
 from thermomap.calib.extrinsic import ExtrinsicResult
 from thermomap.calib.jackknife import LeaveOneOut, leave_one_out
-from thermomap.calib.observability import WeakestCombination, weakest_combination
+from thermomap.calib.observability import MIN_OBSERVABILITY_RATIO, WeakestCombination, weakest_combination
 from thermomap.calib.observation import PlaneObservation
 from thermomap.calib.ring_offsets import RingOffsetSolution, solve_with_ring_offsets
 from thermomap.errors import CalibrationError
-from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, rpy_from_rotation
+from thermomap.geometry import Transform, hat, quat_xyzw_from_rotation, so3_log
 from thermomap.geometry.checks import check_array, check_points
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "StaticTransform",
     "calibrate_pairs",
     "covariance_rotvec_translation",
+    "describe_extrinsic",
     "errors_to",
     "min_pairs_needed",
 ]
@@ -156,6 +157,32 @@ def _positive(value: float) -> float | None:
     return float(value) if math.isfinite(value) and value > 0 else None
 
 
+def describe_extrinsic(T_cam_lidar: Transform) -> list[str]:
+    """The extrinsic in two lines that do not jump near gimbal lock: its rotation as an angle about an axis with
+    the translation, and where the camera sits and looks in the LiDAR frame (x forward, y left, z up).
+
+    >>> R = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])  # looking along the LiDAR's x
+    >>> T = Transform(R, np.array([0.0, 0.1, 0.0]))  # the LiDAR 0.1 m below the camera
+    >>> print(describe_extrinsic(T)[1])
+    camera in the LiDAR frame: at (0.0, 0.0, 100.0) mm, looking along (1.000, 0.000, 0.000): 0.0° left, 0.0° up of the LiDAR's forward axis
+    """
+    rotvec = so3_log(T_cam_lidar.R)
+    angle = float(np.linalg.norm(rotvec))
+    axis = rotvec / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
+    t_mm = 1000.0 * T_cam_lidar.t + 0.0  # + 0.0: no "-0.0" in the output
+    T_lidar_cam = T_cam_lidar.inverse()
+    at_mm = 1000.0 * T_lidar_cam.t + 0.0
+    look = T_lidar_cam.R[:, 2] + 0.0  # the camera's optical axis in the LiDAR frame
+    left = float(np.degrees(np.arctan2(look[1], look[0]))) + 0.0
+    up = float(np.degrees(np.arcsin(np.clip(look[2], -1.0, 1.0)))) + 0.0
+    return [
+        f"T_cam_lidar: rotation {np.degrees(angle):.3f}° about ({axis[0]:.4f}, {axis[1]:.4f}, {axis[2]:.4f}), "
+        f"t ({t_mm[0]:.1f}, {t_mm[1]:.1f}, {t_mm[2]:.1f}) mm",
+        f"camera in the LiDAR frame: at ({at_mm[0]:.1f}, {at_mm[1]:.1f}, {at_mm[2]:.1f}) mm, looking along "
+        f"({look[0]:.3f}, {look[1]:.3f}, {look[2]:.3f}): {left:.1f}° left, {up:.1f}° up of the LiDAR's forward axis",
+    ]
+
+
 def min_pairs_needed(planes_per_pair: int) -> int:
     """Fewest pairs that can constrain all six degrees of freedom: 3 plates, 1 trihedron."""
     return 1 if planes_per_pair >= 3 else 3
@@ -202,16 +229,15 @@ class DatasetCalibration:
         """Human-readable lines: the transform, its σ, the residual, leave-one-out."""
         r = self.result
         T = r.T_cam_lidar
-        roll, pitch, yaw = np.degrees(rpy_from_rotation(T.R))
-        t_mm = 1000.0 * T.t
         s_rot = r.std_rotation_deg
         s_mm = 1000.0 * r.std_translation_m
         lines = [
-            f"T_cam_lidar: rpy ({roll:.3f}, {pitch:.3f}, {yaw:.3f})°, t ({t_mm[0]:.1f}, {t_mm[1]:.1f}, {t_mm[2]:.1f}) mm",
+            *describe_extrinsic(T),
             f"uncertainty (1 σ): rotation ({s_rot[0]:.3f}, {s_rot[1]:.3f}, {s_rot[2]:.3f})° about the camera's x, y, z; "
             f"translation ({s_mm[0]:.1f}, {s_mm[1]:.1f}, {s_mm[2]:.1f}) mm",
             f"point-to-plane RMS {1000.0 * r.rms_m:.1f} mm over {int(r.inliers.sum())} inliers of "
-            f"{r.inliers.size} points, {len(self.pair_ids)} pairs; observability ratio {r.observability_ratio:.3f}",
+            f"{r.inliers.size} points, {len(self.pair_ids)} pairs; observability ratio {r.observability_ratio:.3f} "
+            f"(how evenly the poses constrain the six parameters: 1 is even, below {MIN_OBSERVABILITY_RATIO} refused)",
             self.weakest.describe(),
         ]
         if self.loo is not None:
