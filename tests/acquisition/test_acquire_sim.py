@@ -201,3 +201,14 @@ def test_per_scan_pairs(plate_run: SimRun, tmp_path: Path, acquire_cli: Any) -> 
     for entry in manifest["pairs"]:
         assert len(entry["clouds"]) == 1 and entry["images"] == 1 and entry["mean_image"] is None
         assert cloud_pose[entry["clouds"][0]] >= 0
+
+
+def test_every_radiometric_raw_image_has_a_viewable_false_colour_copy(plate_run: SimRun) -> None:
+    manifest = plate_run.manifest()
+    for entry in manifest["pairs"]:
+        view = plate_run.dataset / entry["view_image"]
+        picture = cv2.imread(str(view), cv2.IMREAD_UNCHANGED)
+        raw = cv2.imread(str(plate_run.dataset / entry["raw_image"]), cv2.IMREAD_UNCHANGED)
+        assert raw.dtype == np.uint16 and picture.dtype == np.uint8
+        assert picture.shape == (*raw.shape, 3)
+        assert picture.std() > 20  # the plate stands out, not a blank grey picture

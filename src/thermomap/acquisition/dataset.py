@@ -38,7 +38,8 @@ from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.calibration_file import write_intrinsics
 from thermomap.io.clouds import read_cloud, write_cloud
-from thermomap.io.images import read_image, write_image
+from thermomap.io.images import read_image, write_image, write_png8
+from thermomap.mapping.colormap import colorize, unpack_rgb
 from thermomap.targets import Target, save_target, target_from_dict, target_to_dict
 from thermomap.types import PointCloud, ThermalFrame, ring_numbers
 
@@ -123,6 +124,13 @@ def _pattern_dict(pose: PosePair) -> dict[str, Any]:
             for j, plane in enumerate(view.planes_cam)
         ],
     }
+
+
+def false_colour(kelvin: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """(H, W, 3) RGB picture of a frame in kelvin, inferno over its 1st-99th percentiles (NaN grey)."""
+    image = np.asarray(kelvin, dtype=np.float64)
+    rgb, _ = colorize(image.reshape(-1))
+    return unpack_rgb(rgb).reshape(*image.shape, 3)
 
 
 def _mean_frame(pose: PosePair) -> ThermalFrame | None:
@@ -243,6 +251,12 @@ def _write_pose(tmp: Path, pose: PosePair, scan: PointCloud | None) -> dict[str,
     suffix = ".tiff" if pose.image.encoding == "32FC1" else ".png"
     image_name = f"raw_images/{pid}{suffix}"
     write_image(tmp / image_name, pose.image)
+    view_name = None
+    if (
+        pose.image.is_radiometric
+    ):  # 16-bit and float frames look blank in a normal viewer: a false-colour copy
+        view_name = f"raw_images/{pid}_view.png"
+        write_png8(tmp / view_name, false_colour(pose.image.temperature_k()))
     mean = _mean_frame(pose)
     mean_name = None
     if mean is not None:
@@ -262,6 +276,7 @@ def _write_pose(tmp: Path, pose: PosePair, scan: PointCloud | None) -> dict[str,
         "planes": planes,
         "pattern_points": pattern_name,
         "raw_image": image_name,
+        "view_image": view_name,
         "mean_image": mean_name,
         "scan": scan_name,
         "agreement": {"distance_m": pose.agreement.distance_m, "incidence_deg": pose.agreement.incidence_deg},
