@@ -20,12 +20,43 @@ __all__ = [
     "ImageEncoding",
     "PointCloud",
     "ThermalFrame",
+    "physical_kelvin",
     "ring_numbers",
 ]
 
 ImageEncoding = Literal["mono8", "mono16", "32FC1", "bgr8", "rgb8"]
 RADIOMETRIC_ENCODINGS: frozenset[str] = frozenset({"mono16", "32FC1"})
 DEFAULT_KELVIN_PER_COUNT = 0.01
+
+
+def physical_kelvin(kelvin: npt.NDArray[np.float64], name: object = None) -> npt.NDArray[np.float64]:
+    """Return ``kelvin`` (an image in kelvin) if it is a frame a stage can use; the stages' one check.
+
+    Raises
+    ------
+    InputError
+        The image is smaller than 2×2 pixels (:data:`~thermomap.limits.MIN_IMAGE_SIDE_PX`) or holds a
+        finite temperature at or below 0 K (physically impossible: a wrong
+        ``--kelvin-per-count`` or an image that is not radiometric).
+    """
+    from thermomap.limits import MIN_IMAGE_SIDE_PX
+
+    where = None if name is None else str(name)
+    if kelvin.ndim != 2 or min(kelvin.shape) < MIN_IMAGE_SIDE_PX:
+        raise InputError(
+            f"a {'x'.join(map(str, kelvin.shape[::-1]))} image is no thermal frame "
+            f"(at least {MIN_IMAGE_SIDE_PX}x{MIN_IMAGE_SIDE_PX} pixels needed)",
+            where,
+        )
+    finite = np.isfinite(kelvin)  # NaN pixels carry no temperature; a frame of them maps no point
+    lowest = float(np.min(kelvin, where=finite, initial=np.inf))
+    if lowest <= 0.0:
+        raise InputError(
+            f"the thermal image holds a temperature of {lowest:g} K (at or below absolute zero); "
+            "check --kelvin-per-count and that the image is radiometric",
+            where,
+        )
+    return kelvin
 
 
 def ring_numbers(ring_field: npt.ArrayLike, num_points: int) -> npt.NDArray[np.intp]:

@@ -40,7 +40,10 @@ def test_verify_serve_stops_after_max_seconds(dataset: Path, capsys: pytest.Capt
     ("args", "message"),
     [
         ([], "not a dataset folder"),
-        (["--serve", "--max-seconds", "0"], "--max-seconds must be > 0"),
+        (["--serve", "--max-seconds", "0"], "--max-seconds must be a finite number"),
+        (["--serve", "--max-seconds", "inf"], "--max-seconds must be a finite number"),
+        (["--serve", "--max-seconds", "nan"], "--max-seconds must be a finite number"),
+        (["--serve", "--max-seconds", "1e9"], "--max-seconds must be a finite number"),
         (["--port", "70000"], "--port must be in 0..65535"),
     ],
 )

@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--voxel-m",
         type=float,
         default=0.05,
-        help="voxel size of the fused map, metres (default: %(default)g)",
+        help="voxel size of the fused map, metres, 0.001-100 (default: %(default)g)",
     )
     parser.add_argument(
         "--kelvin-per-count",
@@ -69,14 +69,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from thermomap.errors import InputError
+    from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 
-    # Refuse at once, before the slow imports of the pipeline (map_recording checks it again).
+    # Refuse at once, before the slow imports of the pipeline (map_recording checks them again).
     if args.out.exists():
         raise InputError("exists already (choose another --out)", args.out)
-    if not 0 < args.max_dt_ms <= 1000:
-        raise InputError(f"--max-dt-ms must be in (0, 1000], got {args.max_dt_ms}")
-    if args.voxel_m <= 0:
-        raise InputError(f"--voxel-m must be positive, got {args.voxel_m}")
+    check_number("--max-dt-ms", args.max_dt_ms, 0.0, 1000.0, unit="ms")
+    check_number("--voxel-m", args.voxel_m, MIN_VOXEL_M, MAX_VOXEL_M, lo_open=False, unit="m")
+    check_number("--kelvin-per-count", args.kelvin_per_count, 0.0, 1000.0, unit="K/count")
     if args.range is not None and not args.range[0] < args.range[1]:
         raise InputError(f"--range needs LO < HI, got {args.range}")
     if not args.calibration.exists():

@@ -22,15 +22,23 @@ from thermomap.geometry import PoseTrack
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagWriter
 from thermomap.io.clouds import write_cloud
+from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
-__all__ = ["MapRunOptions", "MapRunResult", "MappedFrame", "map_frame", "map_recording"]
+__all__ = [
+    "MapRunOptions",
+    "MapRunResult",
+    "MappedFrame",
+    "check_map_options",
+    "map_frame",
+    "map_recording",
+]
 
 log = logging.getLogger(__name__)
 
@@ -119,8 +127,9 @@ def map_frame(
     Raises
     ------
     InputError
-        No extrinsic, an image that carries no temperature or has another size, rings unknown for the
-        calibration's ring offsets.
+        No extrinsic, an image that carries no temperature, has another size or is no physical frame
+        (:func:`~thermomap.types.physical_kelvin`: smaller than 2×2 or ≤ 0 K), rings
+        unknown for the calibration's ring offsets.
     """
     cal = as_calibration(calibration)
     T = cal.extrinsic("mapping")
@@ -134,6 +143,7 @@ def map_frame(
         kelvin = np.asarray(image, dtype=np.float64)
         if kelvin.ndim != 2:
             raise InputError(f"a thermal image in kelvin must be (H, W), got shape {kelvin.shape}", name)
+    physical_kelvin(kelvin, name)
     camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
     points = cal.lidar_points(cloud, name)
     result = map_temperatures(
@@ -151,6 +161,31 @@ def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseT
     if not path.exists():
         raise InputError("no such trajectory file", path)
     return load_tum(path)
+
+
+def check_map_options(options: MapRunOptions) -> None:
+    """Raise :class:`InputError` for an option of :func:`map_recording` outside its stated range.
+
+    ``kelvin_per_count`` in (0, 1000] K/count, ``voxel_m`` in [1 mm, 100 m]
+    (:data:`~thermomap.limits.MIN_VOXEL_M`), ``max_dt_ns`` in (0, 1 s], a fixed ``range_k`` finite with
+    ``lo < hi``.
+    """
+    check_number("--kelvin-per-count", options.kelvin_per_count, 0.0, 1000.0, unit="K/count")
+    check_number("--voxel-m", options.voxel_m, MIN_VOXEL_M, MAX_VOXEL_M, lo_open=False, unit="m")
+    check_number("--max-dt-ms", options.max_dt_ns / 1e6, 0.0, 1000.0, unit="ms")
+    if options.range_k is not None:
+        lo, hi = options.range_k
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise InputError(f"--range needs finite LO < HI, got {lo:g} {hi:g}")
+
+
+def _no_temperature(totals: dict[str, int], frames: int, source: Path) -> InputError:
+    counts = ", ".join(f"{k} {v}" for k, v in totals.items() if v or k == "total")
+    return InputError(
+        f"no point of any cloud got a temperature ({frames} clouds; points: {counts}); "
+        "check the calibration and the images",
+        source,
+    )
 
 
 def map_recording(
@@ -179,10 +214,12 @@ def map_recording(
     Raises
     ------
     InputError
-        ``out_dir`` exists (checked first, before anything is read), a bad calibration, source or option.
+        ``out_dir`` exists (checked first, before anything is read), a bad calibration, source or option
+        (:func:`check_map_options`), or no point of any cloud got a temperature (nothing is written).
     """
     if Path(out_dir).exists():
         raise InputError("exists already (choose another --out)", out_dir)
+    check_map_options(options)
     cal = as_calibration(calibration)
     cal.extrinsic("map")
     if cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
@@ -194,6 +231,7 @@ def map_recording(
     range_k = options.range_k
     pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
     first: tuple[npt.NDArray[np.float64], MappingResult] | None = None
+    with_temperature = 0  # points that got a finite temperature, over all frames
     with atomic_dir(out_dir) as tmp:
         bag = BagWriter(tmp / "mapped.bag") if options.cloud_format == "bag" else None
         if options.cloud_format != "bag":
@@ -221,6 +259,7 @@ def map_recording(
 
         def flush() -> tuple[float, float]:
             # The automatic colour range, once (colorize logs it), from the pending frames; then write them.
+            # Called once some pending frame has a temperature (else the range would be NaN).
             nonlocal range_k
             _, range_k = colorize(np.concatenate([t for _, t in pending]))
             for p, t in pending:
@@ -254,15 +293,17 @@ def map_recording(
                         weights = observation_weights(mapped.range_m, mapped.cos_incidence)
                         fused.add(T_world.apply(pair.cloud.points), mapped.temperature_k, weights)
                 result.frames += 1
+                with_temperature += int(np.count_nonzero(np.isfinite(mapped.temperature_k)))
                 if range_k is None:
                     pending.append((pair, mapped.temperature_k))
-                    if len(pending) >= _RANGE_FRAMES:
+                    # Frames without any temperature keep the range pending: it needs one.
+                    if len(pending) >= _RANGE_FRAMES and with_temperature:
                         range_k = flush()
                 else:
                     emit(pair, mapped.temperature_k)
                 if progress:
                     progress(result.frames, 0)
-            if pending:
+            if pending and with_temperature:
                 range_k = flush()
         finally:
             if bag is not None:
@@ -273,6 +314,8 @@ def map_recording(
                 f"{options.cloud_topic}); try a larger --max-dt-ms",
                 source,
             )
+        if not with_temperature:
+            raise _no_temperature(totals, result.frames, source)
         result.range_k = range_k
         result.counts = totals
         from thermomap.report.mapping_pictures import cloud_view_picture, overlay_picture

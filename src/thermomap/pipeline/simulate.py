@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 from thermomap.errors import InputError
+from thermomap.limits import MAX_FRAMES, MAX_POSES, MAX_SEED, check_count
 from thermomap.sim.recording import Recording, write_recording
 from thermomap.sim.scenarios import (
     CalibrationOptions,
@@ -67,14 +68,16 @@ def simulate(
     Raises
     ------
     InputError
-        An unknown scenario, fewer than 3 poses or 5 frames.
+        An unknown scenario, a seed outside 0 … 2³²−1, poses outside 3 … :data:`~thermomap.limits.MAX_POSES`
+        or frames outside 5 … :data:`~thermomap.limits.MAX_FRAMES` (what a recording held in memory can be).
     """
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
-    if poses is not None and poses < 3:
-        raise InputError(f"--poses must be at least 3, got {poses}")
-    if frames is not None and frames < 5:
-        raise InputError(f"--frames must be at least 5, got {frames}")
+    check_count("--seed", seed, 0, MAX_SEED)
+    if poses is not None:
+        check_count("--poses", poses, 3, MAX_POSES)
+    if frames is not None:
+        check_count("--frames", frames, 5, MAX_FRAMES)
     if scenario == "intrinsics":
         options = IntrinsicsOptions(lens=lens, board=board, **({"poses": poses} if poses else {}))
         return simulate_intrinsics(options, seed, progress)

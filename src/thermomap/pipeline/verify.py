@@ -17,6 +17,7 @@ from typing import Any
 
 from thermomap.acquisition.dataset import Dataset, read_dataset
 from thermomap.errors import InputError
+from thermomap.limits import MAX_SERVE_SECONDS, check_number
 from thermomap.report.review_server import ReviewServer
 from thermomap.report.review_server import serve_review as _serve
 from thermomap.report.verify_html import write_verify_html
@@ -84,9 +85,9 @@ def write_verify_report(verification: Verification) -> Path:
 
 
 def check_serve_options(port: int, max_seconds: float | None) -> None:
-    """Raise :class:`InputError` for a port outside 0..65535 or a time limit that is not positive."""
-    if max_seconds is not None and not max_seconds > 0:
-        raise InputError(f"--max-seconds must be > 0, got {max_seconds}")
+    """Raise :class:`InputError` for a port outside 0..65535 or a time limit outside (0 s, one week]."""
+    if max_seconds is not None:
+        check_number("--max-seconds", max_seconds, 0.0, MAX_SERVE_SECONDS, unit="s")
     if not 0 <= port <= 65535:
         raise InputError(f"--port must be in 0..65535, got {port}")
 
