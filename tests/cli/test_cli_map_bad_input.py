@@ -144,3 +144,23 @@ def test_map_recording_checks_its_options_for_library_callers(calibration: Path,
     with pytest.raises(InputError, match="--kelvin-per-count"):
         map_recording(folder, calibration, tmp_path / "out", MapRunOptions(kelvin_per_count=-1.0))
     assert not (tmp_path / "out").exists()
+
+
+def test_map_refuses_an_image_whose_header_claims_100000_pixels_a_side(
+    calibration: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import struct
+    import zlib
+
+    import cv2
+
+    folder = _folder(tmp_path, calibration, None, _sphere(100))
+    _, buf = cv2.imencode(".png", np.zeros((4, 4), np.uint16))
+    data = bytearray(buf.tobytes())
+    data[16:24] = struct.pack(">II", 100_000, 100_000)
+    data[29:33] = struct.pack(">I", zlib.crc32(bytes(data[12:29])))
+    (folder / "b.tiff").unlink()
+    (folder / "b.png").write_bytes(bytes(data))
+    code = _map(folder, calibration, tmp_path / "out")
+    _one_line_exit_2(code, capsys.readouterr().err, str(folder / "b.png"), "100000x100000")
+    assert not (tmp_path / "out").exists()

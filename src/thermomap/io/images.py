@@ -10,7 +10,7 @@ import logging
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -20,9 +20,10 @@ from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
 from thermomap.io.files import existing_file
 from thermomap.io.folders import parse_stamp_ns
+from thermomap.limits import MAX_IMAGE_SIDE_PX
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
-__all__ = ["check_frame_image", "read_image", "write_image", "write_png8"]
+__all__ = ["check_frame_image", "header_size", "read_image", "write_image", "write_png8"]
 
 logger = logging.getLogger(__name__)
 
@@ -69,7 +70,8 @@ def read_image(
     Raises
     ------
     InputError
-        The file is missing, empty, unreadable or corrupt, or its pixel type is not one above.
+        The file is missing, empty, unreadable or corrupt, claims (in its PNG/TIFF header) or has more than
+        :data:`~thermomap.limits.MAX_IMAGE_SIDE_PX` pixels a side, or its pixel type is not one above.
     ValueError
         ``kelvin_per_count`` is not a positive finite number.
     """
@@ -77,10 +79,18 @@ def read_image(
         raise ValueError(f"kelvin_per_count must be a positive finite number, got {kelvin_per_count}")
     file = Path(path)
     existing_file(file)
-    image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
+    claimed = header_size(file)
+    if claimed is not None:
+        _check_size(claimed, file, "its header claims ")
+    try:
+        image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
+    except cv2.error as err:  # OpenCV's own limits (e.g. CV_IO_MAX_IMAGE_PIXELS), other formats' headers
+        reason = str(err).strip().splitlines()[-1] if str(err).strip() else "decoder error"
+        raise InputError(f"OpenCV could not decode the image ({reason})", file) from err
     if image is None:
         raise InputError("unreadable or corrupt image (OpenCV could not decode it)", file)
     image = np.asarray(image)
+    _check_size((int(image.shape[1]), int(image.shape[0])), file, "")
     channels = 1 if image.ndim == 2 else int(image.shape[2])
     encoding: str
     if image.dtype == np.uint16 and channels == 1:
@@ -107,6 +117,47 @@ def read_image(
         stamp_ns=0 if stamp_ns is None else stamp_ns,
         kelvin_per_count=kelvin_per_count,
     )
+
+
+def _check_size(size: tuple[int, int], file: Path, what: str) -> None:
+    w, h = size
+    if max(w, h) > MAX_IMAGE_SIDE_PX or min(w, h) < 1:
+        raise InputError(
+            f"{what}{w}x{h} pixels; images of 1 to {MAX_IMAGE_SIDE_PX} pixels a side are read", file
+        )
+
+
+def header_size(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+    """The ``(width, height)`` a PNG or TIFF file's header claims, read before decoding; None for other files.
+
+    A header claiming an absurd size is then refused without allocating it. A TIFF's first image is read.
+    """
+    try:
+        with Path(path).open("rb") as f:
+            head = f.read(24)
+            if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24 and head[12:16] == b"IHDR":
+                return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            if head[:4] in (b"II*\x00", b"MM\x00*"):
+                return _tiff_size(f, "little" if head[:2] == b"II" else "big", head)
+    except OSError:
+        return None
+    return None
+
+
+def _tiff_size(f: Any, order: Literal["little", "big"], head: bytes) -> tuple[int, int] | None:
+    f.seek(int.from_bytes(head[4:8], order))
+    n = int.from_bytes(f.read(2), order)
+    size: dict[int, int] = {}
+    for _ in range(min(n, 4096)):
+        entry = f.read(12)
+        if len(entry) < 12:
+            break
+        tag, kind = int.from_bytes(entry[0:2], order), int.from_bytes(entry[2:4], order)
+        if tag in (256, 257):  # ImageWidth, ImageLength: SHORT (3) or LONG (4)
+            size[tag] = int.from_bytes(entry[8:10] if kind == 3 else entry[8:12], order)
+    if 256 in size and 257 in size:
+        return size[256], size[257]
+    return None
 
 
 def write_image(path: str | os.PathLike[str], frame: ThermalFrame) -> None:

@@ -29,6 +29,7 @@ from thermomap.io.calibration_file import read_intrinsics
 from thermomap.io.camera_info import write_camera_info
 from thermomap.io.folders import IMAGE_SUFFIXES, natural_key, parse_stamp_ns
 from thermomap.io.images import read_image
+from thermomap.limits import MIN_IMAGE_SIDE_PX, check_number
 from thermomap.pipeline.calibration import Calibration
 from thermomap.report.intrinsics_report import report_path_for, write_intrinsics_report
 from thermomap.targets import PlateTarget, Target, load_target
@@ -119,7 +120,18 @@ def _folder_images(folder: Path) -> list[Path]:
 
 def _read_folder(images: list[Path], kelvin_per_count: float) -> Iterator[ThermalFrame]:
     for path in images:
-        yield read_image(path, kelvin_per_count)
+        yield _real_frame(read_image(path, kelvin_per_count), path)
+
+
+def _real_frame(frame: ThermalFrame, name: PathLike) -> ThermalFrame:
+    """``frame`` if it is large enough to hold a target's corners (a 1×1 image is no frame)."""
+    if min(frame.height, frame.width) < MIN_IMAGE_SIDE_PX:
+        raise InputError(
+            f"a {frame.width}x{frame.height} image is no camera frame "
+            f"(at least {MIN_IMAGE_SIDE_PX}x{MIN_IMAGE_SIDE_PX} pixels needed)",
+            name,
+        )
+    return frame
 
 
 def _initial_guess(
@@ -194,8 +206,7 @@ def calibrate_intrinsics(
         raise InputError("no such file or folder", source)
     if min_views < 3 or max_views < min_views:
         raise InputError(f"need 3 <= --min-views <= --max-views, got {min_views} and {max_views}")
-    if not kelvin_per_count > 0:
-        raise InputError(f"--kelvin-per-count must be positive, got {kelvin_per_count}")
+    check_number("--kelvin-per-count", kelvin_per_count, 0.0, 1000.0, unit="K/count")
     plate = target if isinstance(target, Target) else load_target(target)
     if not isinstance(plate, PlateTarget):
         raise InputError(
@@ -208,7 +219,9 @@ def calibrate_intrinsics(
         if is_bag(source):
             bag = stack.enter_context(BagReader(source))
             total = bag.message_count(image_topic)
-            frame_iter: Iterator[ThermalFrame] = iter(bag.images(image_topic, kelvin_per_count))
+            frame_iter: Iterator[ThermalFrame] = (
+                _real_frame(f, f"{source} ({image_topic})") for f in bag.images(image_topic, kelvin_per_count)
+            )
         elif source.is_dir():
             images = _folder_images(source)
             total = len(images)
