@@ -143,8 +143,25 @@ def test_pairs_rejected_in_review_are_skipped(
     for entry in manifest["pairs"]:
         entry["status"] = "rejected"
     (dataset / "dataset.yml").write_text(yaml.safe_dump(manifest))
-    code, _, err = _run([str(dataset), "--out", str(out)], capsys)
+    code, _, err = _run([str(dataset), "--out", str(out), "--overwrite"], capsys)
     _one_line(code, err, 2, "every calibration pair was rejected in review")
+
+
+def test_an_existing_out_or_launch_is_refused_unless_overwrite(
+    tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 6), truth, rng)
+    out = tmp_path / "calibration_file.yml"
+    for existing in (out, out.with_suffix(".launch")):
+        existing.write_text("keep me\n")
+        code, _, err = _run([str(dataset), "--out", str(out), "--overlays", "0"], capsys)
+        _one_line(code, err, 2, str(existing), "exists already", "--overwrite")
+        assert existing.read_text() == "keep me\n"
+        existing.unlink()
+    out.write_text("keep me\n")
+    code, _, err = _run([str(dataset), "--out", str(out), "--overlays", "0", "--overwrite"], capsys)
+    assert code == 0, err
+    assert read_calibration(out).T_cam_lidar is not None
 
 
 def test_all_poses_facing_the_same_way_are_refused(

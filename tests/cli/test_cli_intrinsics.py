@@ -272,3 +272,37 @@ def test_initial_guess_of_another_model(tmp_path: Path, capsys: pytest.CaptureFi
         capsys,
     )
     assert_one_line_error(code, err, "the initial guess is a fisheye model")
+
+
+@pytest.mark.parametrize("existing", ["out", "camera_info", "report"])
+def test_an_existing_output_is_refused_before_calibrating(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], existing: str
+) -> None:
+    target = plate_target(tmp_path / "target.yml")
+    out, info = tmp_path / "o.yml", tmp_path / "info.yaml"
+    path = {"out": out, "camera_info": info, "report": tmp_path / "o_report.png"}[existing]
+    path.write_text("keep me\n")
+    args = ["intrinsics", str(tmp_path / "no-such.bag"), "--target", str(target), "--out", str(out)]
+    code, _, err = run_cli([*args, "--camera-info", str(info)], capsys)
+    assert_one_line_error(code, err, "exists already")
+    assert str(path) in err and "--overwrite" in err
+    assert path.read_text() == "keep me\n"
+
+
+def test_camera_info_must_be_another_file_than_out(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = plate_target(tmp_path / "target.yml")
+    out = tmp_path / "o.yml"
+    args = ["intrinsics", str(tmp_path), "--target", str(target), "--out", str(out), "--camera-info"]
+    code, _, err = run_cli([*args, str(tmp_path / "." / "o.yml")], capsys)
+    assert_one_line_error(code, err, "--camera-info must be another file than --out")
+    assert not out.exists()
+
+
+def test_overwrite_lets_existing_outputs_be_replaced(tmp_path: Path) -> None:
+    from thermomap.pipeline.intrinsics import check_intrinsics_out
+
+    out = tmp_path / "o.yml"
+    out.write_text("old\n")
+    assert check_intrinsics_out(out, overwrite=True) == out

@@ -47,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "points' elevations) and store them in the calibration file",
     )
     parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing --out and the .launch beside it (default: refuse them)",
+    )
+    parser.add_argument(
         "--parent-frame", default=None, help="LiDAR frame id (default: the recording's, or velodyne)"
     )
     parser.add_argument(
@@ -61,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.overlays < 0:
         raise InputError(f"--overlays must be >= 0, got {args.overlays}")
-    check_calibration_out(args.out)
+    check_calibration_out(args.out, args.overwrite)  # at once, before reading the dataset
     dataset = read_dataset(args.dataset)
     calibration = calibrate(
         dataset,
@@ -71,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         parent_frame=args.parent_frame,
         child_frame=args.child_frame,
     )
-    saved = save_calibration(calibration, args.out, dataset, overlays=args.overlays)
+    saved = save_calibration(calibration, args.out, dataset, overlays=args.overlays, overwrite=args.overwrite)
     skipped = [p.pair_id for p in dataset.pairs if p.status == "rejected"]
     tf = calibration.static_transform()
     print(f"{args.out}: {len(dataset.usable_pairs)} pairs from {dataset.root}")

@@ -71,14 +71,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here (default: none)"
     )
     parser.add_argument("--no-report", action="store_true", help="do not write the report picture")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace existing output files (default: refuse them)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from thermomap.errors import InputError
-    from thermomap.pipeline.intrinsics import calibrate_intrinsics, save_intrinsics
+    from thermomap.pipeline.intrinsics import calibrate_intrinsics, check_intrinsics_out, save_intrinsics
 
-    if args.out.is_dir():
-        raise InputError("is a folder, expected a file name", args.out)
+    # At once, before the calibration's minutes (save_intrinsics checks again).
+    check_intrinsics_out(
+        args.out, camera_info=args.camera_info, report=not args.no_report, overwrite=args.overwrite
+    )
     from thermomap.cli.progress import bar
 
     with bar("intrinsics", unit="frame") as tick:
@@ -96,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
             kelvin_per_count=args.kelvin_per_count,
             progress=tick,
         )
-    saved = save_intrinsics(run, args.out, camera_info=args.camera_info, report=not args.no_report)
+    saved = save_intrinsics(
+        run, args.out, camera_info=args.camera_info, report=not args.no_report, overwrite=args.overwrite
+    )
     lines = run.summary_lines()
     print(f"{args.out}: {lines[0]}")
     for line in lines[1:]:

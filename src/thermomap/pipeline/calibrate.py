@@ -202,13 +202,21 @@ def _spread(count: int, n: int) -> list[int]:
     return sorted({round(i * (count - 1) / (n - 1)) for i in range(n)}) if n > 1 else [count // 2]
 
 
-def check_calibration_out(out: str | os.PathLike[str]) -> Path:
-    """``out`` as a path if a calibration file can be written there (a ``.yml`` name, not a folder)."""
+def check_calibration_out(out: str | os.PathLike[str], overwrite: bool = False) -> Path:
+    """``out`` as a path if a calibration file can be written there.
+
+    A ``.yml`` name, not a folder; neither it nor the ``.launch`` beside it may exist unless ``overwrite``
+    (the one rule of every verb: an existing output is refused unless ``--overwrite``).
+    """
     path = Path(out)
     if path.suffix.lower() not in (".yml", ".yaml"):
         raise InputError("--out must be a .yml file (calibration_file.yml)", path)
     if path.is_dir():
         raise InputError("is a folder; give the calibration file's name (calibration_file.yml)", path)
+    if not overwrite:
+        for existing in (path, path.with_suffix(".launch")):
+            if existing.exists():
+                raise InputError("exists already (choose another --out, or give --overwrite)", existing)
     return path
 
 
@@ -218,6 +226,7 @@ def save_calibration(
     dataset: Dataset | None = None,
     *,
     overlays: int = 3,
+    overwrite: bool = False,
 ) -> SavedCalibration:
     """Write ``calibration_file.yml``, ``<name>.launch`` beside it and ``overlays`` overlay pictures.
 
@@ -225,8 +234,13 @@ def save_calibration(
     the overlays (``<name>_overlay_<pair>.png``) show the LiDAR points of pairs spread over ``dataset``
     projected with the calibration (corrected for its ring offsets), coloured by range. The calibration
     file is written first: a failure after it never leaves a half-written file.
+
+    Raises
+    ------
+    InputError
+        ``out`` is no ``.yml`` name, or it or its ``.launch`` exists and ``overwrite`` is false.
     """
-    path = check_calibration_out(out)
+    path = check_calibration_out(out, overwrite)
     calibration.save(path)
     launch = path.with_suffix(".launch")
     atomic_write_text(launch, calibration.static_transform().launch_xml())

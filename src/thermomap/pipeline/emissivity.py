@@ -47,7 +47,7 @@ from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_cali
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.targets import MarkedPlateTarget, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
 __all__ = [
     "EmissivityRunOptions",
@@ -577,7 +577,7 @@ def correct_temperatures(
         if options.angles_from == "lidar":
             cal.extrinsic("viewing angles from the LiDAR")
             candidates = lidar_plate_candidates(bag.clouds(options.cloud_topic), plate, cal, source=source)
-        frames = _radiometric(bag.images(options.image_topic))
+        frames = _radiometric(bag.images(options.image_topic), f"{bag.path} ({options.image_topic})")
         run = emissivity_from_frames(frames, cal.camera(), plate, options, candidates)
     arrays = output_arrays(run.result)
     with atomic_dir(out) as tmp:
@@ -598,8 +598,8 @@ def correct_temperatures(
     return run
 
 
-def _radiometric(frames: Iterable[ThermalFrame]) -> Iterable[tuple[int, FloatArray]]:
+def _radiometric(frames: Iterable[ThermalFrame], name: str) -> Iterable[tuple[int, FloatArray]]:
     for frame in frames:
         if not frame.is_radiometric:
             raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
-        yield frame.stamp_ns, frame.temperature_k()
+        yield frame.stamp_ns, physical_kelvin(frame.temperature_k(), f"{name} frame at {frame.stamp_ns} ns")

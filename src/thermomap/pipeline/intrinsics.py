@@ -36,7 +36,14 @@ from thermomap.targets import PlateTarget, Target, load_target
 from thermomap.topics import DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
-__all__ = ["FramesKind", "IntrinsicsRun", "SavedIntrinsics", "calibrate_intrinsics", "save_intrinsics"]
+__all__ = [
+    "FramesKind",
+    "IntrinsicsRun",
+    "SavedIntrinsics",
+    "calibrate_intrinsics",
+    "check_intrinsics_out",
+    "save_intrinsics",
+]
 
 FramesKind = Literal["auto", "sequence", "snapshots"]
 PathLike = str | os.PathLike[str]
@@ -263,17 +270,53 @@ class SavedIntrinsics:
         return [p for p in (self.intrinsics_file, self.report, self.camera_info) if p is not None]
 
 
-def save_intrinsics(
-    run: IntrinsicsRun, out: PathLike, *, camera_info: PathLike | None = None, report: bool = True
-) -> SavedIntrinsics:
-    """Write ``thermal_intrinsics.yml``, its report picture (``<stem>_report.png``) and a camera_info YAML.
+def check_intrinsics_out(
+    out: PathLike, *, camera_info: PathLike | None = None, report: bool = True, overwrite: bool = False
+) -> Path:
+    """``out`` as a path if :func:`save_intrinsics` may write there.
 
-    The calibration file is written last: a failure before it leaves no calibration behind (every file is
-    written atomically).
+    Not a folder; ``camera_info`` another file; none of the files it writes (the calibration, the report
+    picture, the camera_info YAML) may exist unless ``overwrite`` (the one rule of every verb).
+
+    Raises
+    ------
+    InputError
+        Naming the file concerned.
     """
     path = Path(out)
     if path.is_dir():
         raise InputError("is a folder, expected a file name", path)
+    outputs = [path]
+    if camera_info is not None:
+        info = Path(camera_info)
+        if info.resolve() == path.resolve():
+            raise InputError("--camera-info must be another file than --out (one would be lost)", info)
+        if info.is_dir():
+            raise InputError("is a folder, expected a file name (--camera-info)", info)
+        outputs.append(info)
+    if report:
+        outputs.append(report_path_for(path))
+    if not overwrite:
+        for existing in outputs:
+            if existing.exists():
+                raise InputError("exists already (choose another --out, or give --overwrite)", existing)
+    return path
+
+
+def save_intrinsics(
+    run: IntrinsicsRun,
+    out: PathLike,
+    *,
+    camera_info: PathLike | None = None,
+    report: bool = True,
+    overwrite: bool = False,
+) -> SavedIntrinsics:
+    """Write ``thermal_intrinsics.yml``, its report picture (``<stem>_report.png``) and a camera_info YAML.
+
+    The calibration file is written last: a failure before it leaves no calibration behind (every file is
+    written atomically). Existing files are refused unless ``overwrite`` (:func:`check_intrinsics_out`).
+    """
+    path = check_intrinsics_out(out, camera_info=camera_info, report=report, overwrite=overwrite)
     report_path = write_intrinsics_report(run.sequence, report_path_for(path)) if report else None
     info_path = None
     if camera_info is not None:

@@ -37,7 +37,7 @@ from thermomap.reflection import (
 from thermomap.reflection.pipeline import Method
 from thermomap.targets import MarkedPlateTarget, Target, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
 __all__ = ["ReflectionRun", "before_after_picture", "lidar_plate_track", "remove_reflections"]
 
@@ -249,15 +249,16 @@ def _process(
     for i, frame in enumerate(reader.images(image_topic)):
         if not frame.is_radiometric:
             raise InputError(f"frames must be radiometric (mono16 or 32FC1), got {frame.encoding}")
+        kelvin = physical_kelvin(frame.temperature_k(), f"{reader.path} ({image_topic}) frame {i}")
         if track is None:
-            res = pipe.process(frame.temperature_k())
+            res = pipe.process(kelvin)
         else:
             T_cam_plate = track.at(frame.stamp_ns)
             if T_cam_plate is None:
                 pipe.rejected += 1
                 res = None
             else:
-                res = pipe.process(frame.temperature_k(), homography_from_pose(T_cam_plate.matrix))
+                res = pipe.process(kelvin, homography_from_pose(T_cam_plate.matrix))
         if progress is not None:
             progress(i + 1, total)
         if res is None:
@@ -277,5 +278,5 @@ def _process(
             writer.write_image(image_topic, corrected)
         written += 1
         if picture is None or pipe.frames <= warmup + 1:
-            picture = (frame.temperature_k(), res.corrected_k)
+            picture = (kelvin, res.corrected_k)
     return written, picture
