@@ -137,3 +137,27 @@ def test_reflections_registered_by_lidar(recording: Path, tmp_path: Path) -> Non
     assert corrected_rms < 0.5 * raw_rms
     untouched = ~masks
     assert np.abs(frames[untouched] - raw[untouched]).max() <= 0.006
+
+
+def test_frames_at_absolute_zero_are_refused(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import dataclasses
+
+    from thermomap.io import BagReader
+    from thermomap.io.bags import BagWriter
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("target.yml", "true_calibration.yml"):
+        (bad / name).write_bytes((recording / name).read_bytes())
+    with BagReader(recording / "reflection.bag") as bag, BagWriter(bad / "reflection.bag") as out:
+        for frame in bag.images("/camnode/image_raw"):
+            out.write_image(
+                "/camnode/image_raw", dataclasses.replace(frame, image=np.zeros_like(frame.image))
+            )
+    code = _run(bad, tmp_path / "o")
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "absolute zero" in err and str(bad / "reflection.bag") in err
+    assert not (tmp_path / "o").exists()
