@@ -164,3 +164,19 @@ def test_map_refuses_an_image_whose_header_claims_100000_pixels_a_side(
     code = _map(folder, calibration, tmp_path / "out")
     _one_line_exit_2(code, capsys.readouterr().err, str(folder / "b.png"), "100000x100000")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("k1", [1e6, -1e6, 1e300])
+def test_map_refuses_an_absurd_distortion(
+    calibration: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], k1: float
+) -> None:
+    folder = _folder(tmp_path, calibration, None, _sphere())
+    cal = Calibration.load(calibration)
+    dist = cal.intrinsics.dist.copy()
+    dist[0] = k1
+    absurd = tmp_path / "absurd.yml"
+    intr = dataclasses.replace(cal.intrinsics, dist=dist)
+    dataclasses.replace(cal, intrinsics=intr, source=None).save(absurd)
+    code = _map(folder, absurd, tmp_path / "out")
+    _one_line_exit_2(code, capsys.readouterr().err, str(absurd))
+    assert not (tmp_path / "out").exists()

@@ -179,11 +179,14 @@ def check_map_options(options: MapRunOptions) -> None:
             raise InputError(f"--range needs finite LO < HI, got {lo:g} {hi:g}")
 
 
-def _no_temperature(totals: dict[str, int], frames: int, source: Path) -> InputError:
+def _no_temperature(
+    totals: dict[str, int], frames: int, source: Path, calibration: Path | None
+) -> InputError:
     counts = ", ".join(f"{k} {v}" for k, v in totals.items() if v or k == "total")
+    which = f"the calibration ({calibration})" if calibration is not None else "the calibration"
     return InputError(
         f"no point of any cloud got a temperature ({frames} clouds; points: {counts}); "
-        "check the calibration and the images",
+        f"check {which} and the images",
         source,
     )
 
@@ -315,7 +318,7 @@ def map_recording(
                 source,
             )
         if not with_temperature:
-            raise _no_temperature(totals, result.frames, source)
+            raise _no_temperature(totals, result.frames, source, cal.source)
         result.range_k = range_k
         result.counts = totals
         from thermomap.report.mapping_pictures import cloud_view_picture, overlay_picture
