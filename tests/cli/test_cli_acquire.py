@@ -120,6 +120,20 @@ def test_out_of_range_max_dt(
     _one_line(code, err, "--max-dt-ms must be in (0, 1000] milliseconds")
 
 
+@pytest.mark.parametrize("value", ["-1", str(2**40)])
+def test_out_of_range_seed(
+    value: str,
+    tmp_path: Path,
+    files: dict[str, Path],
+    rng: np.random.Generator,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    bag = _bag(tmp_path / "x.bag", rng, n=1)
+    code, _, err = _run(_args(bag, files, tmp_path / "out", "--seed", value), capsys)
+    _one_line(code, err, "--seed must be an integer in 0..4294967295")
+    assert not (tmp_path / "out").exists()
+
+
 def test_bad_files(
     tmp_path: Path, files: dict[str, Path], rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -23,6 +23,7 @@ from thermomap.acquisition.sources import BagSource, load_intrinsics
 from thermomap.acquisition.sync import MAX_DT_NS_LIMIT
 from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
+from thermomap.limits import MAX_SEED, check_count
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.targets import PlateTarget, Target, TrihedronTarget, load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
@@ -108,6 +109,7 @@ def acquire(
         raise InputError(f"--max-baseline-m must be a positive number, got {max_baseline_m:g}")
     if not (math.isfinite(kelvin_per_count) and kelvin_per_count > 0):
         raise InputError(f"--kelvin-per-count must be a positive number, got {kelvin_per_count:g}")
+    check_count("--seed", seed, 0, MAX_SEED)
     plate_or_trihedron = _target(target)
     if isinstance(intrinsics, Calibration):
         camera = intrinsics.intrinsics
