@@ -57,3 +57,24 @@ def test_require_master_names_the_uri_from_the_environment(monkeypatch: pytest.M
         require_master(timeout_s=1.0)
     assert uri in str(caught.value)
     assert time.monotonic() - start < 5
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--rate", "0"),
+        ("--rate", "nan"),
+        ("--rate", "inf"),
+        ("--wait-subscribers", "nan"),
+        ("--wait-subscribers", "-1"),
+    ],
+)
+def test_play_refuses_numeric_options_out_of_range(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str
+) -> None:
+    from thermomap.cli.main import main
+
+    code = main(["play", str(tmp_path / "any.bag"), option, value])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"{option} must be a finite number" in err

@@ -29,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"topics to publish (default: {DEFAULT_IMAGE_TOPIC} {DEFAULT_CLOUD_TOPIC}, those in the bag)",
     )
-    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    parser.add_argument(
+        "--rate", type=float, default=1.0, help="playback speed factor, up to 1000 (default 1)"
+    )
     parser.add_argument(
         "--wait-subscribers",
         type=float,
@@ -45,12 +47,13 @@ def run(args: argparse.Namespace) -> int:
 
     from thermomap.errors import InputError
     from thermomap.io.bags import BagReader
+    from thermomap.limits import check_number
     from thermomap.ros._node import Ros, require_master
     from thermomap.ros.convert import cloud_to_genpy, image_to_genpy
     from thermomap.types import PointCloud, ThermalFrame
 
-    if not args.rate > 0:
-        raise InputError(f"--rate must be positive, got {args.rate}")
+    check_number("--rate", args.rate, 0.0, 1000.0)
+    check_number("--wait-subscribers", args.wait_subscribers, 0.0, 86400.0, lo_open=False, unit="s")
     require_master()  # before rospy is imported (it logs); rospy.init_node would wait for a master forever
     ros = Ros()
     rospy, msgs = ros.rospy, ros.sensor_msgs
