@@ -142,3 +142,25 @@ def test_angles_from_lidar_need_an_extrinsic(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "extrinsic" in err[0] and "true_intrinsics.yml" in err[0]
     assert not out.exists()
+
+
+def test_frames_at_absolute_zero_are_refused(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import dataclasses
+
+    from thermomap.io import BagReader
+    from thermomap.io.bags import BagWriter
+    from thermomap.topics import DEFAULT_IMAGE_TOPIC
+
+    bad = tmp_path / "bad.bag"
+    with BagReader(recording / "emissivity.bag") as bag, BagWriter(bad) as out:
+        for frame in bag.images(DEFAULT_IMAGE_TOPIC):
+            out.write_image(DEFAULT_IMAGE_TOPIC, dataclasses.replace(frame, image=np.zeros_like(frame.image)))
+    args = ["-q", "emissivity", str(bad), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(tmp_path / "o")]
+    code = main(args)
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "absolute zero" in err and str(bad) in err
+    assert not (tmp_path / "o").exists()
