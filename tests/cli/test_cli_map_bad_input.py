@@ -180,3 +180,18 @@ def test_map_refuses_an_absurd_distortion(
     code = _map(folder, absurd, tmp_path / "out")
     _one_line_exit_2(code, capsys.readouterr().err, str(absurd))
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "ascii"])
+def test_map_refuses_a_ply_claiming_1e14_vertices(
+    calibration: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str
+) -> None:
+    folder = _folder(tmp_path, calibration, None, _sphere(100))
+    (folder / "b.pcd").unlink()
+    ply = folder / "b.ply"
+    header = f"ply\nformat {fmt} 1.0\nelement vertex 100000000000000\n"
+    header += "property float x\nproperty float y\nproperty float z\nend_header\n"
+    ply.write_bytes(header.encode() + b"\0" * 1200)
+    code = _map(folder, calibration, tmp_path / "out")
+    _one_line_exit_2(code, capsys.readouterr().err, str(ply), "100000000000000 vertex", "the file holds 1200")
+    assert not (tmp_path / "out").exists()

@@ -356,7 +356,45 @@ def _native(column: npt.NDArray[Any]) -> npt.NDArray[np.generic]:
 # --------------------------------------------------------------------------- PLY reading
 
 
+_PLY_SIZES = {
+    "char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
+    "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+def _check_ply_counts(file: Path) -> None:
+    """Refuse a PLY whose header claims more elements than the file can hold, before allocating them."""
+    with file.open("rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if end < 0:
+        return  # plyfile reports the malformed header
+    data_bytes = file.stat().st_size - (head.find(b"\n", end) + 1)
+    binary, known, needed, claimed = False, False, 0, []
+    count, row = 0, 0
+    for raw in head[:end].decode("ascii", "replace").splitlines():
+        words = raw.split()
+        if len(words) >= 2 and words[0] == "format":
+            known = words[1] in ("ascii", "binary_little_endian", "binary_big_endian")
+            binary = words[1].startswith("binary")
+        elif len(words) >= 3 and words[0] == "element" and words[2].isdigit():
+            needed += count * row
+            count, row = int(words[2]), 0
+            claimed.append(f"{count} {words[1]}")
+        elif len(words) >= 3 and words[0] == "property":
+            # Smallest a row can be: its scalar sizes (binary; a list its count only), 2 characters (ascii).
+            row += _PLY_SIZES.get(words[2 if words[1] == "list" else 1], 1) if binary else 2
+    needed += count * row
+    if known and needed > max(data_bytes, 0):  # (an unknown format: plyfile names the header's fault)
+        raise InputError(
+            f"truncated or corrupt: the header claims {', '.join(claimed)} (at least {needed} bytes of data), "
+            f"the file holds {max(data_bytes, 0)}",
+            file,
+        )
+
+
 def _read_ply(file: Path) -> tuple[npt.NDArray[np.float64], Fields, int | None, str]:
+    _check_ply_counts(file)
     try:
         ply = plyfile.PlyData.read(str(file))
     except plyfile.PlyHeaderParseError as err:
