@@ -8,6 +8,7 @@ Each subcommand lives in its own module under :mod:`thermomap.cli` with two func
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
 import sys
@@ -93,6 +94,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PermissionError as err:
         print(f"thermomap {args.command}: error: {err.filename}: permission denied", file=sys.stderr)
         return 2
+    except NotADirectoryError as err:
+        print(
+            f"thermomap {args.command}: error: {err.filename}: a part of the path is a file, not a folder",
+            file=sys.stderr,
+        )
+        return 2
+    except OSError as err:
+        # Bad names (exit 2) and a full disk (exit 1): one line naming the file, no traceback.
+        reasons = {
+            errno.ENAMETOOLONG: ("file name too long", 2),
+            errno.ENOSPC: ("no space left on the disk", 1),
+        }
+        if err.errno not in reasons:
+            raise
+        reason, code = reasons[err.errno]
+        name = err.filename if err.filename is not None else "output"
+        print(f"thermomap {args.command}: error: {name}: {reason}", file=sys.stderr)
+        return code
     except KeyboardInterrupt:
         print(f"thermomap {args.command}: interrupted", file=sys.stderr)
         return 130
