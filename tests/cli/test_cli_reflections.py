@@ -161,3 +161,26 @@ def test_frames_at_absolute_zero_are_refused(
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "absolute zero" in err and str(bad / "reflection.bag") in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_bag_without_the_marked_plate_is_one_line_and_no_output(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import dataclasses
+
+    from thermomap.io import BagReader
+    from thermomap.io.bags import BagWriter
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("target.yml", "true_calibration.yml"):
+        (bad / name).write_bytes((recording / name).read_bytes())
+    with BagReader(recording / "reflection.bag") as bag, BagWriter(bad / "reflection.bag") as out:
+        for frame in bag.images("/camnode/image_raw"):
+            flat = np.full_like(frame.image, 30000)
+            out.write_image("/camnode/image_raw", dataclasses.replace(frame, image=flat))
+    code = _run(bad, tmp_path / "o")
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (code, err)
+    assert "no frame was corrected" in err and str(bad / "reflection.bag") in err
+    assert not (tmp_path / "o").exists()

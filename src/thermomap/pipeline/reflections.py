@@ -221,6 +221,13 @@ def remove_reflections(
             raise
         if writer is not None:
             writer.close()
+        if not written:  # nothing to show: refuse (the atomic folder is removed) rather than leave it empty
+            raise InputError(
+                f"no frame was corrected ({reader.message_count(image_topic)} frames on {image_topic}: "
+                f"{pipe.rejected} without the target found, {remover.warmup_frames} warm-up); "
+                "check --target and that the recording shows the marked plate",
+                source,
+            )
         if picture is not None:
             write_png8(tmp / "before_after.png", before_after_picture(*picture))
     return ReflectionRun(
