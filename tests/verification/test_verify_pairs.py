@@ -285,6 +285,23 @@ def test_server_records_a_rejection_atomically(copy: Path) -> None:
     assert _manifest(copy)["pairs"][1]["status"] == "valid"
 
 
+def test_server_refuses_deeply_nested_json_with_400(copy: Path) -> None:
+    server, thread = _start(copy)
+    try:
+        body = b"[" * 8000 + b"]" * 8000  # within the size limit, far beyond the recursion limit
+        req = urllib.request.Request(
+            server.url + "decision", body, {"Content-Type": "application/json"}, method="POST"
+        )
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(req, timeout=10)
+        with err.value as answer:
+            assert answer.code == 400 and "nested too deeply" in json.loads(answer.read())["error"]
+        assert thread.is_alive()
+    finally:
+        server.shutdown()
+        thread.join(10)
+
+
 @pytest.mark.browser
 @pytest.mark.skipif(
     not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (.ci/install-chromium.sh)"

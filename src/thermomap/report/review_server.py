@@ -115,6 +115,9 @@ class _Handler(BaseHTTPRequestHandler):
         except (ValueError, UnicodeDecodeError) as err:
             self._json(HTTPStatus.BAD_REQUEST, {"error": str(err)})
             return
+        except RecursionError:  # e.g. [[[[...]]]]: json nests one Python frame a level
+            self._json(HTTPStatus.BAD_REQUEST, {"error": "JSON nested too deeply"})
+            return
         try:
             entry = record_decision(self.server.dataset.root, pair_id, decision, note)
         except InputError as err:
