@@ -29,13 +29,21 @@ from thermomap.io.calibration_file import read_intrinsics
 from thermomap.io.camera_info import write_camera_info
 from thermomap.io.folders import IMAGE_SUFFIXES, natural_key, parse_stamp_ns
 from thermomap.io.images import read_image
+from thermomap.limits import MIN_IMAGE_SIDE_PX, check_number
 from thermomap.pipeline.calibration import Calibration
 from thermomap.report.intrinsics_report import report_path_for, write_intrinsics_report
 from thermomap.targets import PlateTarget, Target, load_target
 from thermomap.topics import DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
-__all__ = ["FramesKind", "IntrinsicsRun", "SavedIntrinsics", "calibrate_intrinsics", "save_intrinsics"]
+__all__ = [
+    "FramesKind",
+    "IntrinsicsRun",
+    "SavedIntrinsics",
+    "calibrate_intrinsics",
+    "check_intrinsics_out",
+    "save_intrinsics",
+]
 
 FramesKind = Literal["auto", "sequence", "snapshots"]
 PathLike = str | os.PathLike[str]
@@ -119,7 +127,18 @@ def _folder_images(folder: Path) -> list[Path]:
 
 def _read_folder(images: list[Path], kelvin_per_count: float) -> Iterator[ThermalFrame]:
     for path in images:
-        yield read_image(path, kelvin_per_count)
+        yield _real_frame(read_image(path, kelvin_per_count), path)
+
+
+def _real_frame(frame: ThermalFrame, name: PathLike) -> ThermalFrame:
+    """``frame`` if it is large enough to hold a target's corners (a 1×1 image is no frame)."""
+    if min(frame.height, frame.width) < MIN_IMAGE_SIDE_PX:
+        raise InputError(
+            f"a {frame.width}x{frame.height} image is no camera frame "
+            f"(at least {MIN_IMAGE_SIDE_PX}x{MIN_IMAGE_SIDE_PX} pixels needed)",
+            name,
+        )
+    return frame
 
 
 def _initial_guess(
@@ -194,8 +213,7 @@ def calibrate_intrinsics(
         raise InputError("no such file or folder", source)
     if min_views < 3 or max_views < min_views:
         raise InputError(f"need 3 <= --min-views <= --max-views, got {min_views} and {max_views}")
-    if not kelvin_per_count > 0:
-        raise InputError(f"--kelvin-per-count must be positive, got {kelvin_per_count}")
+    check_number("--kelvin-per-count", kelvin_per_count, 0.0, 1000.0, unit="K/count")
     plate = target if isinstance(target, Target) else load_target(target)
     if not isinstance(plate, PlateTarget):
         raise InputError(
@@ -208,7 +226,9 @@ def calibrate_intrinsics(
         if is_bag(source):
             bag = stack.enter_context(BagReader(source))
             total = bag.message_count(image_topic)
-            frame_iter: Iterator[ThermalFrame] = iter(bag.images(image_topic, kelvin_per_count))
+            frame_iter: Iterator[ThermalFrame] = (
+                _real_frame(f, f"{source} ({image_topic})") for f in bag.images(image_topic, kelvin_per_count)
+            )
         elif source.is_dir():
             images = _folder_images(source)
             total = len(images)
@@ -250,17 +270,53 @@ class SavedIntrinsics:
         return [p for p in (self.intrinsics_file, self.report, self.camera_info) if p is not None]
 
 
-def save_intrinsics(
-    run: IntrinsicsRun, out: PathLike, *, camera_info: PathLike | None = None, report: bool = True
-) -> SavedIntrinsics:
-    """Write ``thermal_intrinsics.yml``, its report picture (``<stem>_report.png``) and a camera_info YAML.
+def check_intrinsics_out(
+    out: PathLike, *, camera_info: PathLike | None = None, report: bool = True, overwrite: bool = False
+) -> Path:
+    """``out`` as a path if :func:`save_intrinsics` may write there.
 
-    The calibration file is written last: a failure before it leaves no calibration behind (every file is
-    written atomically).
+    Not a folder; ``camera_info`` another file; none of the files it writes (the calibration, the report
+    picture, the camera_info YAML) may exist unless ``overwrite`` (the one rule of every verb).
+
+    Raises
+    ------
+    InputError
+        Naming the file concerned.
     """
     path = Path(out)
     if path.is_dir():
         raise InputError("is a folder, expected a file name", path)
+    outputs = [path]
+    if camera_info is not None:
+        info = Path(camera_info)
+        if info.resolve() == path.resolve():
+            raise InputError("--camera-info must be another file than --out (one would be lost)", info)
+        if info.is_dir():
+            raise InputError("is a folder, expected a file name (--camera-info)", info)
+        outputs.append(info)
+    if report:
+        outputs.append(report_path_for(path))
+    if not overwrite:
+        for existing in outputs:
+            if existing.exists():
+                raise InputError("exists already (choose another --out, or give --overwrite)", existing)
+    return path
+
+
+def save_intrinsics(
+    run: IntrinsicsRun,
+    out: PathLike,
+    *,
+    camera_info: PathLike | None = None,
+    report: bool = True,
+    overwrite: bool = False,
+) -> SavedIntrinsics:
+    """Write ``thermal_intrinsics.yml``, its report picture (``<stem>_report.png``) and a camera_info YAML.
+
+    The calibration file is written last: a failure before it leaves no calibration behind (every file is
+    written atomically). Existing files are refused unless ``overwrite`` (:func:`check_intrinsics_out`).
+    """
+    path = check_intrinsics_out(out, camera_info=camera_info, report=report, overwrite=overwrite)
     report_path = write_intrinsics_report(run.sequence, report_path_for(path)) if report else None
     info_path = None
     if camera_info is not None:
