@@ -172,7 +172,8 @@ def test_outputs_beside_the_calibration_file(plate_run: SimRun, tmp_path: Path) 
     overlays = sorted((tmp_path / "calib").glob("calibration_file_overlay_*.png"))
     assert len(overlays) == 2
     picture = cv2.imread(str(overlays[0]), cv2.IMREAD_COLOR)
-    assert picture is not None and picture.shape == (480, 640, 3)
+    # the 640x480 frame, unscaled, inside a picture with a title and a colour bar of the range
+    assert picture is not None and picture.shape[0] > 480 and picture.shape[1] > 640 and picture.shape[2] == 3
     assert (picture.std(axis=2) > 10).mean() > 0.005  # coloured LiDAR points were drawn
 
 
