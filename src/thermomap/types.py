@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.errors import InputError
+from thermomap.topics import DEFAULT_KELVIN_PER_COUNT
 
 __all__ = [
     "DEFAULT_KELVIN_PER_COUNT",
@@ -26,7 +27,6 @@ __all__ = [
 
 ImageEncoding = Literal["mono8", "mono16", "32FC1", "bgr8", "rgb8"]
 RADIOMETRIC_ENCODINGS: frozenset[str] = frozenset({"mono16", "32FC1"})
-DEFAULT_KELVIN_PER_COUNT = 0.01
 
 
 def physical_kelvin(kelvin: npt.NDArray[np.float64], name: object = None) -> npt.NDArray[np.float64]:

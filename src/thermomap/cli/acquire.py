@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
@@ -33,12 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=20.0,
         help="largest time difference between a cloud and its image, milliseconds (default: %(default)g)",
     )
-    parser.add_argument(
-        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags; default: %(default)s)"
-    )
-    parser.add_argument(
-        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="point cloud topic (bags; default: %(default)s)"
-    )
+    add_topic_arguments(parser)
     parser.add_argument(
         "--cloud-suffix",
         default=None,
@@ -67,12 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="a rough calibration_file.yml: its rotation decides trihedron face correspondences (default: none)",
     )
-    parser.add_argument(
-        "--kelvin-per-count",
-        type=float,
-        default=0.01,
-        help="scale of mono16 images, K/count (default: %(default)g)",
-    )
+    add_kelvin_per_count(parser)
     parser.add_argument(
         "--seed", type=int, default=0, help="random seed of the plane segmentation (default: %(default)s)"
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+from thermomap.cli.options import add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
@@ -46,14 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="viewing angles from the markers' plate poses or from the LiDAR's plate plane (needs the extrinsic; "
         "default: %(default)s)",
     )
-    parser.add_argument(
-        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--cloud-topic",
-        default=DEFAULT_CLOUD_TOPIC,
-        help="point cloud topic (--angles-from lidar; default: %(default)s)",
-    )
+    add_topic_arguments(parser, where="the bag", cloud_use="--angles-from lidar")
     parser.add_argument(
         "--max-frames", type=int, default=None, help="use at most this many frames (default: all)"
     )

@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from thermomap.topics import DEFAULT_IMAGE_TOPIC
+from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
 
 if TYPE_CHECKING:
     pass
@@ -43,12 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="camera model (default: the initial guess's distortionModel, else pinhole)",
     )
-    parser.add_argument(
-        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags; default %(default)s)"
-    )
-    parser.add_argument(
-        "--kelvin-per-count", type=float, default=0.01, help="scale of mono16 counts (default %(default)s)"
-    )
+    add_topic_arguments(parser, cloud_use=None)
+    add_kelvin_per_count(parser)
     parser.add_argument(
         "--polarity",
         choices=("target", "auto", "cold", "hot"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
@@ -18,12 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--calibration", type=Path, required=True, help="calibration_file.yml (intrinsics + extrinsic)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    parser.add_argument(
-        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (bags; default: %(default)s)"
-    )
-    parser.add_argument(
-        "--cloud-topic", default=DEFAULT_CLOUD_TOPIC, help="cloud topic (bags; default: %(default)s)"
-    )
+    add_topic_arguments(parser)
     parser.add_argument(
         "--max-dt-ms",
         type=float,
@@ -54,12 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.05,
         help="voxel size of the fused map, metres, 0.001-100 (default: %(default)g)",
     )
-    parser.add_argument(
-        "--kelvin-per-count",
-        type=float,
-        default=0.01,
-        help="scale of mono16 images, K/count (default: %(default)g)",
-    )
+    add_kelvin_per_count(parser)
     parser.add_argument(
         "--cloud-suffix",
         default=None,

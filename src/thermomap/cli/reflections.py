@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
+from thermomap.cli.options import add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
@@ -63,14 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--registration lidar: refine by the plate's texture (ecc) or use the LiDAR pose as is (none; "
         "default: %(default)s)",
     )
-    parser.add_argument(
-        "--image-topic", default=DEFAULT_IMAGE_TOPIC, help="image topic (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--cloud-topic",
-        default=DEFAULT_CLOUD_TOPIC,
-        help="cloud topic (--registration lidar; default: %(default)s)",
-    )
+    add_topic_arguments(parser, where="the bag", cloud_use="--registration lidar")
     parser.add_argument("--bag", action="store_true", help="also write OUT/corrected.bag")
 
 
