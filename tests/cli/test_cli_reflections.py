@@ -7,6 +7,7 @@ moves 14 cm between frames, so the can's reflection dwells on a plate pixel for 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -184,3 +185,24 @@ def test_a_bag_without_the_marked_plate_is_one_line_and_no_output(
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (code, err)
     assert "no frame was corrected" in err and str(bad / "reflection.bag") in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("--w-fast", "nan", r"w_fast must be a finite number in \(0, 1\]"),
+        ("--w-slow", "1.5", r"w_slow must be a finite number in \(0, 1\]"),
+        ("--threshold-k", "inf", r"threshold_k must be a finite number in \(0, 100\] K"),
+        ("--window", "1", r"window must be an integer in 2\.\.10000"),
+        ("--edge-px", "nan", r"edge_px must be a finite number in \[0, 100\] px"),
+    ],
+)
+def test_remover_settings_outside_their_range_are_one_line(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str, message: str
+) -> None:
+    method = ["--method", "paper"] if option.startswith("--w-") else []
+    out = tmp_path / "out"
+    assert _run(recording, out, *method, option, value) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(message, err), err
+    assert not out.exists()

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.camera import CameraModel
+from thermomap.limits import check_count, check_number
 from thermomap.reflection._kernels import back_warp, mask_tiles
 from thermomap.reflection.markers import MarkerNotFoundError, MarkerTracker, check_image_k
 from thermomap.reflection.refine import Alignment, TextureAligner
@@ -53,6 +54,11 @@ class Remover(Protocol):
     def reset(self) -> None: ...
 
 
+MAX_THRESHOLD_K = 100.0  # a reflection mask threshold beyond 100 K would find nothing
+MAX_WINDOW_FRAMES = 10_000
+MAX_EDGE_PX = 100.0
+
+
 def make_remover(
     method: Method = "envelope",
     *,
@@ -67,10 +73,25 @@ def make_remover(
 
     ``edge_px`` is the registration tolerance (reference pixels, default 0.5): raise it to the
     registration's error when that is worse than the markers' (e.g. by the 3D model).
+
+    Raises
+    ------
+    ValueError
+        A setting outside its range (weights in (0, 1], ``threshold_k`` in (0, 100] K, ``window`` 2…10000
+        frames, ``edge_px`` in [0, 100] px; NaN and infinity refused), or an unknown method.
     """
-    edge = 0.5 if edge_px is None else float(edge_px)
-    if edge < 0:
-        raise ValueError(f"edge_px must be non-negative, got {edge}")
+    edge = (
+        0.5
+        if edge_px is None
+        else check_number("edge_px", edge_px, 0.0, MAX_EDGE_PX, lo_open=False, unit="px")
+    )
+    for name, weight in (("w_fast", w_fast), ("w_slow", w_slow)):
+        if weight is not None:
+            check_number(name, weight, 0.0, 1.0)
+    if threshold_k is not None:
+        check_number("threshold_k", threshold_k, 0.0, MAX_THRESHOLD_K, unit="K")
+    if window is not None:
+        check_count("window", window, 2, MAX_WINDOW_FRAMES)
     if method == "paper":
         kw: dict[str, float] = {"edge_px": edge}
         if w_fast is not None:
