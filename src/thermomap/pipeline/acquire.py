@@ -25,25 +25,13 @@ from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
 from thermomap.limits import MAX_SEED, check_count
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
-from thermomap.targets import PlateTarget, Target, TrihedronTarget, load_target
+from thermomap.targets import PlateTarget, Target, TrihedronTarget, load_target_as
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT
 
 __all__ = ["acquire", "save_dataset"]
 
 PathLike = str | os.PathLike[str]
-
-
-def _target(target: Target | PathLike) -> PlateTarget | TrihedronTarget:
-    loaded = target if isinstance(target, (PlateTarget, TrihedronTarget)) else None
-    if loaded is None:
-        if not isinstance(target, (str, os.PathLike)):
-            raise InputError(f"acquire needs a plate or trihedron target, got {type(target).__name__}")
-        found = load_target(target)
-        if not isinstance(found, (PlateTarget, TrihedronTarget)):
-            raise InputError(f"acquire needs a plate or trihedron target, got {found.type}", target)
-        loaded = found
-    return loaded
 
 
 def acquire(
@@ -110,7 +98,9 @@ def acquire(
     if not (math.isfinite(kelvin_per_count) and kelvin_per_count > 0):
         raise InputError(f"--kelvin-per-count must be a positive number, got {kelvin_per_count:g}")
     check_count("--seed", seed, 0, MAX_SEED)
-    plate_or_trihedron = _target(target)
+    plate_or_trihedron = load_target_as(
+        target, (PlateTarget, TrihedronTarget), "acquire needs a plate or trihedron"
+    )
     if isinstance(intrinsics, Calibration):
         camera = intrinsics.intrinsics
     elif isinstance(intrinsics, Intrinsics):

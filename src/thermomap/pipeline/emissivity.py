@@ -46,7 +46,7 @@ from thermomap.io.images import write_image, write_png8
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.report.emissivity_pictures import materials_picture
-from thermomap.targets import MarkedPlateTarget, load_target
+from thermomap.targets import MarkedPlateTarget, load_target_as
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
@@ -566,12 +566,7 @@ def correct_temperatures(
     out = Path(out_dir)
     if out.exists():
         raise InputError("exists already (choose another --out)", out)
-    plate = target if isinstance(target, MarkedPlateTarget) else load_target(target)
-    if not isinstance(plate, MarkedPlateTarget):
-        raise InputError(
-            f"expected a marked_plate target, got {type(plate).__name__}",
-            None if isinstance(target, MarkedPlateTarget) else target,
-        )
+    plate = load_target_as(target, (MarkedPlateTarget,), "emissivity correction needs a marked_plate")
     cal = as_calibration(calibration)
     with BagReader(Path(source)) as bag:
         candidates = None

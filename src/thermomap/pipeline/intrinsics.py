@@ -32,7 +32,7 @@ from thermomap.io.images import read_image
 from thermomap.limits import MIN_IMAGE_SIDE_PX, check_number
 from thermomap.pipeline.calibration import Calibration
 from thermomap.report.intrinsics_report import report_path_for, write_intrinsics_report
-from thermomap.targets import PlateTarget, Target, load_target
+from thermomap.targets import PlateTarget, Target, load_target_as
 from thermomap.topics import DEFAULT_IMAGE_TOPIC
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
@@ -214,12 +214,7 @@ def calibrate_intrinsics(
     if min_views < 3 or max_views < min_views:
         raise InputError(f"need 3 <= --min-views <= --max-views, got {min_views} and {max_views}")
     check_number("--kelvin-per-count", kelvin_per_count, 0.0, 1000.0, unit="K/count")
-    plate = target if isinstance(target, Target) else load_target(target)
-    if not isinstance(plate, PlateTarget):
-        raise InputError(
-            f"intrinsic calibration needs a checkerboard plate target, got type {plate.type}",
-            None if isinstance(target, Target) else target,
-        )
+    plate = load_target_as(target, (PlateTarget,), "intrinsic calibration needs a checkerboard plate")
     guess, chosen = _initial_guess(initial, model)
     snapshots = frames == "snapshots"
     with contextlib.ExitStack() as stack:

@@ -36,7 +36,7 @@ from thermomap.reflection import (
 )
 from thermomap.reflection.pipeline import Method
 from thermomap.report.framed import ColourBar, framed_picture
-from thermomap.targets import MarkedPlateTarget, Target, load_target
+from thermomap.targets import MarkedPlateTarget, Target, load_target_as
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
@@ -134,14 +134,6 @@ def before_after_picture(before_k: npt.ArrayLike, after_k: npt.ArrayLike) -> npt
     return framed_picture(rgb, title, colour_bar=ColourBar("inferno", lo, hi, "temperature (K)"))
 
 
-def _marked_plate(target: Target | PathLike) -> MarkedPlateTarget:
-    loaded = target if isinstance(target, Target) else load_target(target)
-    if not isinstance(loaded, MarkedPlateTarget):
-        where = None if isinstance(target, Target) else target
-        raise InputError(f"expected a marked_plate target, got {type(loaded).__name__}", where)
-    return loaded
-
-
 def remove_reflections(
     source: PathLike,
     target: Target | PathLike,
@@ -193,7 +185,7 @@ def remove_reflections(
     out = Path(out_dir)
     if out.exists():
         raise InputError("exists already (choose another --out)", out)
-    plate = _marked_plate(target)
+    plate = load_target_as(target, (MarkedPlateTarget,), "reflection removal needs a marked_plate")
     cal = None if calibration is None else as_calibration(calibration)
     if registration == "lidar" and (cal is None or not cal.has_extrinsic):
         raise InputError(

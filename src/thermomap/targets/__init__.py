@@ -2,7 +2,14 @@
 
 from thermomap.targets.patterns import CheckerboardPattern, CircleGridPattern, Polarity
 from thermomap.targets.plate import CircleShape, MarkedPlateTarget, PlateTarget, PolygonShape, Shape
-from thermomap.targets.schema import Target, load_target, save_target, target_from_dict, target_to_dict
+from thermomap.targets.schema import (
+    Target,
+    load_target,
+    load_target_as,
+    save_target,
+    target_from_dict,
+    target_to_dict,
+)
 from thermomap.targets.trihedron import TrihedronTarget
 
 __all__ = [
@@ -17,6 +24,7 @@ __all__ = [
     "Target",
     "TrihedronTarget",
     "load_target",
+    "load_target_as",
     "save_target",
     "target_from_dict",
     "target_to_dict",

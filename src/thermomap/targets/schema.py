@@ -53,7 +53,7 @@ from thermomap.targets.patterns import (
 from thermomap.targets.plate import CircleShape, MarkedPlateTarget, PlateTarget, PolygonShape, Shape
 from thermomap.targets.trihedron import TrihedronTarget
 
-__all__ = ["Target", "load_target", "save_target", "target_from_dict", "target_to_dict"]
+__all__ = ["Target", "load_target", "load_target_as", "save_target", "target_from_dict", "target_to_dict"]
 
 Target = PlateTarget | TrihedronTarget | MarkedPlateTarget
 PathLike = str | os.PathLike[str]
@@ -335,6 +335,37 @@ def load_target(path: PathLike) -> Target:
     if len(documents) != 1:
         raise InputError(f"a target file holds exactly one YAML document, found {len(documents)}", path)
     return target_from_dict(documents[0], source=path)
+
+
+TargetKind = TypeVar("TargetKind", bound=PlateTarget | TrihedronTarget | MarkedPlateTarget)
+
+
+def load_target_as(target: Target | PathLike, kinds: tuple[type[TargetKind], ...], needs: str) -> TargetKind:
+    """``target`` itself, or the one its file holds, if it is one of ``kinds``.
+
+    Parameters
+    ----------
+    target
+        A target, or the path of its ``target.yml``.
+    kinds
+        The target types the caller can use.
+    needs
+        The refusal's start, e.g. ``"acquire needs a plate or trihedron"`` (``" target, got …"`` follows).
+
+    Raises
+    ------
+    InputError
+        The file is bad (see :func:`load_target`), or the target is of another type; the message names
+        the file.
+    """
+    loaded: Target
+    if isinstance(target, (PlateTarget, TrihedronTarget, MarkedPlateTarget)):
+        loaded, where = target, None
+    else:
+        loaded, where = load_target(target), target
+    if not isinstance(loaded, kinds):
+        raise InputError(f"{needs} target, got {loaded.type}", where)
+    return loaded
 
 
 def save_target(path: PathLike, target: Target) -> None:
