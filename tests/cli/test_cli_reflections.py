@@ -8,6 +8,7 @@ moves 14 cm between frames, so the can's reflection dwells on a plate pixel for 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,22 @@ def _masks(folder: Path) -> np.ndarray:
 
     files = sorted(folder.glob("*.png"), key=lambda p: int(p.stem))
     return np.stack([np.asarray(read_image(p).image) > 127 for p in files])
+
+
+def _with_images(recording: Path, folder: Path, replace: Callable[[np.ndarray], np.ndarray]) -> Path:
+    """A copy of the recording in ``folder`` whose every frame's pixels are ``replace(pixels)``."""
+    import dataclasses
+
+    from thermomap.io import BagReader
+    from thermomap.io.bags import BagWriter
+
+    folder.mkdir()
+    for name in ("target.yml", "true_calibration.yml"):
+        (folder / name).write_bytes((recording / name).read_bytes())
+    with BagReader(recording / "reflection.bag") as bag, BagWriter(folder / "reflection.bag") as out:
+        for frame in bag.images("/camnode/image_raw"):
+            out.write_image("/camnode/image_raw", dataclasses.replace(frame, image=replace(frame.image)))
+    return folder
 
 
 def _raw(recording: Path) -> np.ndarray:
@@ -143,20 +160,7 @@ def test_reflections_registered_by_lidar(recording: Path, tmp_path: Path) -> Non
 def test_frames_at_absolute_zero_are_refused(
     recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import dataclasses
-
-    from thermomap.io import BagReader
-    from thermomap.io.bags import BagWriter
-
-    bad = tmp_path / "bad"
-    bad.mkdir()
-    for name in ("target.yml", "true_calibration.yml"):
-        (bad / name).write_bytes((recording / name).read_bytes())
-    with BagReader(recording / "reflection.bag") as bag, BagWriter(bad / "reflection.bag") as out:
-        for frame in bag.images("/camnode/image_raw"):
-            out.write_image(
-                "/camnode/image_raw", dataclasses.replace(frame, image=np.zeros_like(frame.image))
-            )
+    bad = _with_images(recording, tmp_path / "bad", np.zeros_like)
     code = _run(bad, tmp_path / "o")
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1, err
@@ -167,19 +171,7 @@ def test_frames_at_absolute_zero_are_refused(
 def test_a_bag_without_the_marked_plate_is_one_line_and_no_output(
     recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import dataclasses
-
-    from thermomap.io import BagReader
-    from thermomap.io.bags import BagWriter
-
-    bad = tmp_path / "bad"
-    bad.mkdir()
-    for name in ("target.yml", "true_calibration.yml"):
-        (bad / name).write_bytes((recording / name).read_bytes())
-    with BagReader(recording / "reflection.bag") as bag, BagWriter(bad / "reflection.bag") as out:
-        for frame in bag.images("/camnode/image_raw"):
-            flat = np.full_like(frame.image, 30000)
-            out.write_image("/camnode/image_raw", dataclasses.replace(frame, image=flat))
+    bad = _with_images(recording, tmp_path / "bad", lambda image: np.full_like(image, 30000))
     code = _run(bad, tmp_path / "o")
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (code, err)
