@@ -96,3 +96,34 @@ def test_cloud_view_picture_is_drawn_with_points(tmp_path: Path) -> None:
     assert image.shape[:2] == (450, 1080)
     orange = (image[:, :, 2] > 200) & (image[:, :, 1] > 100) & (image[:, :, 1] < 160) & (image[:, :, 0] < 40)
     assert orange.sum() > 500  # the points (read_image gives BGR: red is channel 2)
+
+
+def test_mapping_overlay_is_framed_with_a_kelvin_colour_bar(tmp_path: Path) -> None:
+    from thermomap.mapping import MappingResult
+    from thermomap.report.mapping_pictures import OVERLAY_COLORMAP, overlay_picture
+
+    n = 40
+    uv = np.column_stack([np.linspace(2, W - 3, n), np.full(n, H / 2)])
+    temperature = np.linspace(300.0, 320.0, n)
+    temperature[-5:] = np.nan  # hidden points: no temperature, drawn as x
+    occluded = np.zeros(n, bool)
+    occluded[-5:] = True
+    mapped = MappingResult(
+        temperature_k=temperature,
+        uv=uv,
+        range_m=np.full(n, 3.0),
+        in_image=np.ones(n, bool),
+        visible=~occluded,
+        occluded=occluded,
+        cos_incidence=np.ones(n),
+    )
+    kelvin = 295.0 + np.tile(np.linspace(0.0, 1.0, W), (H, 1))
+    image = read_image(overlay_picture(tmp_path / "overlay.png", kelvin, mapped, (300.0, 320.0))).image
+    bar = ColourBar(OVERLAY_COLORMAP, 300.0, 320.0, "K")
+    assert image.shape[:2] == framed_size(2 * H, 2 * W, colour_bar=bar)
+    # the colour bar beside the picture is coloured; the picture holds the coloured points
+    side = image[:, 8 + 2 * W + 8 :].reshape(-1, 3).astype(int)
+    assert np.any(np.ptp(side, axis=1) > 60)
+    top = image.shape[0] - 2 * H - 8
+    row = image[top + H, 8 : 8 + 2 * W].astype(int)
+    assert np.ptp(row, axis=1).max() > 60

@@ -9,11 +9,16 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.io.atomic import atomic_path
+from thermomap.io.images import write_png8
 from thermomap.mapping import MappingResult
 from thermomap.mapping.colormap import colorize, unpack_rgb
+from thermomap.report.framed import ColourBar, framed_picture
 from thermomap.types import PointCloud
 
-__all__ = ["cloud_view_picture", "gray_display", "overlay_picture"]
+__all__ = ["OVERLAY_COLORMAP", "cloud_view_picture", "gray_display", "overlay_picture"]
+
+OVERLAY_COLORMAP = "inferno"
+"""The colour map of the points in the overlay (the same as the coloured clouds' default)."""
 
 
 def gray_display(kelvin: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
@@ -27,22 +32,29 @@ def gray_display(kelvin: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
 def overlay_picture(
     path: Path, kelvin: npt.NDArray[np.float64], mapped: MappingResult, range_k: tuple[float, float] | None
 ) -> Path:
-    """The thermal image in grey with every mapped point drawn in its false colour; hidden points as x."""
-    canvas = cv2.cvtColor(gray_display(kelvin), cv2.COLOR_GRAY2BGR)
+    """The thermal image in grey with every mapped point drawn in its false colour; hidden points as x.
+
+    Framed to be read on its own: a title saying what is drawn (and how many points) above, a colour
+    bar in kelvin of the points' colour scale beside it.
+    """
+    canvas = cv2.cvtColor(gray_display(kelvin), cv2.COLOR_GRAY2RGB)
     canvas = cv2.resize(canvas, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
-    rgb, (lo, hi) = colorize(mapped.temperature_k, range_k)
+    rgb, (lo, hi) = colorize(mapped.temperature_k, range_k, cmap=OVERLAY_COLORMAP)
     colours = unpack_rgb(rgb)
     has_t = np.isfinite(mapped.temperature_k)
     for (u, v), c in zip(mapped.uv[has_t], colours[has_t], strict=True):
-        cv2.circle(canvas, (round(2 * u + 0.5), round(2 * v + 0.5)), 2, (int(c[2]), int(c[1]), int(c[0])), -1)
-    for u, v in mapped.uv[mapped.occluded & mapped.in_image]:
+        cv2.circle(canvas, (round(2 * u + 0.5), round(2 * v + 0.5)), 2, (int(c[0]), int(c[1]), int(c[2])), -1)
+    hidden = mapped.occluded & mapped.in_image
+    for u, v in mapped.uv[hidden]:
         x, y = round(2 * u + 0.5), round(2 * v + 0.5)
-        cv2.line(canvas, (x - 2, y - 2), (x + 2, y + 2), (255, 255, 0), 1)
-        cv2.line(canvas, (x - 2, y + 2), (x + 2, y - 2), (255, 255, 0), 1)
-    text = f"{int(has_t.sum())} points mapped, {int((mapped.occluded & mapped.in_image).sum())} hidden (x); colour {lo:.1f}-{hi:.1f} K"
-    cv2.putText(canvas, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
-    with atomic_path(path) as tmp:
-        cv2.imwrite(str(tmp), canvas)
+        cv2.line(canvas, (x - 2, y - 2), (x + 2, y + 2), (0, 255, 255), 1)
+        cv2.line(canvas, (x - 2, y + 2), (x + 2, y - 2), (0, 255, 255), 1)
+    title = (
+        f"LiDAR points over the thermal image (grey), coloured by their temperature: "
+        f"{int(has_t.sum())} mapped, {int(hidden.sum())} hidden behind nearer surfaces (cyan x)"
+    )
+    bar = ColourBar(OVERLAY_COLORMAP, lo, hi, "point temperature (K)")
+    write_png8(path, framed_picture(canvas, title, colour_bar=bar))
     return path
 
 
