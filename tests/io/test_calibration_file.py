@@ -156,7 +156,7 @@ def test_calibration_round_trip_is_exact(tmp_path: Path, model: str) -> None:
         np.testing.assert_array_equal(storage.getNode("cameraMatrix").mat(), intrinsics.K)
         assert storage.getNode("distortionModel").string() == model
         assert storage.getNode("translationUnit").string() == "m"
-        assert storage.getNode("calibrationDate").string() == calib.date + "\n"
+        assert storage.getNode("calibrationDate").string() == calib.date  # no stray newline
     finally:
         storage.release()
 
@@ -174,7 +174,7 @@ def test_intrinsics_round_trip_and_default_date(tmp_path: Path) -> None:
     assert calib.rms == 0.21 and calib.extra == {"views": 17} and calib.T_cam_lidar is None
     time.strptime(calib.date, "%a %b %d %H:%M:%S %Y")  # asctime format
     entries = read_opencv_yaml(path)
-    assert "extrinsicRotTrans" not in entries and entries["calibrationDate"] == calib.date + "\n"
+    assert "extrinsicRotTrans" not in entries and entries["calibrationDate"] == calib.date
 
 
 def test_polar_decomposition_recovers_the_rotation(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

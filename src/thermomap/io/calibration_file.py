@@ -421,7 +421,7 @@ def _entries(calib: CalibrationFile) -> dict[str, Any]:
     intrinsics = calib.intrinsics
     date = calib.date or time.asctime()
     entries: dict[str, Any] = {
-        "calibrationDate": date + "\n",
+        "calibrationDate": date,
         "cameraMatrix": np.asarray(intrinsics.K, dtype=np.float64),
         "distCoeffs": np.asarray(intrinsics.dist, dtype=np.float64).reshape(-1, 1),
     }
