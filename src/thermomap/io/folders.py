@@ -38,7 +38,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".fff")
 CLOUD_SUFFIXES: tuple[str, ...] = (".pcd", ".ply")
 
 _INT_NS = re.compile(r"\d+")
@@ -115,7 +115,8 @@ def pair_folder(
 ) -> list[FolderPair]:
     """Pair the images and the point clouds found anywhere under ``root``.
 
-    Images are ``.png .tif .tiff .jpg .jpeg`` files, clouds ``.pcd .ply`` files (suffixes in any
+    Images are ``.png .tif .tiff .jpg .jpeg .fff`` files (FLIR radiometric JPEGs and FFF frames
+    included), clouds ``.pcd .ply`` files (suffixes in any
     case); hidden files and folders (names starting with ``.``) are skipped. File stems must be
     unique among the images and among the clouds, wherever they sit under ``root``.
 

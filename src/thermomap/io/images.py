@@ -19,6 +19,7 @@ import numpy.typing as npt
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
 from thermomap.io.files import existing_file
+from thermomap.io.flir import flir_kelvin, is_flir_file, read_flir
 from thermomap.io.folders import parse_stamp_ns
 from thermomap.limits import MAX_IMAGE_SIDE_PX
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
@@ -54,7 +55,10 @@ def read_image(
     Parameters
     ----------
     path
-        Any format OpenCV reads; the encoding follows the pixel type: 16-bit single channel
+        A FLIR radiometric file (``.fff``, the first frame of a ``.seq``, or a JPEG with FLIR's
+        radiometric APP1 data) -> ``32FC1`` object temperatures in kelvin, converted with the
+        camera constants and object parameters stored in the file (:mod:`thermomap.io.flir`).
+        Otherwise any format OpenCV reads; the encoding follows the pixel type: 16-bit single channel
         (PNG, TIFF) -> ``mono16`` counts; float single channel (TIFF) -> ``32FC1`` kelvin (float64
         files are narrowed to float32); 8-bit single channel -> ``mono8``; 8-bit colour ->
         ``bgr8`` (an alpha channel is dropped).
@@ -79,6 +83,10 @@ def read_image(
         raise ValueError(f"kelvin_per_count must be a positive finite number, got {kelvin_per_count}")
     file = Path(path)
     existing_file(file)
+    if file.suffix.lower() in (".fff", ".seq", ".csq") or (
+        file.suffix.lower() in (".jpg", ".jpeg") and is_flir_file(file)
+    ):
+        return _read_flir_frame(file)
     claimed = header_size(file)
     if claimed is not None:
         _check_size(claimed, file, "its header claims ")
@@ -116,6 +124,17 @@ def read_image(
         encoding=encoding,
         stamp_ns=0 if stamp_ns is None else stamp_ns,
         kelvin_per_count=kelvin_per_count,
+    )
+
+
+def _read_flir_frame(file: Path) -> ThermalFrame:
+    """A FLIR radiometric file as ``32FC1`` kelvin, converted with the file's own constants and settings."""
+    flir = read_flir(file)
+    kelvin = flir_kelvin(flir, file)
+    stamp_ns = parse_stamp_ns(file.stem)
+    logger.debug("read %s: FLIR %s %dx%d", file, flir.camera.get("camera_model", ""), flir.width, flir.height)
+    return ThermalFrame(
+        image=kelvin.astype(np.float32), encoding="32FC1", stamp_ns=0 if stamp_ns is None else stamp_ns
     )
 
 

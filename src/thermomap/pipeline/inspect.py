@@ -19,6 +19,8 @@ from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.calibration_file import read_calibration
 from thermomap.io.camera_info import read_camera_info
 from thermomap.io.clouds import read_cloud
+from thermomap.io.flir import FlirFrame, flir_kelvin, is_flir_file, iter_seq, read_flir
+from thermomap.io.folders import CLOUD_SUFFIXES, natural_key
 from thermomap.io.images import read_image
 from thermomap.targets import load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
@@ -41,7 +43,8 @@ def describe_file(
         A ``.bag`` file or ROS 2 bag folder (its topics, the first image and cloud), a dataset folder that
         ``thermomap acquire`` wrote (its calibration pairs, target, camera and source; or the ``--out``
         folder holding it), a ``.pcd``/``.ply`` cloud, an image, or a ``.yml`` calibration, camera_info or
-        target file.
+        target file; a FLIR radiometric file (``.fff``, ``.seq``, radiometric ``.jpg``: camera, size, Planck and
+        atmospheric constants, object parameters, temperature range) or a folder of them (one line each).
     image_topic, cloud_topic
         Bags: the topics to decode the first message of (default: the seed's topics when present); a topic
         asked for must exist.
@@ -58,6 +61,9 @@ def describe_file(
     if is_bag(p):
         return _summarise_bag(p, image_topic, cloud_topic)
     if p.is_dir():
+        flir_files = _flir_files(p)
+        if flir_files:
+            return _summarise_flir_folder(p, flir_files)
         if not any((d / MANIFEST).is_file() for d in (p, *(c for c in p.iterdir() if c.is_dir()))):
             raise InputError(
                 f"a folder that is neither a ROS 2 bag nor a dataset folder (no {MANIFEST}; "
@@ -65,6 +71,8 @@ def describe_file(
                 p,
             )
         return _summarise_dataset(p)
+    if suffix in (".fff", ".seq", ".csq") or (suffix in (".jpg", ".jpeg") and is_flir_file(p)):
+        return _summarise_flir(p)
     if suffix in _CLOUD:
         return _summarise_cloud(p)
     if suffix in _IMAGE:
@@ -151,6 +159,83 @@ def _summarise_image(path: Path) -> list[str]:
     if frame.is_radiometric:
         kelvin = frame.temperature_k()
         lines.append(f"temperature {np.nanmin(kelvin):.2f} .. {np.nanmax(kelvin):.2f} K")
+    return lines
+
+
+_FLIR_LISTED = 20
+
+
+def _flir_files(folder: Path) -> list[Path]:
+    """The FLIR radiometric files directly in ``folder`` (not in sub-folders), naturally sorted."""
+    found = [
+        c
+        for c in folder.iterdir()
+        if c.is_file()
+        and not c.name.startswith(".")
+        and c.suffix.lower() in (".fff", ".seq", ".csq", ".jpg", ".jpeg")
+        and is_flir_file(c)
+    ]
+    return sorted(found, key=lambda c: natural_key(c.name))
+
+
+def _flir_lines(frame: FlirFrame, kelvin: np.ndarray) -> list[str]:
+    cam, c, a, o = frame.camera, frame.model.camera, frame.model.atmosphere, frame.model.object
+    who = cam.get("camera_model") or "unnamed camera"
+    who = who if who.upper().startswith("FLIR") else f"FLIR {who}"
+    extra = ", ".join(
+        f"{label} {cam[key]}"
+        for key, label in (("camera_serial_number", "serial"), ("lens_model", "lens"))
+        if cam.get(key)
+    )
+    lines = [
+        who + (f" ({extra})" if extra else "") + f", {frame.width}x{frame.height} raw "
+        f"{int(frame.raw.min())}..{int(frame.raw.max())}",
+        f"Planck R1 {c.R1:.8g} R2 {c.R2:.8g} B {c.B:.8g} F {c.F:.8g} O {c.O:.8g}; atmosphere alpha1 {a.alpha1:.6g} "
+        f"alpha2 {a.alpha2:.6g} beta1 {a.beta1:.6g} beta2 {a.beta2:.6g} X {a.x:.6g}",
+        f"object: emissivity {o.emissivity:.3g}, distance {o.distance_m:.4g} m, reflected {o.reflected_k:.2f} K, "
+        f"air {o.atmosphere_k:.2f} K, humidity {100 * o.relative_humidity:.3g} %, window {o.window_k:.2f} K "
+        f"transmission {o.window_transmission:.4g}",
+        f"temperature {kelvin.min():.2f} .. {kelvin.max():.2f} K (median {np.median(kelvin):.2f} K), "
+        "with these settings",
+    ]
+    if frame.range_k is not None:
+        lines[-1] += f"; camera range {frame.range_k[0]:.2f} .. {frame.range_k[1]:.2f} K"
+    return lines
+
+
+def _summarise_flir(path: Path) -> list[str]:
+    if path.suffix.lower() in (".seq", ".csq"):
+        frames = list(iter_seq(path))
+        first = frames[0]
+        lines = [f"{len(frames)} FLIR frames; the first:"]
+        return lines + [f"  {line}" for line in _flir_lines(first, flir_kelvin(first, path))]
+    frame = read_flir(path)
+    return _flir_lines(frame, flir_kelvin(frame, path))
+
+
+def _summarise_flir_folder(folder: Path, files: list[Path]) -> list[str]:
+    clouds = sum(1 for c in folder.iterdir() if c.suffix.lower() in CLOUD_SUFFIXES)
+    lines = [f"{len(files)} FLIR radiometric files" + (f", {clouds} clouds" if clouds else "")]
+    models = set()
+    for k, file in enumerate(files):
+        frame = read_flir(file) if file.suffix.lower() not in (".seq", ".csq") else next(iter_seq(file))
+        kelvin = flir_kelvin(frame, file)
+        models.add(frame.model)
+        if k < _FLIR_LISTED:
+            o = frame.model.object
+            lines.append(
+                f"{file.name}: {frame.camera.get('camera_model') or 'FLIR'} {frame.width}x{frame.height}, "
+                f"R1 {frame.model.camera.R1:.8g} B {frame.model.camera.B:.8g} O {frame.model.camera.O:.8g}, "
+                f"emissivity {o.emissivity:.3g}, distance {o.distance_m:.4g} m, "
+                f"{kelvin.min():.2f} .. {kelvin.max():.2f} K"
+            )
+    if len(files) > _FLIR_LISTED:
+        lines.append(f"... and {len(files) - _FLIR_LISTED} more")
+    lines.append(
+        "one set of constants and settings for all files"
+        if len(models) == 1
+        else f"{len(models)} different sets of constants and settings: each file is converted with its own"
+    )
     return lines
 
 
