@@ -18,6 +18,7 @@ __all__ = [
     "MAX_SEED",
     "MAX_SERVE_SECONDS",
     "MAX_VOXEL_M",
+    "MIN_FLIR_SIGNAL_GAIN",
     "MIN_IMAGE_SIDE_PX",
     "MIN_VOXEL_M",
     "check_count",
@@ -40,6 +41,9 @@ MAX_SEED = 2**32 - 1
 """Largest random seed (numpy takes 0 … 2³²−1 as one word)."""
 MAX_SERVE_SECONDS = 7 * 24 * 3600.0
 """Longest ``verify --serve --max-seconds``: one week."""
+MIN_FLIR_SIGNAL_GAIN = 1e-3
+"""Smallest emissivity × window × air transmission from which FLIR's conversion recovers an object
+temperature (below it one raw count is more than a thousand counts of object signal)."""
 
 
 def check_number(

@@ -47,6 +47,7 @@ from thermomap.radiometry.flir import (
     CameraConstants,
     FlirModel,
     ObjectParameters,
+    raw_from_temperature,
     temperature_from_raw,
 )
 
@@ -54,6 +55,7 @@ __all__ = [
     "FLIR_SUFFIXES",
     "FlirFrame",
     "flir_app1_payload",
+    "flir_frame_from_kelvin",
     "flir_kelvin",
     "is_flir_file",
     "iter_seq",
@@ -71,6 +73,7 @@ _MAGIC = b"FFF\0"
 _APP1_MAGIC = b"FLIR\0"
 _HEADER_BYTES = 64
 _ENTRY_BYTES = 32
+_DIRECTORY_ENTRIES = 14
 _VERSION = 100
 _RAW_DATA, _CAMERA_INFO = 1, 32
 _CAMERA_INFO_BYTES = 0x500
@@ -165,6 +168,22 @@ def flir_kelvin(
             source,
         )
     return kelvin
+
+
+def flir_frame_from_kelvin(
+    kelvin: npt.ArrayLike, model: FlirModel, camera: dict[str, str] | None = None
+) -> FlirFrame:
+    """The frame a FLIR camera with ``model`` records of objects at ``kelvin``: raw rounded to uint16.
+
+    Raises
+    ------
+    ValueError
+        Some temperature gives a raw value outside 0..65535 (or is not finite) with these constants.
+    """
+    raw = np.rint(raw_from_temperature(kelvin, model))
+    if not np.all(np.isfinite(raw) & (raw >= 0) & (raw <= np.iinfo(np.uint16).max)):
+        raise ValueError("the temperatures give raw values outside 0..65535 with these camera constants")
+    return FlirFrame(raw.astype(np.uint16), model, dict(camera or {}))
 
 
 def is_flir_file(path: str | os.PathLike[str]) -> bool:
@@ -427,15 +446,30 @@ def _fff_bytes(frame: FlirFrame, *, png: bool, creator: str = "thermomap") -> by
     for name, (off, n) in _STRINGS.items():
         text = frame.camera.get(name, "").encode("latin-1")[: n - 1]
         info[off : off + len(text)] = text
-    records = [(_RAW_DATA, 2 if png else 3, raw_rec), (_CAMERA_INFO, 1, bytes(info))]
+    # Record subtypes: raw data 2 = little-endian values, 3 = PNG; 1 for other records. Cameras reserve
+    # a directory of 14 entries and leave the unused ones zero; some readers rely on that.
+    records = [(_RAW_DATA, 3 if png else 2, raw_rec), (_CAMERA_INFO, 1, bytes(info))]
     header = bytearray(_HEADER_BYTES)
     header[0:4] = _MAGIC
     header[4:20] = creator.encode("ascii")[:16].ljust(16, b"\0")
-    struct.pack_into(">III", header, 20, _VERSION, _HEADER_BYTES, len(records))
-    directory = bytearray()
-    offset = _HEADER_BYTES + _ENTRY_BYTES * len(records)
+    struct.pack_into(">IIII", header, 20, _VERSION, _HEADER_BYTES, _DIRECTORY_ENTRIES, len(records) + 1)
+    directory = bytearray(_ENTRY_BYTES * _DIRECTORY_ENTRIES)
+    offset = _HEADER_BYTES + len(directory)
     for index, (kind, sub, rec) in enumerate(records, start=1):
-        directory += struct.pack(">HHIIIIIII", kind, sub, _VERSION, index, offset, len(rec), 0, 0, 0)
+        struct.pack_into(
+            ">HHIIIIIII",
+            directory,
+            _ENTRY_BYTES * (index - 1),
+            kind,
+            sub,
+            _VERSION,
+            index,
+            offset,
+            len(rec),
+            0,
+            0,
+            0,
+        )
         offset += len(rec)
     return bytes(header) + bytes(directory) + b"".join(rec for _, _, rec in records)
 

@@ -49,6 +49,7 @@ import numpy.typing as npt
 import yaml
 
 from thermomap.errors import InputError
+from thermomap.limits import MIN_FLIR_SIGNAL_GAIN
 from thermomap.radiometry.planck import PlanckConstants, signal_from_temperature, temperature_from_signal
 
 __all__ = [
@@ -216,10 +217,17 @@ def _terms(model: FlirModel) -> tuple[float, float]:
         + tau * (1.0 - tw) * s_win
         + (1.0 - tau) * s_atm
     )
-    if not (math.isfinite(gain) and gain > 0 and math.isfinite(offset)):
+    if not (0.0 < tau <= 1.0 + 1e-12):
         raise ValueError(
-            f"the object's signal cannot be recovered: emissivity x transmissions = {gain:.3g} "
-            f"(atmospheric transmission {tau:.3g} over {o.distance_m:g} m with these constants)"
+            f"the atmospheric model gives a transmission of {tau:.3g} over {o.distance_m / 2:g} m "
+            f"(humidity {o.relative_humidity:g}, air {o.atmosphere_k:g} K): outside (0, 1], the model does "
+            "not hold for these settings"
+        )
+    if not (math.isfinite(gain) and gain >= MIN_FLIR_SIGNAL_GAIN and math.isfinite(offset)):
+        raise ValueError(
+            f"the object's signal cannot be recovered: emissivity x transmissions = {gain:.3g}, below "
+            f"{MIN_FLIR_SIGNAL_GAIN:g} (atmospheric transmission {tau * tau:.3g} over {o.distance_m:g} m, "
+            f"window {tw:g})"
         )
     return gain, offset
 

@@ -8,6 +8,7 @@ benchmark can compare what thermomap computes with the truth:
 - :mod:`~thermomap.testing.emissivity_plate`: registered stacks of a heated plate turning in front of
   the camera;
 - :mod:`~thermomap.testing.extrinsic_views`: plate and trihedron observations for the extrinsic solver;
+- :mod:`~thermomap.testing.flir_folder`: a folder of FLIR radiometric JPEGs and clouds from a simulation;
 - :mod:`~thermomap.testing.parallax_room`: a room with occluders close to the rig, for the mapping;
 - :mod:`~thermomap.testing.reflection_frames`: marked-plate frames with a known homography;
 - :mod:`~thermomap.testing.ring_offset_plates`: plates scanned by a VLP-16 with known per-laser range offsets;
@@ -23,6 +24,7 @@ __all__: list[str] = [
     "acquire_runs",
     "emissivity_plate",
     "extrinsic_views",
+    "flir_folder",
     "parallax_room",
     "reflection_frames",
     "ring_offset_plates",
