@@ -80,6 +80,16 @@ def test_inspect_a_flir_jpeg_and_the_folder(
     assert main(["inspect", str(flir)]) == 0
     out = capsys.readouterr().out
     assert "2 FLIR radiometric files, 2 clouds" in out and "2 different sets" in out, out
+    settings = flir.parent / "settings.yml"
+    settings.write_text(
+        "object: {emissivity: 1.0, distance_m: 0, window_transmission: 1}\n", encoding="utf-8"
+    )
+    assert main(["inspect", str(flir / "pair01.jpg"), "--flir-settings", str(settings)]) == 0
+    out = capsys.readouterr().out
+    assert "emissivity 1, distance 0 m" in out, out
+    settings.write_text("object: {emisivity: 1.0}\n", encoding="utf-8")
+    code = main(["inspect", str(flir / "pair01.jpg"), "--flir-settings", str(settings)])
+    _one_line_exit_2(code, capsys.readouterr().err, str(settings), "unknown key(s) emisivity")
 
 
 def test_inspect_the_real_frames_and_a_seq(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -117,6 +127,34 @@ def test_map_a_folder_of_flir_jpegs(
         assert seen.sum() > 1500 and np.array_equal(seen, np.isfinite(ta))
         assert np.max(np.abs(ta[seen] - tb[seen])) < 0.05
         assert np.ptp(tb[seen]) > 30.0
+    # Settings that replace the stored ones: emissivity 1, no air, no window gives the apparent temperature,
+    # colder than the object on the hot spot (emissivity 0.94 and 0.9 in the files).
+    settings = tmp_path / "apparent.yml"
+    settings.write_text(
+        "object: {emissivity: 1.0, distance_m: 0, window_transmission: 1}\n", encoding="utf-8"
+    )
+    out = tmp_path / "apparent"
+    code = main(
+        [
+            "-q",
+            "map",
+            str(flir),
+            "--calibration",
+            str(calibration),
+            "--out",
+            str(out),
+            "--flir-settings",
+            str(settings),
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    a, b = (
+        read_cloud(sorted((o / "pointcloud_intensity").iterdir())[0], drop_invalid=False)
+        for o in (out, outs["kelvin"])
+    )
+    ta, tb = (c.fields["temperature"].astype(np.float64) for c in (a, b))
+    hot = tb > 330.0
+    assert hot.sum() > 10 and np.all(ta[hot] < tb[hot] - 1.0)
 
 
 def _raw_frame(model: FlirModel, raw_value: int = 3000) -> FlirFrame:

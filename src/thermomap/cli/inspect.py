@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from thermomap.cli.options import add_flir_settings
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -15,8 +17,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "path",
         type=Path,
-        help="a .bag file, a ROS 2 bag folder, a dataset folder (thermomap acquire), .pcd/.ply, image, or .yml",
+        help="a .bag file, a ROS 2 bag folder, a dataset folder (thermomap acquire), .pcd/.ply, image, .yml, "
+        "a FLIR file (.fff, .seq, radiometric .jpg) or a folder of them",
     )
+    add_flir_settings(parser)
     parser.add_argument(
         "--image-topic",
         default=None,
@@ -32,7 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from thermomap.pipeline.inspect import describe_file
 
-    lines = describe_file(args.path, image_topic=args.image_topic, cloud_topic=args.cloud_topic)
+    lines = describe_file(
+        args.path,
+        image_topic=args.image_topic,
+        cloud_topic=args.cloud_topic,
+        flir_settings=args.flir_settings,
+    )
     print(f"{args.path}:")
     for line in lines:
         print(f"  {line}")

@@ -5,14 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
+from thermomap.cli.options import add_flir_settings, add_kelvin_per_count, add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "input", type=Path, help="a ROS 1/2 bag, or a folder of images and clouds paired by stem"
+        "input",
+        type=Path,
+        help="a ROS 1/2 bag, or a folder of images (FLIR radiometric JPEGs and FFF too) and clouds paired by stem",
     )
     parser.add_argument(
         "--calibration", type=Path, required=True, help="calibration_file.yml (intrinsics + extrinsic)"
@@ -50,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="voxel size of the fused map, metres, 0.001-100 (default: %(default)g)",
     )
     add_kelvin_per_count(parser)
+    add_flir_settings(parser)
     parser.add_argument(
         "--cloud-suffix",
         default=None,
@@ -86,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         voxel_m=args.voxel_m,
         kelvin_per_count=args.kelvin_per_count,
         cloud_suffix=args.cloud_suffix,
+        flir_settings=args.flir_settings,
     )
     with bar("map", unit="frame") as tick:
         result = map_recording(args.input, args.calibration, args.out, options, tick)

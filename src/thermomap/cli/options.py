@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, DEFAULT_KELVIN_PER_COUNT
 
-__all__ = ["add_kelvin_per_count", "add_topic_arguments"]
+__all__ = ["add_flir_settings", "add_kelvin_per_count", "add_topic_arguments"]
 
 
 def add_topic_arguments(
@@ -34,4 +35,17 @@ def add_kelvin_per_count(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=DEFAULT_KELVIN_PER_COUNT,
         help="scale of mono16 images, K/count (default: %(default)g)",
+    )
+
+
+def add_flir_settings(parser: argparse.ArgumentParser) -> None:
+    """``--flir-settings``: a YAML of values replacing those stored in FLIR radiometric files."""
+    parser.add_argument(
+        "--flir-settings",
+        type=Path,
+        default=None,
+        metavar="YAML",
+        help="FLIR radiometric files: values replacing the stored ones, e.g. 'object: {emissivity: 0.95, "
+        "distance_m: 12}' (sections camera, atmosphere, object; docs/radiometry.md) "
+        "(default: each file's own constants and settings)",
     )

@@ -22,6 +22,7 @@ from thermomap.io.files import existing_file
 from thermomap.io.flir import flir_kelvin, is_flir_file, read_flir
 from thermomap.io.folders import parse_stamp_ns
 from thermomap.limits import MAX_IMAGE_SIDE_PX
+from thermomap.radiometry.flir import FlirSettings, flir_model_from_dict
 from thermomap.types import DEFAULT_KELVIN_PER_COUNT, ThermalFrame
 
 __all__ = ["check_frame_image", "header_size", "read_image", "write_image", "write_png8"]
@@ -48,7 +49,10 @@ _DTYPE_BY_ENCODING: dict[str, type[np.generic]] = {
 
 
 def read_image(
-    path: str | os.PathLike[str], kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT
+    path: str | os.PathLike[str],
+    kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT,
+    *,
+    flir_settings: FlirSettings | None = None,
 ) -> ThermalFrame:
     """Read an image file as a :class:`~thermomap.types.ThermalFrame`.
 
@@ -64,6 +68,9 @@ def read_image(
         ``bgr8`` (an alpha channel is dropped).
     kelvin_per_count
         Scale of ``mono16`` counts, kelvin per count (> 0).
+    flir_settings
+        FLIR files: values that replace the stored ones (see
+        :func:`~thermomap.radiometry.flir.load_flir_settings`); ``None``: the file's own.
 
     Returns
     -------
@@ -86,7 +93,7 @@ def read_image(
     if file.suffix.lower() in (".fff", ".seq", ".csq") or (
         file.suffix.lower() in (".jpg", ".jpeg") and is_flir_file(file)
     ):
-        return _read_flir_frame(file)
+        return _read_flir_frame(file, flir_settings)
     claimed = header_size(file)
     if claimed is not None:
         _check_size(claimed, file, "its header claims ")
@@ -127,10 +134,16 @@ def read_image(
     )
 
 
-def _read_flir_frame(file: Path) -> ThermalFrame:
-    """A FLIR radiometric file as ``32FC1`` kelvin, converted with the file's own constants and settings."""
+def _read_flir_frame(file: Path, settings: FlirSettings | None) -> ThermalFrame:
+    """A FLIR radiometric file as ``32FC1`` kelvin, converted with the file's constants and settings."""
     flir = read_flir(file)
-    kelvin = flir_kelvin(flir, file)
+    model = flir.model
+    if settings:
+        try:
+            model = flir_model_from_dict(settings, base=model)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"the FLIR settings given do not apply: {err}", file) from err
+    kelvin = flir_kelvin(flir, file, model)
     stamp_ns = parse_stamp_ns(file.stem)
     logger.debug("read %s: FLIR %s %dx%d", file, flir.camera.get("camera_model", ""), flir.width, flir.height)
     return ThermalFrame(

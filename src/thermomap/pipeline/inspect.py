@@ -8,6 +8,7 @@ should be; a bad file raises :class:`~thermomap.errors.InputError` naming it.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ from thermomap.io.clouds import read_cloud
 from thermomap.io.flir import FlirFrame, flir_kelvin, is_flir_file, iter_seq, read_flir
 from thermomap.io.folders import CLOUD_SUFFIXES, natural_key
 from thermomap.io.images import read_image
+from thermomap.radiometry.flir import FlirSettings, flir_model_from_dict, load_flir_settings
 from thermomap.targets import load_target
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 
@@ -33,7 +35,11 @@ _YAML = {".yml", ".yaml"}
 
 
 def describe_file(
-    path: str | os.PathLike[str], *, image_topic: str | None = None, cloud_topic: str | None = None
+    path: str | os.PathLike[str],
+    *,
+    image_topic: str | None = None,
+    cloud_topic: str | None = None,
+    flir_settings: str | os.PathLike[str] | None = None,
 ) -> list[str]:
     """A few lines on what ``path`` holds.
 
@@ -48,6 +54,8 @@ def describe_file(
     image_topic, cloud_topic
         Bags: the topics to decode the first message of (default: the seed's topics when present); a topic
         asked for must exist.
+    flir_settings
+        FLIR files: a YAML of values replacing the stored ones (:func:`~thermomap.radiometry.flir.load_flir_settings`).
 
     Raises
     ------
@@ -57,13 +65,14 @@ def describe_file(
     p = Path(path)
     if not p.exists():
         raise InputError("no such file or folder", p)
+    settings = None if flir_settings is None else load_flir_settings(flir_settings)
     suffix = p.suffix.lower()
     if is_bag(p):
         return _summarise_bag(p, image_topic, cloud_topic)
     if p.is_dir():
         flir_files = _flir_files(p)
         if flir_files:
-            return _summarise_flir_folder(p, flir_files)
+            return _summarise_flir_folder(p, flir_files, settings)
         if not any((d / MANIFEST).is_file() for d in (p, *(c for c in p.iterdir() if c.is_dir()))):
             raise InputError(
                 f"a folder that is neither a ROS 2 bag nor a dataset folder (no {MANIFEST}; "
@@ -72,7 +81,7 @@ def describe_file(
             )
         return _summarise_dataset(p)
     if suffix in (".fff", ".seq", ".csq") or (suffix in (".jpg", ".jpeg") and is_flir_file(p)):
-        return _summarise_flir(p)
+        return _summarise_flir(p, settings)
     if suffix in _CLOUD:
         return _summarise_cloud(p)
     if suffix in _IMAGE:
@@ -203,22 +212,32 @@ def _flir_lines(frame: FlirFrame, kelvin: np.ndarray) -> list[str]:
     return lines
 
 
-def _summarise_flir(path: Path) -> list[str]:
+def _model(frame: FlirFrame, path: Path, settings: FlirSettings | None) -> FlirFrame:
+    """The frame with ``settings`` replacing some of its stored values."""
+    if not settings:
+        return frame
+    try:
+        return replace(frame, model=flir_model_from_dict(settings, base=frame.model))
+    except (TypeError, ValueError) as err:
+        raise InputError(f"the FLIR settings given do not apply: {err}", path) from err
+
+
+def _summarise_flir(path: Path, settings: FlirSettings | None) -> list[str]:
     if path.suffix.lower() in (".seq", ".csq"):
-        frames = list(iter_seq(path))
+        frames = [_model(f, path, settings) for f in iter_seq(path)]
         first = frames[0]
         lines = [f"{len(frames)} FLIR frames; the first:"]
         return lines + [f"  {line}" for line in _flir_lines(first, flir_kelvin(first, path))]
-    frame = read_flir(path)
+    frame = _model(read_flir(path), path, settings)
     return _flir_lines(frame, flir_kelvin(frame, path))
 
 
-def _summarise_flir_folder(folder: Path, files: list[Path]) -> list[str]:
+def _summarise_flir_folder(folder: Path, files: list[Path], settings: FlirSettings | None) -> list[str]:
     clouds = sum(1 for c in folder.iterdir() if c.suffix.lower() in CLOUD_SUFFIXES)
     lines = [f"{len(files)} FLIR radiometric files" + (f", {clouds} clouds" if clouds else "")]
     models = set()
     for k, file in enumerate(files):
-        frame = read_flir(file) if file.suffix.lower() not in (".seq", ".csq") else next(iter_seq(file))
+        frame = _model(read_flir(file), file, settings)
         kelvin = flir_kelvin(frame, file)
         models.add(frame.model)
         if k < _FLIR_LISTED:

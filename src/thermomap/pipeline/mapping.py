@@ -28,6 +28,7 @@ from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
+from thermomap.radiometry.flir import load_flir_settings
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
@@ -59,6 +60,7 @@ class MapRunOptions:
     kelvin_per_count: float = 0.01
     cloud_suffix: str | None = None
     max_frames: int | None = None
+    flir_settings: Path | None = None  # YAML of values replacing those stored in FLIR files (folders)
 
 
 @dataclass
@@ -223,6 +225,7 @@ def map_recording(
     if Path(out_dir).exists():
         raise InputError("exists already (choose another --out)", out_dir)
     check_map_options(options)
+    flir_settings = None if options.flir_settings is None else load_flir_settings(options.flir_settings)
     cal = as_calibration(calibration)
     cal.extrinsic("map")
     if cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
@@ -278,6 +281,7 @@ def map_recording(
                 max_dt_ns=options.max_dt_ns,
                 cloud_suffix=options.cloud_suffix,
                 kelvin_per_count=options.kelvin_per_count,
+                flir_settings=flir_settings,
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break

@@ -16,6 +16,7 @@ from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import pair_folder
 from thermomap.io.images import read_image
+from thermomap.radiometry.flir import FlirSettings
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame
 
@@ -40,18 +41,21 @@ def synced_pairs(
     max_dt_ns: int = 30_000_000,
     cloud_suffix: str | None = None,
     kelvin_per_count: float = 0.01,
+    flir_settings: FlirSettings | None = None,
 ) -> Iterator[SyncedPair]:
     """Pair each cloud with the nearest image within ``max_dt_ns`` (clouds without one are skipped).
 
     A bag is read twice: once for the stamps, then once in receive order, holding an image only
     until the last cloud paired with it is out (memory is bounded by the receive-order lag, not by
-    the recording's length). A folder is paired by file stem.
+    the recording's length). A folder is paired by file stem; its FLIR radiometric files are converted with
+    their own stored constants and settings, with ``flir_settings`` replacing some of them.
     """
     if not source.exists():
         raise InputError("no such file or folder", source)
     if source.is_dir() and not is_bag(source):
         for k, pair in enumerate(pair_folder(source, cloud_suffix=cloud_suffix)):
-            yield SyncedPair(k, read_cloud(pair.cloud_path), read_image(pair.image_path, kelvin_per_count), 0)
+            frame = read_image(pair.image_path, kelvin_per_count, flir_settings=flir_settings)
+            yield SyncedPair(k, read_cloud(pair.cloud_path), frame, 0)
         return
     with BagReader(source) as bag:
         image_stamps = np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64)

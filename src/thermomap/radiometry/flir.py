@@ -56,11 +56,13 @@ __all__ = [
     "Atmosphere",
     "CameraConstants",
     "FlirModel",
+    "FlirSettings",
     "ObjectParameters",
     "atmospheric_transmission",
     "flir_model_from_dict",
     "flir_model_to_dict",
     "load_flir_model",
+    "load_flir_settings",
     "object_signal",
     "raw_from_temperature",
     "temperature_from_raw",
@@ -68,6 +70,8 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+FlirSettings = Mapping[str, Mapping[str, float]]
+"""Values that replace some stored in a FLIR file: ``{"object": {"emissivity": 0.95}, ...}``."""
 _ZERO_C_K = 273.15
 
 
@@ -305,6 +309,36 @@ def flir_model_from_dict(data: Mapping[str, Any], base: FlirModel | None = None)
     )
 
 
+def load_flir_settings(path: str | PathLike[str]) -> dict[str, dict[str, float]]:
+    """Read values to replace in FLIR files' stored models (any sections and keys of :func:`flir_model_to_dict`).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, not YAML, unknown sections or keys, values that are not numbers or
+        out of range.
+    """
+    p = Path(path)
+    data = _read_yaml(p)
+    try:  # every check is of one value, so any base model shows what the values would do
+        flir_model_from_dict(data, base=FlirModel(CameraConstants(R1=1.0)))
+    except (TypeError, ValueError) as err:
+        raise InputError(str(err), p) from err
+    return {str(k): dict(v) for k, v in data.items()}
+
+
+def _read_yaml(p: Path) -> Mapping[str, Any]:
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as err:
+        raise InputError(f"cannot read radiometric settings: {err.strerror or err}", p) from err
+    except yaml.YAMLError as err:
+        raise InputError(f"not valid YAML: {err}", p) from err
+    if not isinstance(data, Mapping):
+        raise InputError("radiometric settings must be a YAML mapping (camera, atmosphere, object)", p)
+    return data
+
+
 def load_flir_model(path: str | PathLike[str], base: FlirModel | None = None) -> FlirModel:
     """Read a model (or, with ``base``, changes to it) from a YAML file.
 
@@ -314,14 +348,7 @@ def load_flir_model(path: str | PathLike[str], base: FlirModel | None = None) ->
         Missing or unreadable file, not YAML, or values :func:`flir_model_from_dict` refuses.
     """
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise InputError(f"cannot read radiometric settings: {err.strerror or err}", p) from err
-    except yaml.YAMLError as err:
-        raise InputError(f"not valid YAML: {err}", p) from err
-    if not isinstance(data, Mapping):
-        raise InputError("radiometric settings must be a YAML mapping (camera, atmosphere, object)", p)
+    data = _read_yaml(p)
     try:
         return flir_model_from_dict(data, base)
     except (TypeError, ValueError) as err:
