@@ -1,5 +1,16 @@
-"""Radiometry: the camera's Planck signal model, counts <-> kelvin, Fresnel directional emissivity."""
+"""Radiometry: the camera's Planck signal model, counts <-> kelvin, FLIR's full conversion (atmosphere,
+external window, object parameters), Fresnel directional emissivity."""
 
+from thermomap.radiometry.flir import (
+    Atmosphere,
+    CameraConstants,
+    FlirModel,
+    ObjectParameters,
+    atmospheric_transmission,
+    load_flir_model,
+    raw_from_temperature,
+    temperature_from_raw,
+)
 from thermomap.radiometry.fresnel import (
     directional_emissivity,
     emissivity_from_cos,
@@ -22,8 +33,13 @@ from thermomap.radiometry.planck import (
 
 __all__ = [
     "DEFAULT_CONSTANTS",
+    "Atmosphere",
+    "CameraConstants",
+    "FlirModel",
+    "ObjectParameters",
     "PlanckConstants",
     "apparent_temperature",
+    "atmospheric_transmission",
     "constants_from_dict",
     "constants_to_dict",
     "counts_from_kelvin",
@@ -32,8 +48,11 @@ __all__ = [
     "fresnel_reflectance",
     "kelvin_from_counts",
     "load_constants",
+    "load_flir_model",
     "normal_emissivity",
+    "raw_from_temperature",
     "signal_derivative",
     "signal_from_temperature",
+    "temperature_from_raw",
     "temperature_from_signal",
 ]
