@@ -26,9 +26,11 @@ library installed here decodes: they are refused with a message saying so.
 
 from __future__ import annotations
 
+import io
 import logging
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +39,7 @@ from typing import Literal
 import cv2
 import numpy as np
 import numpy.typing as npt
+from PIL import Image
 
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
@@ -317,10 +320,16 @@ def _raw_image(rec: bytes, file: Path, what: str) -> npt.NDArray[np.uint16]:
         raise InputError(f"{what}: raw thermal image of {width}x{height} pixels", file)
     body = rec[32:]
     if body[:8] == _PNG:
-        image = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
-        if image is None or image.dtype != np.uint16 or image.shape != (height, width):
+        # Pillow, not OpenCV: a corrupt PNG raises here instead of libpng printing to stderr.
+        try:
+            with Image.open(io.BytesIO(body)) as png:
+                png.load()
+                image = np.asarray(png)
+        except (OSError, SyntaxError, ValueError, zlib.error) as err:
+            raise InputError(f"{what}: the raw thermal PNG is corrupt ({err})", file) from err
+        if image.shape != (height, width) or image.dtype.kind not in "ui" or image.max(initial=0) > 0xFFFF:
             raise InputError(f"{what}: the raw thermal PNG does not decode to {width}x{height} 16-bit", file)
-        return np.ascontiguousarray(image.byteswap())  # FLIR stores the PNG's values byte-swapped
+        return np.ascontiguousarray(image.astype(np.uint16).byteswap())  # FLIR stores the values byte-swapped
     if body[:2] == b"\xff\xd8":
         raise InputError(
             f"{what}: the raw thermal image is JPEG-LS compressed (CSQ), which thermomap does not decode; "
