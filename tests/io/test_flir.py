@@ -112,3 +112,17 @@ def test_csq_is_refused_with_the_reason(tmp_path: Path) -> None:
     path.write_bytes(bytes(data))
     with pytest.raises(InputError, match="JPEG-LS"):
         read_flir(path)
+
+
+def test_a_corrupt_raw_png_is_one_error_and_nothing_on_stderr(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "corrupt.jpg"
+    write_flir_jpeg(path, _frame(DUO_LIKE))
+    data = bytearray(path.read_bytes())
+    idat = data.find(b"IDAT")
+    data[idat + 8 : idat + 40] = bytes(32)
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="raw thermal PNG is corrupt"):
+        read_image(path)
+    assert capfd.readouterr().err == ""
