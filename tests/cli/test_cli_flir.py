@@ -3,6 +3,7 @@ radiometric JPEGs from two different cameras, and the bad files refused with one
 
 from __future__ import annotations
 
+import os
 import struct
 from pathlib import Path
 
@@ -20,7 +21,8 @@ from thermomap.radiometry.flir import CameraConstants, FlirModel
 from thermomap.testing.flir_folder import DUO_LIKE, T420_LIKE, write_flir_folder
 from thermomap.types import PointCloud, ThermalFrame
 
-REAL = Path("/work/shared/data/flir-fff")
+ROOT = Path(__file__).resolve().parents[2]
+REAL = Path(os.environ.get("THERMOMAP_DATA", ROOT.parent / "shared" / "data")) / "flir-fff"
 
 
 def _one_line_exit_2(code: int, err: str, *fragments: str) -> None:
@@ -94,7 +96,7 @@ def test_inspect_a_flir_jpeg_and_the_folder(
 
 def test_inspect_the_real_frames_and_a_seq(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     if not REAL.is_dir():
-        pytest.skip(f"{REAL} absent")
+        pytest.skip(f"real data not found at {REAL} (set THERMOMAP_DATA)")
     assert main(["inspect", str(REAL)]) == 0
     out = capsys.readouterr().out
     assert "Duo Pro R 640x512" in out and "FLIR T420" in out, out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 from pathlib import Path
 
@@ -23,7 +24,10 @@ from thermomap.io.images import read_image
 from thermomap.radiometry.flir import FlirModel
 from thermomap.testing.flir_folder import DUO_LIKE, T420_LIKE
 
-REAL = Path("/work/shared/data/flir-fff/frame_000000.fff")
+ROOT = Path(__file__).resolve().parents[2]
+REAL = (
+    Path(os.environ.get("THERMOMAP_DATA", ROOT.parent / "shared" / "data")) / "flir-fff" / "frame_000000.fff"
+)
 
 
 def _frame(model: FlirModel, seed: int = 0, shape: tuple[int, int] = (30, 40)) -> FlirFrame:
@@ -50,7 +54,7 @@ def test_round_trip(tmp_path: Path, model: FlirModel, suffix: str) -> None:
 
 def test_real_fff_reads_the_same_through_read_image() -> None:
     if not REAL.is_file():
-        pytest.skip(f"{REAL} absent")
+        pytest.skip(f"real data not found at {REAL} (set THERMOMAP_DATA)")
     frame = read_image(REAL)
     assert frame.encoding == "32FC1" and frame.image.shape == (512, 640)
     assert 280.0 < float(frame.image.min()) < float(frame.image.max()) < 290.0

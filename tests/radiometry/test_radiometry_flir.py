@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import itertools
+import os
 import re
 import struct
 from pathlib import Path
@@ -28,9 +29,8 @@ from thermomap.radiometry.flir import (
 )
 from thermomap.radiometry.planck import temperature_from_signal
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "flir-fff"
-if not DATA.is_dir():
-    DATA = Path("/work/shared/data/flir-fff")
+ROOT = Path(__file__).resolve().parents[2]
+DATA = Path(os.environ.get("THERMOMAP_DATA", ROOT.parent / "shared" / "data")) / "flir-fff"
 FRAMES = ["frame_000000.fff", "frame_000000_le.fff"]
 
 SECOND = FlirModel(
@@ -82,7 +82,7 @@ def _number(value: str) -> float:
 def test_real_frames_agree_with_flyr_within_0_01_k(name: str) -> None:
     path = DATA / name
     if not path.is_file():
-        pytest.skip(f"{path} absent")
+        pytest.skip(f"real data not found at {path} (set THERMOMAP_DATA)")
     raw_ref, kelvin_ref = _flyr_kelvin(path)
     frame = read_flir(path)
     np.testing.assert_array_equal(frame.raw, raw_ref)
@@ -97,7 +97,7 @@ def test_real_frames_agree_with_flyr_within_0_01_k(name: str) -> None:
 def test_real_frames_constants_equal_exiftool(name: str) -> None:
     path = DATA / name
     if not path.is_file():
-        pytest.skip(f"{path} absent")
+        pytest.skip(f"real data not found at {path} (set THERMOMAP_DATA)")
     tags = _exiftool(path)
     m = read_flir(path).model
     c, a, o = m.camera, m.atmosphere, m.object
