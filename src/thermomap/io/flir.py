@@ -165,7 +165,7 @@ def flir_kelvin(
     if bad.any():
         c = model.camera
         raise InputError(
-            f"the Planck inversion is undefined for {int(bad.sum())} of {bad.size} pixels with the stored "
+            f"the Planck inversion is undefined for {int(bad.sum())} of {bad.size} pixels with the "
             f"constants (R1 {c.R1:g}, R2 {c.R2:g}, B {c.B:g}, F {c.F:g}, O {c.O:g}): the object signal is "
             "at or below -O",
             source,
@@ -302,7 +302,7 @@ def _parse_fff_at(
         end = max(end, rec_end)
         records.setdefault(kind, data[start + offset : rec_end])
     if _RAW_DATA not in records:
-        kind_of = "a FLIR JPEG without radiometric data" if jpeg else f"{what} holds"
+        kind_of = "a FLIR JPEG without radiometric data" if jpeg else f"{what} is not radiometric"
         raise InputError(f"{kind_of} (no raw thermal image record)", file)
     if _CAMERA_INFO not in records:
         raise InputError(f"{what} has no camera-info record (no Planck constants)", file)
