@@ -8,6 +8,7 @@ leaves no output behind.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -306,3 +307,117 @@ def test_overwrite_lets_existing_outputs_be_replaced(tmp_path: Path) -> None:
     out = tmp_path / "o.yml"
     out.write_text("old\n")
     assert check_intrinsics_out(out, overwrite=True) == out
+
+
+# ------------------------------------------------------------------------------------------- snapshots
+def snapshot_frames(scenario: Path) -> list[ThermalFrame]:
+    """One frame from the middle of every held pose of the scenario, re-stamped 1 s apart (1 Hz)."""
+    index = np.load(scenario / "ground_truth.npz")["image_pose_index"]
+    with BagReader(scenario / "intrinsics.bag") as bag:
+        frames = list(bag.images())
+    chosen = [
+        int(np.flatnonzero(index == pose)[len(np.flatnonzero(index == pose)) // 2])
+        for pose in range(index.max() + 1)
+    ]
+    start = frames[0].stamp_ns
+    return [dataclasses.replace(frames[i], stamp_ns=start + k * 10**9) for k, i in enumerate(chosen)]
+
+
+def assert_meets_the_bounds(out: Path, truth_file: Path) -> None:
+    truth = read_intrinsics(truth_file)
+    calib = read_calibration(out)
+    intr = calib.intrinsics
+    assert abs(intr.fx / truth.fx - 1) < 0.002 and abs(intr.fy / truth.fy - 1) < 0.002, (intr.fx, intr.fy)
+    assert abs(intr.cx - truth.cx) < 1.0 and abs(intr.cy - truth.cy) < 1.0, (intr.cx, intr.cy)
+    assert calib.rms is not None and calib.rms <= 0.15
+
+
+@pytest.mark.parametrize("kind", ["bag", "folder"])
+def test_snapshots_calibrate_with_the_defaults(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str
+) -> None:
+    """One image per board pose, as a 1 Hz bag or a folder 0000.png ...: every image is a view."""
+    frames = snapshot_frames(scenario)
+    if kind == "bag":
+        source = tmp_path / "snapshots.bag"
+        with BagWriter(source) as writer:
+            for frame in frames:
+                writer.write_image("/camnode/image_raw", frame)
+    else:
+        source = tmp_path / "snapshots"
+        for i, frame in enumerate(frames):
+            write_image(source / f"{i:04d}.png", frame)
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(source), "--target", str(scenario / "target.yml"), "--out", str(out)]
+    code, stdout, err = run_cli([*args, "--no-report"], capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout
+    assert_meets_the_bounds(out, scenario / "true_intrinsics.yml")
+
+
+@pytest.mark.slow
+def test_snapshots_of_another_board_lens_and_naming(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The simulator's own snapshot recording: 5 x 6 board, mild lens, 8-bit ``IMG_<n>.png`` names."""
+    sim = tmp_path / "sim"
+    code, _, err = run_cli(
+        [
+            "simulate",
+            "intrinsics",
+            "--out",
+            str(sim),
+            "--snapshots",
+            "--board",
+            "small",
+            "--lens",
+            "mild",
+            "--seed",
+            "1",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    folder = tmp_path / "camera"
+    with BagReader(sim / "intrinsics.bag") as bag:
+        for i, frame in enumerate(bag.images()):
+            counts = frame.image.astype(np.float64)
+            low, high = np.percentile(counts, [0.5, 99.5])
+            gray = np.clip(np.rint(255 * (counts - low) / (high - low)), 0, 255).astype(np.uint8)
+            write_image(folder / f"IMG_{i + 1}.png", ThermalFrame(gray, "mono8"))  # the camera's own gain
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(folder), "--target", str(sim / "target.yml"), "--out", str(out)]
+    code, stdout, err = run_cli([*args, "--no-report"], capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout
+    assert_meets_the_bounds(out, sim / "true_intrinsics.yml")
+
+
+def test_frames_mode_is_decided_from_the_data() -> None:
+    from thermomap.pipeline.intrinsics import snapshots_from_names, snapshots_from_stamps
+
+    second = 10**9
+    assert snapshots_from_stamps([0, second, 2 * second, 3 * second])  # 1 Hz
+    assert not snapshots_from_stamps([0, second // 30, 2 * second // 30])  # 30 Hz
+    assert snapshots_from_names(["0000", "0001", "0002"])  # indices, not stamps
+    assert snapshots_from_names(["IMG_1", "IMG_2"])
+    assert not snapshots_from_names(["1700000000.000", "1700000000.040", "1700000000.080"])
+    assert snapshots_from_names(["1700000000", "1700000002", "1700000004"])  # 2 s apart
+
+
+def test_too_few_views_names_the_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 30 Hz sequence where the board never stays still: the message says which option reads it."""
+    rng = np.random.default_rng(5)
+    bag = tmp_path / "moving.bag"
+    with BagWriter(bag) as writer:
+        for i in range(10):
+            image = np.full((60, 80), 29500.0)
+            image[rng.integers(0, 40) :, rng.integers(0, 60) :] += 800.0  # a warm patch, moving every frame
+            writer.write_image(
+                "/camnode/image_raw", ThermalFrame(image.astype(np.uint16), "mono16", 10**9 + 33_000_000 * i)
+            )
+    target = plate_target(tmp_path / "target.yml")
+    args = ["intrinsics", str(bag), "--target", str(target), "--out", str(tmp_path / "o.yml")]
+    code, _, err = run_cli([*args, "--frames", "sequence"], capsys)
+    assert_one_line_error(code, err, "board moving")
+    assert "--frames snapshots" in err

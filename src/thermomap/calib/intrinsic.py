@@ -22,8 +22,8 @@ along a view's edges.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -393,11 +393,14 @@ class SequenceCalibration:
         (outlier views have reason ``outlier``).
     n_frames
         Frames read.
+    snapshots
+        Whether the views are single frames (snapshots) rather than still runs.
     """
 
     result: IntrinsicResult
     selection: views.ViewSelection
     n_frames: int
+    snapshots: bool = False
 
 
 def calibrate_sequence(
@@ -412,6 +415,7 @@ def calibrate_sequence(
     select_options: views.SelectOptions | None = None,
     progress: views.Progress | None = None,
     total: int = 0,
+    snapshot_frames: Callable[[], Iterable[ThermalFrame | npt.NDArray[Any]]] | None = None,
 ) -> SequenceCalibration:
     """Calibrate a camera from a sequence of frames of a checkerboard plate.
 
@@ -431,6 +435,10 @@ def calibrate_sequence(
         See :mod:`thermomap.calib.views`.
     progress, total
         ``progress(frames_done, total)`` after every frame.
+    snapshot_frames
+        The same frames once more, read again: when the sequence holds no still run at all (every
+        frame differs from the one before, as snapshots of a board moved between images do), every
+        frame of this second reading is a view of its own (``min_run_frames`` 1).
 
     Raises
     ------
@@ -460,6 +468,20 @@ def calibrate_sequence(
     )
     if counted[0] == 0:
         raise InputError("no frames to calibrate from")
+    snapshots = collect_options is not None and collect_options.min_run_frames == 1
+    if snapshot_frames is not None and not snapshots and all(c.reason == "moving" for c in candidates):
+        logger.info("no still run in %d frames: every frame is read as a view (snapshots)", counted[0])
+        base = collect_options or views.CollectOptions()
+        candidates = views.collect_views(
+            snapshot_frames(),
+            pattern.inner_corners,
+            polarity=polarity or pattern.polarity,
+            options=replace(base, min_run_frames=1),
+            clahe=clahe,
+            progress=progress,
+            total=total,
+        )
+        snapshots = True
     select = select_options or views.SelectOptions()
     selection = views.select_views(candidates, select)
     selected: list[views.ViewCandidate] = selection.selected
@@ -474,5 +496,5 @@ def calibrate_sequence(
         min_views=max(3, min(select.min_views, len(image_points))),
     )
     return SequenceCalibration(
-        result, selection.with_rejected(result.rejected.tolist(), "outlier"), counted[0]
+        result, selection.with_rejected(result.rejected.tolist(), "outlier"), counted[0], snapshots
     )

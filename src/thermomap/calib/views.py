@@ -445,16 +445,30 @@ def select_views(candidates: Iterable[ViewCandidate], options: SelectOptions | N
     return selection
 
 
+# What would change the count, for the reason that lost the most frames.
+HINTS = {
+    "moving": "--frames snapshots reads every image as a view",
+    "no board": "check inner_corners in target.yml; --polarity auto and --clahe help faint boards",
+    "too small": "hold the board closer to the camera",
+    "blurred": "hold the board still for longer",
+    "duplicate": "move the board between views, or lower --min-views",
+    "outlier": "check inner_corners in target.yml, or lower --min-views",
+}
+
+
 def too_few_views_message(selection: ViewSelection, min_views: int) -> str:
-    """One line: how many usable views there are, how many are needed, and why frames were dropped."""
+    """One line: how many usable views there are, how many are needed, why frames were dropped, what helps."""
     frames = selection.frame_counts()
     frames.pop("used", None)
-    reasons = ", ".join(
-        f"{n} frames {REASONS.get(k, k)}" for k, n in sorted(frames.items(), key=lambda kv: -kv[1])
-    )
-    return f"only {len(selection.selected)} usable view(s) of the board, need at least {min_views}" + (
-        f" ({reasons})" if reasons else ""
-    )
+    ranked = sorted(frames.items(), key=lambda kv: -kv[1])
+    reasons = ", ".join(f"{n} frames {REASONS.get(k, k)}" for k, n in ranked)
+    helps = [HINTS[ranked[0][0]]] if ranked and ranked[0][0] in HINTS else []
+    if len(selection.selected) >= 3:
+        helps.append(f"--min-views {len(selection.selected)} accepts fewer")
+    message = f"only {len(selection.selected)} usable view(s) of the board, need at least {min_views}"
+    if reasons:
+        message += f" ({reasons})"
+    return message + (f": {'; '.join(helps)}" if helps else "")
 
 
 def _drop_duplicates(

@@ -2,10 +2,10 @@
 
 INPUT is a bag (its image topic) or a folder of 16-bit/8-bit images (sorted by name). The frames
 are split into still runs, the board is detected once per run, views are selected and the camera
-calibrated (:func:`thermomap.calib.intrinsic.calibrate_sequence`). A folder whose file names are
-not all time stamps holds snapshots (images saved one by one, e.g. the seed's ``raw_images``): each
-image is a view of its own (``--frames snapshots``); time-stamped names are a recorded sequence, in
-which a view must stay still for 3 frames (``--frames sequence``). Writes the calibration file
+calibrated (:func:`thermomap.calib.intrinsic.calibrate_sequence`). ``--frames auto`` decides from
+the data: snapshots (frames more than 0.5 s apart, file names that are indices such as ``0000.png``,
+or no still run at all) make every image a view (``--frames snapshots``); a recorded sequence of a
+held board is split into still runs of 3 frames or more (``--frames sequence``). Writes the calibration file
 (the seed's layout plus ``imageSize``, ``distortionModel``, ``rms``, the parameters' standard
 deviations and per-view errors), ``<out stem>_report.png`` beside it, and optionally a ROS
 camera_info YAML; prints a short summary.
@@ -61,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("auto", "sequence", "snapshots"),
         default="auto",
         help="a recorded sequence (views must stay still for 3 frames) or snapshots (every image a view); "
-        "auto: bags and time-stamped file names are sequences (default: %(default)s)",
+        "auto: snapshots when frames are over 0.5 s apart, file names are indices, or no frame is still "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here (default: none)"

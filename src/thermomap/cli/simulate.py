@@ -38,6 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="default",
         help="intrinsics board (default: %(default)s)",
     )
+    parser.add_argument(
+        "--snapshots",
+        action="store_true",
+        help="intrinsics: one still frame per board pose, 1 s apart (default: a held board, 30 Hz)",
+    )
     parser.add_argument("--ros2", action="store_true", help="also write a ROS 2 bag (mcap storage)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
 
@@ -55,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
             poses=args.poses,
             frames=args.frames,
             board=args.board,
+            snapshots=args.snapshots,
             progress=tick,
         )
     out = save_recording(rec, args.out, ros2=args.ros2, overwrite=args.overwrite)

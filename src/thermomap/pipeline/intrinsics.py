@@ -2,9 +2,10 @@
 
 :func:`calibrate_intrinsics` reads a bag (its image topic) or a folder of 16-bit/8-bit images (sorted by
 name), splits the frames into still runs, detects the board once per run, selects views and calibrates the
-camera (:func:`thermomap.calib.intrinsic.calibrate_sequence`). A folder whose file names are not all time
-stamps holds snapshots (images saved one by one): each image is a view of its own; time-stamped names and
-bags are a recorded sequence, in which a view must stay still for 3 frames. :func:`save_intrinsics` writes
+camera (:func:`thermomap.calib.intrinsic.calibrate_sequence`). Whether the frames are snapshots (images
+saved one by one, each a view of its own) or a recorded sequence (a view must stay still for 3 frames) is
+decided from the data: frames more than 0.5 s apart, file names that are indices rather than time stamps,
+or a sequence without one still run are snapshots. :func:`save_intrinsics` writes
 ``thermal_intrinsics.yml`` (the seed's layout plus ``imageSize``, ``distortionModel``, ``rms``, the
 parameters' σ and per-view errors), the report picture beside it and, optionally, a ROS camera_info YAML.
 """
@@ -12,8 +13,9 @@ parameters' σ and per-view errors), the report picture beside it and, optionall
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -43,6 +45,8 @@ __all__ = [
     "calibrate_intrinsics",
     "check_intrinsics_out",
     "save_intrinsics",
+    "snapshots_from_names",
+    "snapshots_from_stamps",
 ]
 
 FramesKind = Literal["auto", "sequence", "snapshots"]
@@ -141,6 +145,41 @@ def _real_frame(frame: ThermalFrame, name: PathLike) -> ThermalFrame:
     return frame
 
 
+# Frames at most this far apart are a recorded sequence; farther apart they are snapshots.
+SNAPSHOT_INTERVAL_S = 0.5
+# Consecutive "stamps" closer than this are no camera's frame rate: the names are indices.
+_INDEX_INTERVAL_NS = 1_000_000
+_STAMP_PEEK = 6  # frames of a bag whose stamps decide
+
+
+def snapshots_from_stamps(stamps_ns: Sequence[int]) -> bool:
+    """Whether frames with these stamps (in reading order) are snapshots rather than a sequence.
+
+    Snapshots: the median interval between consecutive stamps is over :data:`SNAPSHOT_INTERVAL_S`
+    (images saved one by one), or under a millisecond (the "stamps" are image indices, ``0000``,
+    ``0001``, ...). One frame alone is a snapshot.
+    """
+    if len(stamps_ns) < 2:
+        return True
+    steps = np.diff(np.asarray(stamps_ns, dtype=np.float64))
+    median = float(np.median(np.abs(steps)))
+    return median > SNAPSHOT_INTERVAL_S * 1e9 or median < _INDEX_INTERVAL_NS
+
+
+def snapshots_from_names(stems: Sequence[str]) -> bool:
+    """Whether images with these file stems are snapshots: not all time stamps, or stamps far apart."""
+    stamps = [parse_stamp_ns(stem) for stem in stems]
+    if any(stamp is None for stamp in stamps):
+        return True
+    return snapshots_from_stamps([int(stamp) for stamp in stamps if stamp is not None])
+
+
+def _peek(frames: Iterator[ThermalFrame], n: int) -> tuple[list[ThermalFrame], Iterator[ThermalFrame]]:
+    """The first ``n`` frames and an iterator over all of them (those first ones included)."""
+    head = list(itertools.islice(frames, n))
+    return head, itertools.chain(head, frames)
+
+
 def _initial_guess(
     initial: Intrinsics | PathLike | None, model: CameraModelName | None
 ) -> tuple[Intrinsics | None, CameraModelName]:
@@ -192,8 +231,9 @@ def calibrate_intrinsics(
     clahe
         Equalise the detector's 8-bit picture (low contrast).
     frames
-        ``sequence`` (views must stay still for 3 frames), ``snapshots`` (every image a view) or ``auto``
-        (bags and time-stamped file names are sequences).
+        ``sequence`` (views must stay still for 3 frames), ``snapshots`` (every image a view) or ``auto``:
+        decided from the data: frames more than 0.5 s apart, file names that are not time stamps
+        (``0000.png``, ``IMG_12.jpg``) or a sequence without a single still run are snapshots.
     min_views, max_views
         Fewest usable views, most views kept.
     image_topic, kelvin_per_count
@@ -216,20 +256,32 @@ def calibrate_intrinsics(
     check_number("--kelvin-per-count", kelvin_per_count, 0.0, 1000.0, unit="K/count")
     plate = load_target_as(target, (PlateTarget,), "intrinsic calibration needs a checkerboard plate")
     guess, chosen = _initial_guess(initial, model)
+    if frames not in ("auto", "sequence", "snapshots"):
+        raise InputError(f"--frames must be auto, sequence or snapshots, got {frames!r}")
     snapshots = frames == "snapshots"
+    frame_iter: Iterator[ThermalFrame]
+    again: Callable[[], Iterator[ThermalFrame]] | None
     with contextlib.ExitStack() as stack:
         if is_bag(source):
             bag = stack.enter_context(BagReader(source))
             total = bag.message_count(image_topic)
-            frame_iter: Iterator[ThermalFrame] = (
-                _real_frame(f, f"{source} ({image_topic})") for f in bag.images(image_topic, kelvin_per_count)
-            )
+
+            def read_bag() -> Iterator[ThermalFrame]:
+                for f in bag.images(image_topic, kelvin_per_count):
+                    yield _real_frame(f, f"{source} ({image_topic})")
+
+            frame_iter = read_bag()
+            if frames == "auto":
+                head, frame_iter = _peek(frame_iter, _STAMP_PEEK)
+                snapshots = snapshots_from_stamps([f.stamp_ns for f in head])
+            again = read_bag
         elif source.is_dir():
             images = _folder_images(source)
             total = len(images)
             if frames == "auto":
-                snapshots = any(parse_stamp_ns(p.stem) is None for p in images)
+                snapshots = snapshots_from_names([p.stem for p in images])
             frame_iter = _read_folder(images, kelvin_per_count)
+            again = lambda: _read_folder(images, kelvin_per_count)  # noqa: E731
         else:
             raise InputError("expected a .bag file, a ROS 2 bag folder or a folder of images", source)
         try:
@@ -244,11 +296,13 @@ def calibrate_intrinsics(
                 select_options=SelectOptions(min_views=min_views, max_views=max_views),
                 progress=progress,
                 total=total,
+                snapshot_frames=again if frames == "auto" else None,
             )
         except InputError as err:
             if err.path is None:
                 raise InputError(err.reason, source) from err
             raise
+    snapshots = sequence.snapshots
     return IntrinsicsRun(sequence, snapshots, source)
 
 

@@ -42,6 +42,7 @@ def simulate(
     poses: int | None = None,
     frames: int | None = None,
     board: Literal["default", "small"] = "default",
+    snapshots: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> Recording:
     """Simulate one scenario.
@@ -62,6 +63,8 @@ def simulate(
         Frames (``reflection``: 48, ``emissivity``: 60).
     board
         The intrinsics scenario's checkerboard (``default`` or ``small``).
+    snapshots
+        The intrinsics scenario as snapshots: one still frame per pose, 1 s apart.
     progress
         ``progress(done, total)``.
 
@@ -79,7 +82,9 @@ def simulate(
     if frames is not None:
         check_count("--frames", frames, 5, MAX_FRAMES)
     if scenario == "intrinsics":
-        options = IntrinsicsOptions(lens=lens, board=board, **({"poses": poses} if poses else {}))
+        options = IntrinsicsOptions(
+            lens=lens, board=board, snapshots=snapshots, **({"poses": poses} if poses else {})
+        )
         return simulate_intrinsics(options, seed, progress)
     if scenario in ("reflection", "emissivity"):
         count = frames or _DEFAULT_FRAMES[scenario]

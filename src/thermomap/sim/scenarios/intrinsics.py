@@ -5,6 +5,10 @@ frames are smeared (they are rendered at half resolution, about the smear of a m
 ~10 ms time constant at walking speed) and must be skipped by view selection. A few poses are
 deliberately bad: the board cut by the image edge, the board too far away (too small), and a
 stretch with no board at all; the truth marks every frame's kind.
+
+With ``snapshots`` the recording holds one still frame per pose, ``snapshot_period_s`` apart (1 Hz by
+default), as a user saving one image per board pose records it: no frame is moving and no pose is
+held for more than one frame.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ class IntrinsicsOptions:
     move_s: float = 0.2
     plate_temperature_k: float = 318.0
     board: str = "default"  # "default" (7×9, 60 mm) or "small" (5×6, 45 mm)
+    snapshots: bool = False  # one still frame per pose, snapshot_period_s apart
+    snapshot_period_s: float = 1.0
 
 
 def board_target(board: str) -> PlateTarget:
@@ -112,9 +118,16 @@ def simulate_intrinsics(options: IntrinsicsOptions, seed: int, progress: object 
     T_cam_room = T_room_cam.inverse()
     room_prims = [p.placed(T_cam_room.matrix) for p in room.primitives()]
 
-    stamps = rig.clock.image_stamps_ns(timeline.duration_s, rng)
-    t_s = (stamps - stamps[0]) / 1e9
-    frame_poses = [timeline.at(float(t)) for t in t_s]
+    if options.snapshots:
+        period_ns = round(options.snapshot_period_s * 1e9)
+        stamps = rig.clock.start_ns + period_ns * np.arange(len(poses_cam), dtype=np.int64)
+        frame_poses = [(T, i) for i, T in enumerate(poses_cam)]
+        static_s = [(i * options.snapshot_period_s,) * 2 for i in range(len(poses_cam))]
+    else:
+        stamps = rig.clock.image_stamps_ns(timeline.duration_s, rng)
+        t_s = (stamps - stamps[0]) / 1e9
+        frame_poses = [timeline.at(float(t)) for t in t_s]
+        static_s = timeline.static_intervals_s()
     pose_index = np.array([i for _, i in frame_poses], dtype=np.int64)
     T_cam_target = np.stack([T.matrix for T, _ in frame_poses])
 
@@ -135,9 +148,7 @@ def simulate_intrinsics(options: IntrinsicsOptions, seed: int, progress: object 
             {"index": i, "kind": kind, "T_cam_target": T.matrix}
             for i, (T, kind) in enumerate(zip(poses_cam, kinds, strict=True))
         ],
-        "static_intervals_ns": [
-            [int(stamps[0] + a * 1e9), int(stamps[0] + b * 1e9)] for a, b in timeline.static_intervals_s()
-        ],
+        "static_intervals_ns": [[int(stamps[0] + a * 1e9), int(stamps[0] + b * 1e9)] for a, b in static_s],
     }
     rec.arrays = {
         "image_stamps_ns": stamps,
