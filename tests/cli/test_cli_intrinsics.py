@@ -12,6 +12,7 @@ import dataclasses
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -421,3 +422,39 @@ def test_too_few_views_names_the_option(tmp_path: Path, capsys: pytest.CaptureFi
     code, _, err = run_cli([*args, "--frames", "sequence"], capsys)
     assert_one_line_error(code, err, "board moving")
     assert "--frames snapshots" in err
+
+
+def test_an_implausible_calibration_is_refused_unless_accepted(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Images warped by a wave no lens model holds: the fit RMS is over 1 px, exit 2 with the reasons;
+    ``--accept-poor`` writes it, marked poor."""
+    bag = tmp_path / "warped.bag"
+    with BagWriter(bag) as writer:
+        for frame in snapshot_frames(scenario)[:12]:
+            image = frame.image.astype(np.float32)
+            v, u = np.mgrid[0 : image.shape[0], 0 : image.shape[1]].astype(np.float32)
+            map_u = u + 3.0 * np.sin(2 * np.pi * v / 150.0)
+            map_v = v + 3.0 * np.sin(2 * np.pi * u / 180.0)
+            warped = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            writer.write_image(
+                "/camnode/image_raw", dataclasses.replace(frame, image=warped.astype(np.uint16))
+            )
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = [
+        "intrinsics",
+        str(bag),
+        "--target",
+        str(scenario / "target.yml"),
+        "--out",
+        str(out),
+        "--no-report",
+    ]
+    code, _, err = run_cli(args, capsys)
+    assert_one_line_error(code, err, "the calibration cannot be trusted")
+    assert "fit RMS" in err and "--accept-poor" in err and not out.exists()
+    code, stdout, err = run_cli([*args, "--accept-poor"], capsys)
+    assert code == 0, err
+    calib = read_calibration(out)
+    assert calib.rms is not None and calib.rms > 1.0
+    assert str(calib.extra["quality"]).startswith("poor: fit RMS") and "POOR" in stdout

@@ -243,3 +243,32 @@ def test_bad_arguments(case: Bad, fragment: str) -> None:
         else:
             refine_corners(np.zeros((4, 5, 3)), np.zeros((35, 2)), (7, 5))
     assert fragment in str(info.value)
+
+
+# -------------------------------------------------------------------------------------- grid checks
+def _ideal_grid(cols: int = 5, rows: int = 4, step: float = 12.0, origin: float = 20.0) -> np.ndarray:
+    u, v = np.meshgrid(np.arange(cols) * step + origin, np.arange(rows) * step + origin)
+    return np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
+
+
+def test_grid_checks_drop_impossible_grids() -> None:
+    from thermomap.detect.checkerboard import grid_problem
+
+    size = (120, 100)
+    grid = _ideal_grid()
+    assert grid_problem(grid, (5, 4), size) is None
+    below = grid.copy()
+    below[-1, 1] = 100.4  # a corner below the image (cornerSubPix would raise on it)
+    assert grid_problem(below, (5, 4), size) == "outside the image"
+    crossed = grid.copy().reshape(4, 5, 2)
+    crossed[-1] = crossed[-1, ::-1]  # the last row reversed: a self-intersecting outline
+    assert grid_problem(crossed.reshape(-1, 2), (5, 4), size) in (
+        "not convex",
+        "rows or columns not monotonic",
+    )
+    jumped = grid.copy()
+    jumped[7] += [0.0, 7.0]  # one corner half a square off its row
+    assert grid_problem(jumped, (5, 4), size) == "inconsistent squares"
+    # a smooth (distortion-like) bend is accepted
+    bent = grid + np.column_stack([np.zeros(20), 0.002 * (grid[:, 0] - 44.0) ** 2])
+    assert grid_problem(bent, (5, 4), size) is None

@@ -53,6 +53,7 @@ Progress = Callable[[int, int], None]
 REASONS = {
     "moving": "board moving",
     "no board": "no complete board found",
+    "bad grid": "grid found but failed the checks (outside the image, not convex, irregular)",
     "too small": "board squares too small",
     "blurred": "board blurred",
     "duplicate": "near-duplicate of a better view",
@@ -217,8 +218,11 @@ def collect_views(
             candidates.append(ViewCandidate(current.first, last, stamp, None, "moving"))
             return
         image = current.mean_image(opts.average_frames)
-        detection = detect_checkerboard(image, inner_corners, polarity=polarity, clahe=clahe)
-        reason = None if detection is not None else "no board"
+        problems: list[str] = []
+        detection = detect_checkerboard(
+            image, inner_corners, polarity=polarity, clahe=clahe, on_reject=problems.append
+        )
+        reason = None if detection is not None else ("bad grid" if problems else "no board")
         candidates.append(ViewCandidate(current.first, last, stamp, detection, reason))
         logger.debug("frames %d-%d: %s", current.first, last, "board" if detection else "no board")
 
@@ -449,6 +453,7 @@ def select_views(candidates: Iterable[ViewCandidate], options: SelectOptions | N
 HINTS = {
     "moving": "--frames snapshots reads every image as a view",
     "no board": "check inner_corners in target.yml; --polarity auto and --clahe help faint boards",
+    "bad grid": "check inner_corners in target.yml against the printed board",
     "too small": "hold the board closer to the camera",
     "blurred": "hold the board still for longer",
     "duplicate": "move the board between views, or lower --min-views",

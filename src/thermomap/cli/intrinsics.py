@@ -67,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--camera-info", type=Path, default=None, help="also write ROS camera_info YAML here (default: none)"
     )
+    parser.add_argument(
+        "--accept-poor",
+        action="store_true",
+        help="write a calibration that fails the trust checks (fit RMS > 1 px, held-out error > 1.5 px, "
+        "large parameter sigma, little image coverage), marked 'quality: poor' (default: refuse it)",
+    )
     parser.add_argument("--no-report", action="store_true", help="do not write the report picture")
     parser.add_argument(
         "--overwrite", action="store_true", help="replace existing output files (default: refuse them)"
@@ -95,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             max_views=args.max_views,
             image_topic=args.image_topic,
             kelvin_per_count=args.kelvin_per_count,
+            accept_poor=args.accept_poor,
             progress=tick,
         )
     saved = save_intrinsics(

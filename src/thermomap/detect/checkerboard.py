@@ -29,11 +29,18 @@ Detection runs in three steps:
 
    The corners then match :meth:`thermomap.targets.PlateTarget.object_points` (row-major,
    columns first, origin at the top-left inner corner).
+4. **Checks** (:func:`grid_problem`). A grid OpenCV returns is trusted only when every corner lies
+   inside the image with a margin, its outline is a convex quadrilateral, its rows and columns run
+   monotonically, neighbouring squares have consistent sizes (no step of more than a factor 2 along
+   a row or column, no corner off the line of its neighbours by a third of a square) and a
+   homography maps the ideal grid onto it within half a square. A grid that fails is dropped (the
+   reason goes to ``on_reject``); so is a search or refinement in which OpenCV raises.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -51,6 +58,7 @@ __all__ = [
     "RefinedCorners",
     "check_inner_corners",
     "detect_checkerboard",
+    "grid_problem",
     "orient_corners",
     "refine_corners",
     "square_sizes_px",
@@ -391,6 +399,93 @@ def orient_corners(
     return Orientation(corners[order], order, measured[best][0], rule)
 
 
+# ------------------------------------------------------------------------------------------- checks
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    return np.asarray(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0], dtype=np.float64)
+
+
+def grid_problem(
+    corners_uv: npt.ArrayLike,
+    inner_corners: tuple[int, int],
+    image_size: tuple[int, int],
+    *,
+    margin_px: float = 2.0,
+) -> str | None:
+    """Why a detected grid cannot be the board (``None`` when it passes every check).
+
+    Parameters
+    ----------
+    corners_uv
+        (cols·rows, 2) corners, row-major in OpenCV's order (any of the board's symmetric orders).
+    inner_corners
+        ``(cols, rows)``.
+    image_size
+        ``(width, height)`` of the image, pixels.
+    margin_px
+        Least distance of every corner from the image border, pixels.
+
+    Returns
+    -------
+    str or None
+        ``"outside the image"``, ``"not convex"``, ``"rows or columns not monotonic"``,
+        ``"inconsistent squares"`` or ``"off a homography"``.
+
+    Examples
+    --------
+    >>> u, v = np.meshgrid(np.arange(3) * 10.0 + 20, np.arange(2) * 10.0 + 20)
+    >>> grid = np.column_stack([u.ravel(), v.ravel()])
+    >>> grid_problem(grid, (3, 2), (64, 48)) is None
+    True
+    >>> grid_problem(grid[[1, 0, 2, 3, 4, 5]], (3, 2), (64, 48))
+    'rows or columns not monotonic'
+    """
+    cols, rows = check_inner_corners(inner_corners)
+    corners = _check_corners(corners_uv, (cols, rows))
+    width, height = image_size
+    u, v = corners[:, 0], corners[:, 1]
+    if (
+        u.min() < margin_px - 0.5
+        or v.min() < margin_px - 0.5
+        or u.max() > width - 0.5 - margin_px
+        or v.max() > height - 0.5 - margin_px
+    ):
+        return "outside the image"
+    grid = corners.reshape(rows, cols, 2)
+    outline = np.array([grid[0, 0], grid[0, -1], grid[-1, -1], grid[-1, 0]])
+    edges = np.roll(outline, -1, axis=0) - outline
+    turns = _cross(edges, np.roll(edges, -1, axis=0))
+    if not (np.all(turns > 0) or np.all(turns < 0)):
+        return "not convex"
+    along_row = np.diff(grid, axis=1)  # (rows, cols-1, 2)
+    along_col = np.diff(grid, axis=0)  # (rows-1, cols, 2)
+    row_dir = along_row.reshape(-1, 2).mean(axis=0)
+    col_dir = along_col.reshape(-1, 2).mean(axis=0)
+    if (along_row @ row_dir <= 0).any() or (along_col @ col_dir <= 0).any():
+        return "rows or columns not monotonic"
+    step_row = np.linalg.norm(along_row, axis=2)
+    step_col = np.linalg.norm(along_col, axis=2)
+    if min(step_row.min(), step_col.min()) < 1.0:
+        return "inconsistent squares"
+    ratios = [step_row[:, 1:] / step_row[:, :-1], step_col[1:, :] / step_col[:-1, :]]
+    if any(r.size and (r.max() > 2.0 or r.min() < 0.5) for r in ratios):
+        return "inconsistent squares"
+    bend_row = np.linalg.norm(grid[:, 2:] - 2 * grid[:, 1:-1] + grid[:, :-2], axis=2)
+    bend_col = np.linalg.norm(grid[2:] - 2 * grid[1:-1] + grid[:-2], axis=2)
+    if (bend_row.size and (bend_row > step_row[:, 1:] / 3).any()) or (
+        bend_col.size and (bend_col > step_col[1:] / 3).any()
+    ):
+        return "inconsistent squares"
+    ideal = np.stack(np.meshgrid(np.arange(cols), np.arange(rows)), axis=-1).reshape(-1, 2).astype(np.float64)
+    H, _ = cv2.findHomography(ideal, corners, 0)
+    if H is None or not np.isfinite(H).all():
+        return "off a homography"
+    mapped = cv2.perspectiveTransform(ideal.reshape(-1, 1, 2), H).reshape(-1, 2)
+    residual = float(np.sqrt(np.mean(np.sum((mapped - corners) ** 2, axis=1))))
+    if not residual <= 0.5 * float(np.median(np.concatenate([step_row.ravel(), step_col.ravel()]))):
+        return "off a homography"
+    return None
+
+
 # ------------------------------------------------------------------------------------------ detection
 @dataclass(frozen=True, eq=False)
 class CheckerboardDetection:
@@ -504,6 +599,7 @@ def detect_checkerboard(
     fallback: bool = True,
     refine: bool = True,
     prepared: PreparedImage | None = None,
+    on_reject: Callable[[str], None] | None = None,
 ) -> CheckerboardDetection | None:
     """Find a checkerboard's inner corners with sub-pixel accuracy.
 
@@ -530,11 +626,15 @@ def detect_checkerboard(
         Fit the corner model (else only ``cornerSubPix``).
     prepared
         The output of :func:`~thermomap.detect.preprocess.prepare` for ``image``, if already made.
+    on_reject
+        Called with the reason when OpenCV returned a grid that fails the checks
+        (:func:`grid_problem`) or raised: the detection is dropped, not silently wrong.
 
     Returns
     -------
     CheckerboardDetection or None
-        ``None`` when no complete board is found (absent, cut by the image edge, too blurred).
+        ``None`` when no complete board is found (absent, cut by the image edge, too blurred) or
+        the grid found fails the checks.
 
     Examples
     --------
@@ -558,21 +658,39 @@ def detect_checkerboard(
         raise ValueError(f"upsample must be >= 1, got {upsample}")
     work = prepared if prepared is not None else prepare(image)
     polarities: list[Polarity] = ["cold", "hot"] if polarity == "auto" else [polarity]
-    found = _search(work, (cols, rows), polarities, upsample, clahe, fallback)
-    if found is None:
-        return None
-    coarse, method, scale = found
     height, width = work.gray.shape
-    if refine:
-        result = refine_corners(work.gray, coarse, (cols, rows))
-        corners, converged = result.corners_uv, result.converged
-        blur = float(np.nanmedian(result.blur_sigma_px)) if converged.any() else float("nan")
-        contrast = float(np.nanmedian(result.contrast)) if converged.any() else float("nan")
-    else:
-        spacing = square_sizes_px(coarse, (cols, rows))
-        corners = _subpix(work.gray.astype(np.float64), coarse, spacing)
-        converged = np.zeros(corners.shape[0], dtype=np.bool_)
-        blur, contrast = float("nan"), float("nan")
+
+    def rejected(reason: str) -> None:
+        logger.debug("detected grid dropped: %s", reason)
+        if on_reject is not None:
+            on_reject(reason)
+
+    try:
+        found = _search(work, (cols, rows), polarities, upsample, clahe, fallback)
+        if found is None:
+            return None
+        coarse, method, scale = found
+        problem = grid_problem(coarse, (cols, rows), (width, height))
+        if problem is not None:
+            rejected(problem)
+            return None
+        if refine:
+            result = refine_corners(work.gray, coarse, (cols, rows))
+            corners, converged = result.corners_uv, result.converged
+            blur = float(np.nanmedian(result.blur_sigma_px)) if converged.any() else float("nan")
+            contrast = float(np.nanmedian(result.contrast)) if converged.any() else float("nan")
+        else:
+            spacing = square_sizes_px(coarse, (cols, rows))
+            corners = _subpix(work.gray.astype(np.float64), coarse, spacing)
+            converged = np.zeros(corners.shape[0], dtype=np.bool_)
+            blur, contrast = float("nan"), float("nan")
+    except cv2.error as err:
+        rejected(f"OpenCV failed: {' '.join(str(err).split())[:120]}")
+        return None
+    problem = grid_problem(corners, (cols, rows), (width, height), margin_px=0.0)
+    if problem is not None:
+        rejected(problem)
+        return None
     oriented = orient_corners(corners, (cols, rows), work.unit, polarity)
     spacing = square_sizes_px(oriented.corners_uv, (cols, rows))
     return CheckerboardDetection(

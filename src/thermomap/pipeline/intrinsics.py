@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 
 from thermomap.calib.intrinsic import SequenceCalibration, calibrate_sequence
+from thermomap.calib.trust import HeldOut, held_out_errors, trust_problems
 from thermomap.calib.views import REASONS, CollectOptions, SelectOptions
 from thermomap.camera import CameraModelName, Intrinsics
 from thermomap.errors import InputError
@@ -65,11 +66,18 @@ class IntrinsicsRun:
         Whether the frames were read as snapshots (every image a view) or as a sequence.
     source
         The bag or folder read.
+    held_out
+        The error on views left out of the fit (k-fold, :func:`thermomap.calib.trust.held_out_errors`).
+    problems
+        Why the calibration is not to be trusted (:func:`thermomap.calib.trust.trust_problems`); empty
+        for a good one. Non-empty only when ``accept_poor`` let it through.
     """
 
     sequence: SequenceCalibration
     snapshots: bool
     source: Path
+    held_out: HeldOut | None = None
+    problems: tuple[str, ...] = ()
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -87,6 +95,10 @@ class IntrinsicsRun:
             "viewsRejectedOutliers": len(result.rejected),
             "framesRead": self.sequence.n_frames,
         }
+        if self.held_out is not None and np.isfinite(self.held_out.rms_px):
+            provenance["heldOutRms"] = self.held_out.rms_px
+            provenance["heldOutFolds"] = self.held_out.folds
+        provenance["quality"] = "poor: " + "; ".join(self.problems) if self.problems else "good"
         return Calibration(result.intrinsics, rms_px=result.rms_px, provenance=provenance)
 
     def summary_lines(self) -> list[str]:
@@ -100,6 +112,13 @@ class IntrinsicsRun:
             f"cx {intr.cx:.2f} ± {std['cx']:.2f}  cy {intr.cy:.2f} ± {std['cy']:.2f} px",
             f"  dist {' '.join(f'{d:.5g}' for d in intr.dist)}",
         ]
+        if self.held_out is not None and np.isfinite(self.held_out.rms_px):
+            lines.append(
+                f"  held-out error {self.held_out.rms_px:.3f} px (each view against the fit of the others, "
+                f"{self.held_out.folds}-fold)"
+            )
+        if self.problems:
+            lines.append(f"  POOR (written with --accept-poor): {'; '.join(self.problems)}")
         counts = self.sequence.selection.frame_counts()
         views = self.sequence.selection.view_counts()
         used_frames = counts.pop("used", 0)
@@ -212,6 +231,7 @@ def calibrate_intrinsics(
     max_views: int = 40,
     image_topic: str = DEFAULT_IMAGE_TOPIC,
     kelvin_per_count: float = DEFAULT_KELVIN_PER_COUNT,
+    accept_poor: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> IntrinsicsRun:
     """Calibrate the thermal camera from a recording of a heated checkerboard plate.
@@ -238,13 +258,18 @@ def calibrate_intrinsics(
         Fewest usable views, most views kept.
     image_topic, kelvin_per_count
         Bags: the image topic; the scale of mono16 counts.
+    accept_poor
+        Return a calibration that fails the trust checks (:func:`thermomap.calib.trust.trust_problems`:
+        fit RMS, held-out error, σ of fx, fy, cx, cy, image coverage, view count) instead of refusing
+        it; its :attr:`IntrinsicsRun.problems` say why, and the file marks it ``quality: poor``.
     progress
         ``progress(frames_done, total)``.
 
     Raises
     ------
     InputError
-        Bad options or input, too few usable views (the message says why).
+        Bad options or input, too few usable views (the message says why), a calibration that fails
+        the trust checks (unless ``accept_poor``; the message gives the reasons).
     CalibrationError
         OpenCV fails or diverges.
     """
@@ -302,8 +327,17 @@ def calibrate_intrinsics(
             if err.path is None:
                 raise InputError(err.reason, source) from err
             raise
-    snapshots = sequence.snapshots
-    return IntrinsicsRun(sequence, snapshots, source)
+    views_used = [v.detection.corners_uv for v in sequence.selection.selected if v.detection is not None]
+    object_points = plate.pattern.object_points()
+    held_out = held_out_errors(views_used, object_points, sequence.result)
+    problems = trust_problems(sequence.result, views_used, held_out)
+    if problems and not accept_poor:
+        raise InputError(
+            f"the calibration cannot be trusted: {'; '.join(problems)} "
+            "(--accept-poor writes it anyway, marked as poor)",
+            source,
+        )
+    return IntrinsicsRun(sequence, sequence.snapshots, source, held_out, tuple(problems))
 
 
 @dataclass(frozen=True)
