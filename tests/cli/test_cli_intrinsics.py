@@ -458,3 +458,30 @@ def test_an_implausible_calibration_is_refused_unless_accepted(
     calib = read_calibration(out)
     assert calib.rms is not None and calib.rms > 1.0
     assert str(calib.extra["quality"]).startswith("poor: fit RMS") and "POOR" in stdout
+
+
+@pytest.mark.parametrize("case", ["1x1 images", "mixed sizes", "grid larger than printed"])
+def test_bad_folders_give_one_line(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str
+) -> None:
+    folder = tmp_path / "images"
+    target = scenario / "target.yml"
+    if case == "1x1 images":
+        for i in range(3):
+            write_image(folder / f"{i:04d}.png", ThermalFrame(np.full((1, 1), 30000, np.uint16), "mono16"))
+        fragment, culprit = "a 1x1 image is no camera frame", folder / "0000.png"
+    elif case == "mixed sizes":
+        frames = blank_frames(3)
+        write_image(folder / "0000.png", frames[0])
+        write_image(folder / "0001.png", dataclasses.replace(frames[1], image=frames[1].image[:40, :50]))
+        fragment, culprit = "a 50x40 image among 64x48 ones (0000.png)", folder / "0001.png"
+    else:  # the printed board has 7 x 9 inner corners; the target file claims 9 x 11
+        for i, frame in enumerate(snapshot_frames(scenario)[:8]):
+            write_image(folder / f"{i:04d}.png", frame)
+        target = tmp_path / "target.yml"
+        save_target(target, PlateTarget((0.8, 0.9), CheckerboardPattern((9, 11), 0.06, (0.1, 0.1))))
+        fragment, culprit = "check inner_corners in target.yml", folder
+    out = tmp_path / "o.yml"
+    code, _, err = run_cli(["intrinsics", str(folder), "--target", str(target), "--out", str(out)], capsys)
+    assert_one_line_error(code, err, fragment)
+    assert f"error: {culprit}:" in err and not out.exists()

@@ -180,8 +180,9 @@ def reprojection_residuals(
         raise ValueError(f"T_cam_target must have shape (4, 4), got {T.shape}")
     obj = np.asarray(object_points, dtype=np.float64)
     img = np.asarray(image_points, dtype=np.float64)
-    rvec = np.asarray(cv2.Rodrigues(T[:3, :3])[0], dtype=np.float64)
-    uv, _ = _project(intrinsics.model, obj, rvec, T[:3, 3].reshape(3, 1), intrinsics.K, intrinsics.dist)
+    rvec = np.ascontiguousarray(cv2.Rodrigues(T[:3, :3])[0], dtype=np.float64)
+    tvec = np.ascontiguousarray(T[:3, 3].reshape(3, 1))
+    uv, _ = _project(intrinsics.model, obj, rvec, tvec, intrinsics.K, intrinsics.dist)
     return img - uv
 
 

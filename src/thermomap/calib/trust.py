@@ -122,7 +122,11 @@ def held_out_errors(
             T = _pose_of(fit.intrinsics, obj, images[i])
             if T is None:
                 continue
-            residual = reprojection_residuals(fit.intrinsics, T, obj, images[i])
+            try:
+                residual = reprojection_residuals(fit.intrinsics, T, obj, images[i])
+            except cv2.error as err:
+                logger.info("held-out view %d: %s", i, " ".join(str(err).split()))
+                continue
             per_view[i] = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
             squares.append(np.sum(residual**2, axis=1))
     rms = float(np.sqrt(np.mean(np.concatenate(squares)))) if squares else float("nan")

@@ -149,8 +149,19 @@ def _folder_images(folder: Path) -> list[Path]:
 
 
 def _read_folder(images: list[Path], kelvin_per_count: float) -> Iterator[ThermalFrame]:
+    """The folder's frames in name order; one of another size than the first is refused, by name."""
+    first: tuple[Path, int, int] | None = None
     for path in images:
-        yield _real_frame(read_image(path, kelvin_per_count), path)
+        frame = _real_frame(read_image(path, kelvin_per_count), path)
+        if first is None:
+            first = (path, frame.width, frame.height)
+        elif (frame.width, frame.height) != first[1:]:
+            raise InputError(
+                f"a {frame.width}x{frame.height} image among {first[1]}x{first[2]} ones ({first[0].name}): "
+                "one camera's images have one size",
+                path,
+            )
+        yield frame
 
 
 def _real_frame(frame: ThermalFrame, name: PathLike) -> ThermalFrame:
