@@ -485,3 +485,45 @@ def test_bad_folders_give_one_line(
     code, _, err = run_cli(["intrinsics", str(folder), "--target", str(target), "--out", str(out)], capsys)
     assert_one_line_error(code, err, fragment)
     assert f"error: {culprit}:" in err and not out.exists()
+
+
+@pytest.mark.slow
+def test_thermal_realities_calibrate_or_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Snapshots with a coded marker over the board's centre on every 4th pose, boards half out of the
+    image, uneven heating, vignetting and 8-bit automatic-gain frames: the covered and cut boards are
+    dropped and the rest meets the bounds; a recording of covered boards only is refused in one line."""
+    sim = tmp_path / "sim"
+    code, _, err = run_cli(
+        [
+            "simulate",
+            "intrinsics",
+            "--out",
+            str(sim),
+            "--snapshots",
+            "--realities",
+            "--poses",
+            "18",
+            "--seed",
+            "3",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(sim / "intrinsics.bag"), "--target", str(sim / "target.yml"), "--no-report"]
+    code, stdout, err = run_cli([*args, "--out", str(out)], capsys)
+    assert code == 0, err
+    assert_meets_the_bounds(out, sim / "true_intrinsics.yml")
+    assert "no complete board found" in stdout and "Traceback" not in err
+    kinds = np.load(sim / "ground_truth.npz")["image_kind"]
+    covered = tmp_path / "covered.bag"
+    with BagReader(sim / "intrinsics.bag") as bag, BagWriter(covered) as writer:
+        for frame, kind in zip(bag.images(), kinds, strict=True):
+            if kind == "full+marker":
+                writer.write_image("/camnode/image_raw", frame)
+    args[1] = str(covered)
+    code, _, err = run_cli([*args, "--out", str(tmp_path / "covered.yml")], capsys)
+    assert_one_line_error(code, err, "usable view(s) of the board")
+    assert not (tmp_path / "covered.yml").exists()

@@ -452,7 +452,8 @@ def select_views(candidates: Iterable[ViewCandidate], options: SelectOptions | N
 # What would change the count, for the reason that lost the most frames.
 HINTS = {
     "moving": "--frames snapshots reads every image as a view",
-    "no board": "check inner_corners in target.yml; --polarity auto and --clahe help faint boards",
+    "no board": "the whole board must be in view and uncovered; check inner_corners in target.yml; "
+    "--polarity auto and --clahe help faint boards",
     "bad grid": "check inner_corners in target.yml against the printed board",
     "too small": "hold the board closer to the camera",
     "blurred": "hold the board still for longer",

@@ -43,6 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="intrinsics: one still frame per board pose, 1 s apart (default: a held board, 30 Hz)",
     )
+    parser.add_argument(
+        "--realities",
+        action="store_true",
+        help="intrinsics: a coded marker over the board on every 4th pose, boards half out of the image, "
+        "uneven heating, vignetting, 8-bit automatic-gain frames (default: none of these)",
+    )
     parser.add_argument("--ros2", action="store_true", help="also write a ROS 2 bag (mcap storage)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
 
@@ -61,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
             frames=args.frames,
             board=args.board,
             snapshots=args.snapshots,
+            realities=args.realities,
             progress=tick,
         )
     out = save_recording(rec, args.out, ros2=args.ros2, overwrite=args.overwrite)

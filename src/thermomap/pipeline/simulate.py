@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -43,6 +44,7 @@ def simulate(
     frames: int | None = None,
     board: Literal["default", "small"] = "default",
     snapshots: bool = False,
+    realities: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> Recording:
     """Simulate one scenario.
@@ -65,6 +67,10 @@ def simulate(
         The intrinsics scenario's checkerboard (``default`` or ``small``).
     snapshots
         The intrinsics scenario as snapshots: one still frame per pose, 1 s apart.
+    realities
+        The intrinsics scenario with what real thermal recordings have: a coded marker over the board's
+        centre on every 4th pose, 3 poses with the board half out of the image, the plate 4 K warmer at
+        its right edge than at its left, 3 K of vignetting and 8-bit frames from an automatic gain.
     progress
         ``progress(done, total)``.
 
@@ -83,8 +89,12 @@ def simulate(
         check_count("--frames", frames, 5, MAX_FRAMES)
     if scenario == "intrinsics":
         options = IntrinsicsOptions(
-            lens=lens, board=board, snapshots=snapshots, **({"poses": poses} if poses else {})
+            lens=lens, board=board, snapshots=snapshots, poses=poses or IntrinsicsOptions.poses
         )
+        if realities:
+            options = replace(
+                options, marker_every=4, half_out=3, heating_gradient_k=4.0, vignetting_k=3.0, auto_gain=True
+            )
         return simulate_intrinsics(options, seed, progress)
     if scenario in ("reflection", "emissivity"):
         count = frames or _DEFAULT_FRAMES[scenario]
