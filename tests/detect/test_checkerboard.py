@@ -272,3 +272,18 @@ def test_grid_checks_drop_impossible_grids() -> None:
     # a smooth (distortion-like) bend is accepted
     bent = grid + np.column_stack([np.zeros(20), 0.002 * (grid[:, 0] - 44.0) ** 2])
     assert grid_problem(bent, (5, 4), size) is None
+
+
+def test_an_opencv_error_in_the_search_is_a_counted_drop(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cv2
+
+    from thermomap.detect import checkerboard
+
+    def failing(*_args: object, **_kwargs: object) -> None:
+        raise cv2.error("simulated failure")
+
+    monkeypatch.setattr(checkerboard.cv2, "findChessboardCornersSB", failing)
+    reasons: list[str] = []
+    image = np.full((60, 80), 30000, np.uint16)
+    assert checkerboard.detect_checkerboard(image, (5, 4), on_reject=reasons.append) is None
+    assert len(reasons) == 1 and reasons[0].startswith("OpenCV failed")

@@ -656,9 +656,7 @@ def detect_checkerboard(
         raise ValueError(f"polarity must be 'auto', 'cold' or 'hot', got {polarity!r}")
     if not upsample >= 1.0:
         raise ValueError(f"upsample must be >= 1, got {upsample}")
-    work = prepared if prepared is not None else prepare(image)
     polarities: list[Polarity] = ["cold", "hot"] if polarity == "auto" else [polarity]
-    height, width = work.gray.shape
 
     def rejected(reason: str) -> None:
         logger.debug("detected grid dropped: %s", reason)
@@ -666,6 +664,8 @@ def detect_checkerboard(
             on_reject(reason)
 
     try:
+        work = prepared if prepared is not None else prepare(image)
+        height, width = work.gray.shape
         found = _search(work, (cols, rows), polarities, upsample, clahe, fallback)
         if found is None:
             return None
