@@ -527,3 +527,31 @@ def test_thermal_realities_calibrate_or_are_refused(
     code, _, err = run_cli([*args, "--out", str(tmp_path / "covered.yml")], capsys)
     assert_one_line_error(code, err, "usable view(s) of the board")
     assert not (tmp_path / "covered.yml").exists()
+
+
+def test_a_fast_recording_without_a_still_run_is_read_as_snapshots(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every frame another pose, 40 ms apart: no still run at all, so every frame is a view."""
+    bag = tmp_path / "fast.bag"
+    frames = snapshot_frames(scenario)[:12]
+    with BagWriter(bag) as writer:
+        for k, frame in enumerate(frames):
+            writer.write_image(
+                "/camnode/image_raw", dataclasses.replace(frame, stamp_ns=10**9 + 40_000_000 * k)
+            )
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = [
+        "intrinsics",
+        str(bag),
+        "--target",
+        str(scenario / "target.yml"),
+        "--out",
+        str(out),
+        "--no-report",
+    ]
+    code, stdout, err = run_cli(args, capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout and int(read_calibration(out).extra["viewsUsed"]) >= 8  # type: ignore[call-overload]
+    code, _, err = run_cli([*args, "--frames", "sequence", "--overwrite"], capsys)
+    assert_one_line_error(code, err, "board moving")
