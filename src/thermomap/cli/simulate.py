@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--snapshots",
         action="store_true",
-        help="intrinsics: one still frame per board pose, 1 s apart (default: a held board, 30 Hz)",
+        help="intrinsics: one still frame per board pose, 1 s apart (default: a held board, 25 Hz)",
     )
     parser.add_argument(
         "--realities",
