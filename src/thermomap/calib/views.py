@@ -53,6 +53,7 @@ Progress = Callable[[int, int], None]
 REASONS = {
     "moving": "board moving",
     "no board": "no complete board found",
+    "bad grid": "grid found but failed the checks (outside the image, not convex, irregular)",
     "too small": "board squares too small",
     "blurred": "board blurred",
     "duplicate": "near-duplicate of a better view",
@@ -217,8 +218,11 @@ def collect_views(
             candidates.append(ViewCandidate(current.first, last, stamp, None, "moving"))
             return
         image = current.mean_image(opts.average_frames)
-        detection = detect_checkerboard(image, inner_corners, polarity=polarity, clahe=clahe)
-        reason = None if detection is not None else "no board"
+        problems: list[str] = []
+        detection = detect_checkerboard(
+            image, inner_corners, polarity=polarity, clahe=clahe, on_reject=problems.append
+        )
+        reason = None if detection is not None else ("bad grid" if problems else "no board")
         candidates.append(ViewCandidate(current.first, last, stamp, detection, reason))
         logger.debug("frames %d-%d: %s", current.first, last, "board" if detection else "no board")
 
@@ -445,16 +449,32 @@ def select_views(candidates: Iterable[ViewCandidate], options: SelectOptions | N
     return selection
 
 
+# What would change the count, for the reason that lost the most frames.
+HINTS = {
+    "moving": "--frames snapshots reads every image as a view",
+    "no board": "the whole board must be in view and uncovered; check inner_corners in target.yml; "
+    "--polarity auto and --clahe help faint boards",
+    "bad grid": "check inner_corners in target.yml against the printed board",
+    "too small": "hold the board closer to the camera",
+    "blurred": "hold the board still for longer",
+    "duplicate": "move the board between views, or lower --min-views",
+    "outlier": "check inner_corners in target.yml, or lower --min-views",
+}
+
+
 def too_few_views_message(selection: ViewSelection, min_views: int) -> str:
-    """One line: how many usable views there are, how many are needed, and why frames were dropped."""
+    """One line: how many usable views there are, how many are needed, why frames were dropped, what helps."""
     frames = selection.frame_counts()
     frames.pop("used", None)
-    reasons = ", ".join(
-        f"{n} frames {REASONS.get(k, k)}" for k, n in sorted(frames.items(), key=lambda kv: -kv[1])
-    )
-    return f"only {len(selection.selected)} usable view(s) of the board, need at least {min_views}" + (
-        f" ({reasons})" if reasons else ""
-    )
+    ranked = sorted(frames.items(), key=lambda kv: -kv[1])
+    reasons = ", ".join(f"{n} frames {REASONS.get(k, k)}" for k, n in ranked)
+    helps = [HINTS[ranked[0][0]]] if ranked and ranked[0][0] in HINTS else []
+    if len(selection.selected) >= 3:
+        helps.append(f"--min-views {len(selection.selected)} accepts fewer")
+    message = f"only {len(selection.selected)} usable view(s) of the board, need at least {min_views}"
+    if reasons:
+        message += f" ({reasons})"
+    return message + (f": {'; '.join(helps)}" if helps else "")
 
 
 def _drop_duplicates(
