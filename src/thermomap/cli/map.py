@@ -44,6 +44,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--poses", default=None, help="'tf' (the bag's /tf, default) or a TUM trajectory file"
     )
     parser.add_argument(
+        "--deskew",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="motion compensation: every point moved from its own capture time to the image's exposure, "
+        "images paired by when the camera's view was scanned; auto = when the clouds carry per-point "
+        "times (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--trajectory",
+        default="auto",
+        help="the LiDAR's path for --deskew: 'tf' (the bag's /tf, fixed frame -> cloud frame), 'odometry' "
+        "(estimated from the clouds, KISS-ICP), a TUM file, or 'auto' = tf if present, else odometry "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--stamp-at",
+        choices=("start", "end"),
+        default="start",
+        help="what the clouds' relative per-point times (Velodyne time, Ouster t, Livox offset_time) are "
+        "relative to: the stamp is the sweep's start, or the time of its last point (default: %(default)s)",
+    )
+    parser.add_argument(
         "--voxel-m",
         type=float,
         default=0.05,
@@ -86,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
         voxel_m=args.voxel_m,
         kelvin_per_count=args.kelvin_per_count,
         cloud_suffix=args.cloud_suffix,
+        deskew=args.deskew,
+        trajectory=args.trajectory,
+        stamp_at=args.stamp_at,
     )
     with bar("map", unit="frame") as tick:
         result = map_recording(args.input, args.calibration, args.out, options, tick)
@@ -93,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = result.range_k or (float("nan"), float("nan"))
     print(f"{result.out_dir}: {result.frames} frames mapped, colour range {lo:.2f}-{hi:.2f} K")
     print("  points: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+    if result.trajectory:
+        print(f"  motion compensated with the trajectory from {result.trajectory}")
     if result.ring_offsets_applied:
         print(f"  per-laser range offsets of the calibration applied on {result.ring_offsets_applied} rings")
     if options.fuse:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from thermomap.geometry.so3 import hat, so3_exp
 from thermomap.geometry.transform import Transform
 
 __all__ = ["PoseTrack", "bracket"]
@@ -107,3 +108,50 @@ class PoseTrack:
             return None
         near = min(range(max(k - 1, 0), min(k + 1, n)), key=lambda i: abs(int(self.stamps_ns[i]) - stamp_ns))
         return self.poses[near] if abs(int(self.stamps_ns[near]) - stamp_ns) <= gap else None
+
+    def matrices_at(self, stamps_ns: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(M, 4, 4) poses at many stamps at once, as :meth:`at` gives them; NaN where it gives none.
+
+        The same geodesic interpolation, vectorised over the stamps (one logarithm per pair of samples).
+        """
+        t = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        out = np.full((t.size, 4, 4), np.nan)
+        n = len(self.poses)
+        if n == 0 or t.size == 0:
+            return out
+        if self.max_gap_ns is not None:
+            for i, s in enumerate(t):
+                T = self.at(int(s))
+                if T is not None:
+                    out[i] = T.matrix
+            return out
+        k = np.searchsorted(self.stamps_ns, t)
+        exact = (k < n) & (self.stamps_ns[np.minimum(k, n - 1)] == t)
+        for i in np.flatnonzero(exact):
+            out[i] = self.poses[int(k[i])].matrix
+        inside = ~exact & (k > 0) & (k < n)
+        for j in np.unique(k[inside]):
+            idx = np.flatnonzero(inside & (k == j))
+            t0, t1 = int(self.stamps_ns[j - 1]), int(self.stamps_ns[j])
+            alpha = (t[idx] - t0).astype(np.float64) / (t1 - t0)
+            start = self.poses[j - 1]
+            xi = (start.inverse() @ self.poses[j]).log()
+            rho, phi = alpha[:, None] * xi[:3], alpha[:, None] * xi[3:]
+            out[idx] = start.matrix @ _se3_exp_batch(rho, phi)
+        return out
+
+
+def _se3_exp_batch(rho: npt.NDArray[np.float64], phi: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(M, 4, 4) ``exp`` of M twists ``(rho, phi)``, as :meth:`Transform.exp` one at a time."""
+    theta = np.linalg.norm(phi, axis=1)
+    small = theta < 1e-8
+    th = np.where(small, 1.0, theta)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(th)) / th**2)
+    c = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (th - np.sin(th)) / th**3)
+    K = hat(phi)
+    J = np.eye(3) + b[:, None, None] * K + c[:, None, None] * (K @ K)
+    T = np.zeros((phi.shape[0], 4, 4))
+    T[:, :3, :3] = so3_exp(phi)
+    T[:, :3, 3] = np.einsum("nij,nj->ni", J, rho)
+    T[:, 3, 3] = 1.0
+    return T

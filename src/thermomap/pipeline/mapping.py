@@ -8,9 +8,10 @@ bag or folder and writes the coloured and temperature clouds, pictures and, opti
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -20,13 +21,24 @@ import numpy.typing as npt
 from thermomap.errors import InputError
 from thermomap.geometry import PoseTrack
 from thermomap.io.atomic import atomic_dir
-from thermomap.io.bags import BagWriter
-from thermomap.io.clouds import write_cloud
+from thermomap.io.bags import BagReader, BagWriter, is_bag
+from thermomap.io.clouds import read_cloud, write_cloud
+from thermomap.io.folders import pair_folder
+from thermomap.io.point_times import STAMP_CONVENTIONS, StampAt, point_times_ns, time_field
 from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
-from thermomap.pipeline.calibration import CalibrationLike, as_calibration
+from thermomap.mapping.motion import Deskewed
+from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
+from thermomap.pipeline.motion import (
+    DEFAULT_SWEEP_PERIOD_NS,
+    Motion,
+    compensate,
+    sector_time_ns,
+    sweep_period_of,
+    trajectory_for,
+)
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
@@ -59,6 +71,9 @@ class MapRunOptions:
     kelvin_per_count: float = 0.01
     cloud_suffix: str | None = None
     max_frames: int | None = None
+    deskew: str = "auto"  # auto | on | off: motion compensation (auto: when the clouds carry point times)
+    trajectory: str = "auto"  # auto | tf | odometry | a TUM file: the sensor's path for motion compensation
+    stamp_at: StampAt = "start"  # what relative per-point times are relative to: start | end of the sweep
 
 
 @dataclass
@@ -70,6 +85,7 @@ class MapRunResult:
     fused_voxels: int = 0
     pictures: list[Path] = field(default_factory=list)
     ring_offsets_applied: int = 0  # rings of the calibration whose range offset was applied to the points
+    trajectory: str | None = None  # where the motion compensation's trajectory came from; None: none applied
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,10 +100,14 @@ class MappedFrame:
         NaN where the point got none: outside the image, behind the camera, hidden from it, or no data).
     result
         Per point: pixel, range, visibility, incidence, and the outcome counts.
+    deskewed
+        With motion compensation: the points in the LiDAR frame at the image's exposure (those the
+        temperatures were looked up for) and the sensor's pose then; None without.
     """
 
     cloud: PointCloud
     result: MappingResult
+    deskewed: Deskewed | None = None
 
     @property
     def temperature_k(self) -> npt.NDArray[np.float64]:
@@ -102,6 +122,7 @@ def map_frame(
     *,
     occlusion: bool | OcclusionConfig = True,
     name: str | os.PathLike[str] | None = None,
+    motion: Motion | None = None,
 ) -> MappedFrame:
     """Give every point of ``cloud`` the temperature the thermal ``image`` sees there.
 
@@ -118,18 +139,23 @@ def map_frame(
         Hide points the camera cannot see (parallax between the sensors); ``False`` is the naive projection.
     name
         Where the cloud comes from, named in errors.
+    motion
+        Motion compensation (:class:`~thermomap.pipeline.motion.Motion`): every point is deskewed from its
+        own capture time to the image's stamp (its exposure) before it is projected and depth-tested; the
+        image must then be a :class:`~thermomap.types.ThermalFrame`. None: the points as they are.
 
     Returns
     -------
     MappedFrame
-        The cloud with a ``temperature`` field and the per-point result.
+        The cloud (its points as given) with a ``temperature`` field and the per-point result.
 
     Raises
     ------
     InputError
         No extrinsic, an image that carries no temperature, has another size or is no physical frame
         (:func:`~thermomap.types.physical_kelvin`: smaller than 2×2 or ≤ 0 K), rings
-        unknown for the calibration's ring offsets.
+        unknown for the calibration's ring offsets; with ``motion``, a cloud without (or with bad)
+        per-point times or a trajectory that does not cover the cloud and the image.
     """
     cal = as_calibration(calibration)
     T = cal.extrinsic("mapping")
@@ -146,12 +172,28 @@ def map_frame(
     physical_kelvin(kelvin, name)
     camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
     points = cal.lidar_points(cloud, name)
+    deskewed = _deskewed(points, image, motion, name)
+    geometry = points.points if deskewed is None else deskewed.points
     result = map_temperatures(
-        points.points, kelvin, camera, T, occlusion=occlusion, ring=points.fields.get("ring")
+        geometry, kelvin, camera, T, occlusion=occlusion, ring=points.fields.get("ring")
     )
     fields = dict(points.fields)
     fields["temperature"] = result.temperature_k
-    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result)
+    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result, deskewed)
+
+
+def _deskewed(
+    points: PointCloud,
+    image: ThermalFrame | npt.ArrayLike,
+    motion: Motion | None,
+    name: str | os.PathLike[str] | None,
+) -> Deskewed | None:
+    """The points at the image's exposure (``motion``), or None (no motion compensation)."""
+    if motion is None:
+        return None
+    if not isinstance(image, ThermalFrame):
+        raise ValueError("motion compensation needs the image as a ThermalFrame (its stamp is the exposure)")
+    return compensate(points, image.stamp_ns, motion, name)
 
 
 def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseTrack:
@@ -161,6 +203,55 @@ def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseT
     if not path.exists():
         raise InputError("no such trajectory file", path)
     return load_tum(path)
+
+
+def _clouds(source: Path, options: MapRunOptions) -> Iterator[PointCloud]:
+    """The clouds of a bag (topic ``options.cloud_topic``) or of a folder's pairs, in order."""
+    if is_bag(source) or not source.is_dir():
+        with BagReader(source) as bag:
+            yield from bag.clouds(options.cloud_topic)
+        return
+    for pair in pair_folder(source, cloud_suffix=options.cloud_suffix):
+        yield read_cloud(pair.cloud_path)
+
+
+def _motion_for(source: Path, options: MapRunOptions) -> Motion | None:
+    """The motion compensation of a run (``--deskew``), or None when it is off.
+
+    ``auto``: on when the clouds carry per-point times (a warning says when they do not), ``on``: refuse
+    clouds without. The sweep period is the spacing of the first two cloud stamps.
+    """
+    if options.deskew == "off":
+        return None
+    first = list(itertools.islice(_clouds(source, options), 2))
+    if not first:
+        return None  # the pairing says what is missing
+    if time_field(first[0]) is None:
+        if options.deskew == "on":
+            point_times_ns(first[0], name=source)  # raises: no time field
+        log.warning("%s: the clouds carry no per-point time; mapping without motion compensation", source)
+        return None
+    period = sweep_period_of([c.stamp_ns for c in first]) if len(first) > 1 else DEFAULT_SWEEP_PERIOD_NS
+    if not 0 < period <= 1_000_000_000:
+        period = DEFAULT_SWEEP_PERIOD_NS
+    track, where = trajectory_for(
+        source,
+        options.trajectory,
+        first[0].frame_id or "velodyne",
+        _clouds(source, options),
+        options.stamp_at,
+    )
+    return Motion(track, options.stamp_at, period, where)
+
+
+def _capture_time(cal: Calibration, motion: Motion | None) -> Callable[[PointCloud], int] | None:
+    """With motion compensation, the time a cloud is paired with an image by (:func:`sector_time_ns`)."""
+    if motion is None or cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
+        return None
+    camera = cal.camera_for(cal.intrinsics.width, cal.intrinsics.height)
+    T = cal.extrinsic("mapping")
+    stamp_at = motion.stamp_at
+    return lambda cloud: sector_time_ns(cloud, camera, T, stamp_at)
 
 
 def check_map_options(options: MapRunOptions) -> None:
@@ -173,6 +264,12 @@ def check_map_options(options: MapRunOptions) -> None:
     check_number("--kelvin-per-count", options.kelvin_per_count, 0.0, 1000.0, unit="K/count")
     check_number("--voxel-m", options.voxel_m, MIN_VOXEL_M, MAX_VOXEL_M, lo_open=False, unit="m")
     check_number("--max-dt-ms", options.max_dt_ns / 1e6, 0.0, 1000.0, unit="ms")
+    if options.deskew not in ("auto", "on", "off"):
+        raise InputError(f"--deskew must be auto, on or off, got {options.deskew!r}")
+    if options.stamp_at not in STAMP_CONVENTIONS:
+        raise InputError(
+            f"--stamp-at must be one of {', '.join(STAMP_CONVENTIONS)}, got {options.stamp_at!r}"
+        )
     if options.range_k is not None:
         lo, hi = options.range_k
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
@@ -227,7 +324,13 @@ def map_recording(
     cal.extrinsic("map")
     if cal.intrinsics.width <= 0 or cal.intrinsics.height <= 0:
         log.warning("%s has no imageSize; taking it from the first image", cal.source or "the calibration")
-    result = MapRunResult(out_dir, ring_offsets_applied=cal.ring_offsets_applied)
+    motion = _motion_for(source, options)
+    capture = _capture_time(cal, motion)
+    result = MapRunResult(
+        out_dir,
+        ring_offsets_applied=cal.ring_offsets_applied,
+        trajectory=None if motion is None else motion.source,
+    )
     totals = dict.fromkeys(COUNT_KEYS, 0)
     fused = VoxelMap(voxel_m=options.voxel_m) if options.fuse else None
     track: PoseTrack | None = None
@@ -278,17 +381,25 @@ def map_recording(
                 max_dt_ns=options.max_dt_ns,
                 cloud_suffix=options.cloud_suffix,
                 kelvin_per_count=options.kelvin_per_count,
+                capture_ns=capture,
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
-                frame = map_frame(pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source)
+                frame = map_frame(
+                    pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source, motion=motion
+                )
                 mapped = frame.result
                 pair = replace(pair, cloud=frame.cloud)
                 for key in COUNT_KEYS:
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
                     first = (pair.frame.temperature_k(), mapped)
-                if fused is not None:
+                if fused is not None and frame.deskewed is not None:
+                    d = frame.deskewed
+                    weights = observation_weights(mapped.range_m, mapped.cos_incidence)
+                    fused.add(d.T_world_lidar.apply(d.points), mapped.temperature_k, weights)
+                    track = track or (motion.track if motion is not None else None)
+                elif fused is not None:
                     if track is None:
                         track = _pose_track(source, options, pair.cloud.frame_id or "velodyne")
                     T_world = track.at(pair.cloud.stamp_ns)

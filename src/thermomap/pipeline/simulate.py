@@ -18,10 +18,12 @@ from thermomap.limits import MAX_FRAMES, MAX_POSES, MAX_SEED, check_count
 from thermomap.sim.recording import Recording, write_recording
 from thermomap.sim.scenarios import (
     CalibrationOptions,
+    DriveOptions,
     IntrinsicsOptions,
     SceneOptions,
     SurfaceOptions,
     simulate_calibration,
+    simulate_drive,
     simulate_intrinsics,
     simulate_scene,
     simulate_surfaces,
@@ -29,9 +31,21 @@ from thermomap.sim.scenarios import (
 
 __all__ = ["SCENARIOS", "Scenario", "check_recording_out", "save_recording", "simulate"]
 
-Scenario = Literal["intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity"]
-SCENARIOS: tuple[Scenario, ...] = ("intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity")
-_DEFAULT_FRAMES = {"reflection": 48, "emissivity": 60}
+Scenario = Literal[
+    "intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity", "drive", "drive-weave"
+]
+SCENARIOS: tuple[Scenario, ...] = (
+    "intrinsics",
+    "plate",
+    "trihedron",
+    "scene",
+    "reflection",
+    "emissivity",
+    "drive",
+    "drive-weave",
+)
+_DEFAULT_FRAMES = {"reflection": 48, "emissivity": 60, "drive": 50, "drive-weave": 50}
+_IMAGE_RATE_HZ = 25.0  # the simulated camera's frame rate (drive: --frames sets the duration)
 
 
 def simulate(
@@ -51,7 +65,9 @@ def simulate(
     scenario
         ``intrinsics`` (a heated checkerboard moved in front of the camera), ``plate`` or ``trihedron``
         (calibration recordings), ``scene`` (a room of known temperatures, the rig stopping and moving),
-        ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera).
+        ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera), ``drive`` (the room
+        mapped from a robot driving at 1 m/s, turning 30 °/s, Velodyne point times) or ``drive-weave``
+        (0.5-1.5 m/s, ±45 °/s, the camera rolled 90°, Ouster point times stamped at the sweep's end).
     seed
         Random seed: the same seed gives the same recording.
     lens
@@ -59,7 +75,7 @@ def simulate(
     poses
         Static target poses (``scene``: rig stops); default the scenario's.
     frames
-        Frames (``reflection``: 48, ``emissivity``: 60).
+        Frames (``reflection``: 48, ``emissivity``: 60; ``drive``: 50 camera frames, i.e. 2 s).
     board
         The intrinsics scenario's checkerboard (``default`` or ``small``).
     progress
@@ -84,6 +100,14 @@ def simulate(
     if scenario in ("reflection", "emissivity"):
         count = frames or _DEFAULT_FRAMES[scenario]
         return simulate_surfaces(scenario, SurfaceOptions(lens=lens, frames=count), seed, progress)
+    if scenario in ("drive", "drive-weave"):
+        duration = (frames or _DEFAULT_FRAMES[scenario]) / _IMAGE_RATE_HZ
+        drive = DriveOptions(lens=lens, duration_s=duration)
+        if scenario == "drive-weave":
+            drive = DriveOptions(
+                lens=lens, duration_s=duration, speed="weave", camera_roll_deg=90.0, time_field="ouster"
+            )
+        return simulate_drive(drive, seed, progress)
     if scenario == "scene":
         return simulate_scene(SceneOptions(lens=lens, **({"stops": poses} if poses else {})), seed, progress)
     options_c = CalibrationOptions(lens=lens, **({"poses": poses} if poses else {}))

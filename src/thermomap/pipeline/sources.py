@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,8 +40,13 @@ def synced_pairs(
     max_dt_ns: int = 30_000_000,
     cloud_suffix: str | None = None,
     kelvin_per_count: float = 0.01,
+    capture_ns: Callable[[PointCloud], int] | None = None,
 ) -> Iterator[SyncedPair]:
     """Pair each cloud with the nearest image within ``max_dt_ns`` (clouds without one are skipped).
+
+    ``capture_ns`` gives the time a cloud is compared with the image stamps (for a moving sensor: when
+    its points in the camera's view were captured); default its stamp. ``dt_ns`` is the image stamp
+    minus that time.
 
     A bag is read twice: once for the stamps, then once in receive order, holding an image only
     until the last cloud paired with it is out (memory is bounded by the receive-order lag, not by
@@ -55,8 +60,13 @@ def synced_pairs(
         return
     with BagReader(source) as bag:
         image_stamps = np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64)
-        cloud_stamps = np.array([c.stamp_ns for c in bag.clouds(cloud_topic)], dtype=np.int64)
-        match, _ = nearest_stamps(cloud_stamps, image_stamps, max_dt_ns)
+        stamps, captures = [], []
+        for c in bag.clouds(cloud_topic):
+            stamps.append(c.stamp_ns)
+            captures.append(c.stamp_ns if capture_ns is None else capture_ns(c))
+        cloud_stamps = np.array(stamps, dtype=np.int64)
+        capture = dict(zip(stamps, captures, strict=True))
+        match, _ = nearest_stamps(np.array(captures, dtype=np.int64), image_stamps, max_dt_ns)
         image_of_cloud = {
             int(c): int(image_stamps[j]) for c, j in zip(cloud_stamps, match, strict=True) if j >= 0
         }
@@ -82,7 +92,7 @@ def synced_pairs(
                 uses[t] -= 1
                 if uses[t] == 0:
                     del frames[t]
-                yield SyncedPair(k, cloud, frame, t - cloud.stamp_ns)
+                yield SyncedPair(k, cloud, frame, t - capture[cloud.stamp_ns])
                 k += 1
 
 

@@ -7,7 +7,7 @@ Geometry and timing follow the VLP-16 user manual: 16 lasers at elevations −15
 
 Frames: the LiDAR frame is REP-103 (``x`` forward, ``y`` left, ``z`` up). Azimuth 0 points along
 ``+x`` and the head turns clockwise seen from above (towards ``−y``), as a real VLP-16. A firing at
-time ``t`` after the scan start looks along azimuth ``2π·rotation_hz·t``.
+time ``t`` after the scan start looks along azimuth ``start + 2π·rotation_hz·t``.
 
 Each return is the exact distance to the nearest surface plus white Gaussian range noise along the
 ray (plus, if given, a constant range offset per laser, as real lasers have up to a few cm); rays that hit nothing, or whose measured range is outside ``[min_range_m, max_range_m]``, give
@@ -105,6 +105,9 @@ class VLP16:
     range_offsets_m
         Constant range offset of every laser, firing order (laser id 0 first), metres, added to every
         measured range (measured = true + offset + noise); empty (default): none.
+    start_azimuth_deg
+        Azimuth of the sweep's first column (where the driver cuts the revolution into clouds), degrees
+        clockwise from ``+x``; 0 (default) starts at the front, 180 behind.
     """
 
     elevations_deg: tuple[float, ...] = VLP16_ELEVATIONS_DEG
@@ -115,6 +118,7 @@ class VLP16:
     rotation_hz: float = 10.0
     firing_interval_s: float = VLP16_FIRING_INTERVAL_S
     range_offsets_m: tuple[float, ...] = ()
+    start_azimuth_deg: float = 0.0
 
     def __post_init__(self) -> None:
         elevations = tuple(float(e) for e in self.elevations_deg)
@@ -208,7 +212,7 @@ class VLP16:
             raise ValueError("rng is required when range_noise_m > 0")
         n_az, n_l = self.n_azimuths, self.n_lasers
         times = self.firing_times_s()  # (n_az, L)
-        azimuth = 2.0 * np.pi * self.rotation_hz * times
+        azimuth = 2.0 * np.pi * self.rotation_hz * times + math.radians(self.start_azimuth_deg)
         laser = np.broadcast_to(np.arange(n_l), (n_az, n_l))
         d_lidar = self.beam_directions(azimuth.ravel(), laser.ravel())  # (N, 3), column-major order
         if callable(T_world_lidar):
