@@ -127,10 +127,11 @@ class PoseTrack:
             return out
         k = np.searchsorted(self.stamps_ns, t)
         exact = (k < n) & (self.stamps_ns[np.minimum(k, n - 1)] == t)
-        for i in np.flatnonzero(exact):
-            out[i] = self.poses[int(k[i])].matrix
+        for e in np.flatnonzero(exact):
+            out[e] = self.poses[int(k[e])].matrix
         inside = ~exact & (k > 0) & (k < n)
-        for j in np.unique(k[inside]):
+        for jj in np.unique(k[inside]):
+            j = int(jj)
             idx = np.flatnonzero(inside & (k == j))
             t0, t1 = int(self.stamps_ns[j - 1]), int(self.stamps_ns[j])
             alpha = (t[idx] - t0).astype(np.float64) / (t1 - t0)

@@ -25,11 +25,15 @@ import numpy.typing as npt
 from thermomap.errors import InputError
 from thermomap.geometry import PoseTrack, Transform
 
-__all__ = ["TIME_QUANTUM_NS", "Deskewed", "check_coverage", "deskew"]
+__all__ = ["TIME_QUANTUM_NS", "Deskewed", "NotCoveredError", "check_coverage", "deskew"]
 
 FloatArray = npt.NDArray[np.float64]
 TIME_QUANTUM_NS = 10_000
 _NO_MOTION_M = 1e-9
+
+
+class NotCoveredError(InputError):
+    """The trajectory begins after, or ends before, the times a cloud needs."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,11 +62,12 @@ def check_coverage(
     track: PoseTrack, start_ns: int, end_ns: int, max_gap_ns: int, what: str = "the trajectory"
 ) -> None:
     """Raise :class:`InputError` unless ``track`` has samples around ``[start_ns, end_ns]`` no further apart
-    than ``max_gap_ns`` (the sweep period: a longer gap is not interpolated)."""
+    than ``max_gap_ns`` (the sweep period: a longer gap is not interpolated); :class:`NotCoveredError` when the
+    track begins after ``start_ns`` or ends before ``end_ns``."""
     stamps = track.stamps_ns
     if len(stamps) < 2 or start_ns < int(stamps[0]) or end_ns > int(stamps[-1]):
         have = f"{stamps[0] / 1e9:.3f}-{stamps[-1] / 1e9:.3f} s" if len(stamps) else "no samples"
-        raise InputError(
+        raise NotCoveredError(
             f"{what} ({have}) does not cover {start_ns / 1e9:.3f}-{end_ns / 1e9:.3f} s of the recording"
         )
     lo = max(int(np.searchsorted(stamps, start_ns, side="right")) - 1, 0)
@@ -112,10 +117,11 @@ def deskew(
         return Deskewed(P.copy(), int(reference_ns), T_ref, 0.0)
     quantum = (t + TIME_QUANTUM_NS // 2) // TIME_QUANTUM_NS
     keys, which = np.unique(quantum, return_inverse=True)
-    poses = track.matrices_at(keys * TIME_QUANTUM_NS)
+    # The group's time, kept within the points' own span (rounding must not step past the trajectory's end).
+    poses = track.matrices_at(np.clip(keys * TIME_QUANTUM_NS, t.min(), t.max()))
     missing = ~np.isfinite(poses).all(axis=(1, 2))
     if missing.any():
-        when = int(keys[np.argmax(missing)]) * TIME_QUANTUM_NS
+        when = int(np.clip(int(keys[np.argmax(missing)]) * TIME_QUANTUM_NS, t.min(), t.max()))
         raise InputError(f"the trajectory has no pose at {when / 1e9:.3f} s")
     rel = T_ref.inverse().matrix @ poses
     R, tr = rel[:, :3, :3], rel[:, :3, 3]

@@ -12,6 +12,11 @@ from thermomap.io.clouds import read_cloud
 __all__ = ["MappingScore", "MotionScore", "score_mapping", "score_motion"]
 
 
+def _mapped_by_stamp(mapped_dir: Path) -> dict[int, Path]:
+    """The per-frame temperature clouds of a ``map`` output (``NNNNNN_<stamp>.pcd``) by cloud stamp."""
+    return {int(p.stem.split("_")[1]): p for p in (mapped_dir / "pointcloud_intensity").iterdir()}
+
+
 @dataclass(frozen=True)
 class MappingScore:
     """How well the mapped temperatures of a ``scene`` run match the truth (static pairs only)."""
@@ -27,13 +32,18 @@ class MappingScore:
 def score_mapping(mapped_dir: Path, truth_dir: Path) -> MappingScore:
     """Score ``thermomap map`` output of a simulated ``scene`` against ``ground_truth.npz``."""
     truth = np.load(truth_dir / "ground_truth.npz")
-    names = sorted((mapped_dir / "pointcloud_intensity").iterdir())
+    by_stamp = _mapped_by_stamp(mapped_dir)
     paired_static = truth["image_pose_index"][truth["cloud_pair_image"]] >= 0
     use = np.flatnonzero(truth["cloud_static"] & paired_static)
     errors, hidden_hits = [], []
     for k in use:
         a, b = truth["cloud_point_offsets"][k], truth["cloud_point_offsets"][k + 1]
-        t = read_cloud(names[k], drop_invalid=False).fields["temperature"].astype(np.float64)
+        path = by_stamp.get(int(truth["cloud_stamps_ns"][k]))
+        t = (
+            read_cloud(path, drop_invalid=False).fields["temperature"].astype(np.float64)
+            if path is not None
+            else np.full(b - a, np.nan)  # a cloud the run skipped: every point counts as wrong
+        )
         visible = truth["point_camera_visible"][a:b]
         hidden = truth["point_in_image"][a:b] & ~visible
         errors.append(np.abs(t[visible] - truth["point_apparent_temperature_k"][a:b][visible]))
@@ -77,7 +87,7 @@ def score_motion(mapped_dir: Path, truth_dir: Path) -> MotionScore:
     count as all wrong).
     """
     truth = np.load(truth_dir / "ground_truth.npz")
-    by_stamp = {int(p.stem.split("_")[1]): p for p in (mapped_dir / "pointcloud_intensity").iterdir()}
+    by_stamp = _mapped_by_stamp(mapped_dir)
     offsets = truth["cloud_point_offsets"]
     ok, smooth_ok, hidden_hits, errors = [], [], [], []
     for k, stamp in enumerate(truth["cloud_stamps_ns"]):

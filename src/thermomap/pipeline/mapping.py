@@ -29,7 +29,7 @@ from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
-from thermomap.mapping.motion import Deskewed
+from thermomap.mapping.motion import Deskewed, NotCoveredError
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.pipeline.motion import (
     DEFAULT_SWEEP_PERIOD_NS,
@@ -55,6 +55,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _RANGE_FRAMES = 10  # frames the automatic colour range is taken from
+_MAX_UNCOVERED = 2  # clouds a trajectory may miss (the recording's first and last sweep), skipped
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,7 @@ class MapRunResult:
     pictures: list[Path] = field(default_factory=list)
     ring_offsets_applied: int = 0  # rings of the calibration whose range offset was applied to the points
     trajectory: str | None = None  # where the motion compensation's trajectory came from; None: none applied
+    uncovered: int = 0  # clouds skipped because they reach past the trajectory (first or last sweep)
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,7 +243,8 @@ def _motion_for(source: Path, options: MapRunOptions) -> Motion | None:
         _clouds(source, options),
         options.stamp_at,
     )
-    return Motion(track, options.stamp_at, period, where)
+    gap = round(1.5 * period) if where == "odometry" else None
+    return Motion(track, options.stamp_at, period, where, gap)
 
 
 def _capture_time(cal: Calibration, motion: Motion | None) -> Callable[[PointCloud], int] | None:
@@ -385,27 +388,44 @@ def map_recording(
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
-                frame = map_frame(
-                    pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source, motion=motion
-                )
+                try:
+                    frame = map_frame(
+                        pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source, motion=motion
+                    )
+                except NotCoveredError as err:
+                    # The first or last sweep of a recording may reach past its trajectory: skipped, counted.
+                    result.uncovered += 1
+                    if result.uncovered > _MAX_UNCOVERED:
+                        raise InputError(
+                            f"{err.reason} ({result.uncovered} clouds outside the trajectory): give a "
+                            "trajectory that covers the recording, or --deskew off",
+                            source,
+                        ) from err
+                    log.warning("%s: cloud at %d skipped: %s", source, pair.cloud.stamp_ns, err.reason)
+                    continue
                 mapped = frame.result
                 pair = replace(pair, cloud=frame.cloud)
                 for key in COUNT_KEYS:
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
                     first = (pair.frame.temperature_k(), mapped)
-                if fused is not None and frame.deskewed is not None:
+                if fused is not None:
+                    if track is None:  # --poses, else the motion compensation's trajectory, else /tf
+                        own = motion is not None and options.poses is None
+                        track = (
+                            motion.track
+                            if own and motion
+                            else _pose_track(source, options, pair.cloud.frame_id or "velodyne")
+                        )
+                    # Deskewed: the points at the image's time; else the cloud as it is, at its stamp.
                     d = frame.deskewed
-                    weights = observation_weights(mapped.range_m, mapped.cos_incidence)
-                    fused.add(d.T_world_lidar.apply(d.points), mapped.temperature_k, weights)
-                    track = track or (motion.track if motion is not None else None)
-                elif fused is not None:
-                    if track is None:
-                        track = _pose_track(source, options, pair.cloud.frame_id or "velodyne")
-                    T_world = track.at(pair.cloud.stamp_ns)
+                    points_now, stamp_now = (
+                        (pair.cloud.points, pair.cloud.stamp_ns) if d is None else (d.points, d.reference_ns)
+                    )
+                    T_world = track.at(stamp_now)
                     if T_world is not None:
                         weights = observation_weights(mapped.range_m, mapped.cos_incidence)
-                        fused.add(T_world.apply(pair.cloud.points), mapped.temperature_k, weights)
+                        fused.add(T_world.apply(points_now), mapped.temperature_k, weights)
                 result.frames += 1
                 with_temperature += int(np.count_nonzero(np.isfinite(mapped.temperature_k)))
                 if range_k is None:

@@ -57,12 +57,21 @@ class Motion:
         that is interpolated.
     source
         Where the trajectory comes from (``/tf``, a TUM file, ``odometry``), for messages.
+    max_gap_ns
+        The longest gap between trajectory samples that is interpolated; None: the sweep period (+5 % for
+        clock jitter). Odometry has one sample per sweep and takes 1.5 sweeps.
     """
 
     track: PoseTrack
     stamp_at: StampAt = "start"
     sweep_period_ns: int = DEFAULT_SWEEP_PERIOD_NS
     source: str = "/tf"
+    max_gap_ns: int | None = None
+
+    @property
+    def gap_limit_ns(self) -> int:
+        """The longest interpolated gap of the trajectory, nanoseconds."""
+        return self.max_gap_ns if self.max_gap_ns is not None else round(1.05 * self.sweep_period_ns)
 
 
 def compensate(
@@ -82,9 +91,9 @@ def compensate(
     lo = min(int(times.min()), int(image_stamp_ns))
     hi = max(int(times.max()), int(image_stamp_ns))
     try:
-        check_coverage(motion.track, lo, hi, motion.sweep_period_ns, f"the trajectory from {motion.source}")
+        check_coverage(motion.track, lo, hi, motion.gap_limit_ns, f"the trajectory from {motion.source}")
     except InputError as err:
-        raise InputError(err.reason, name) from err
+        raise type(err)(err.reason, name) from err
     return deskew(cloud.points, times, motion.track, image_stamp_ns)
 
 

@@ -188,7 +188,9 @@ def simulate_scene(options: SceneOptions, seed: int, progress: object = None) ->
         offsets.append(offsets[-1] + len(scan))
         tick(len(image_stamps) + k + 1, total)
 
-    tf_stamps = np.arange(t0, t0 + int(timeline.duration_s * 1e9), 20_000_000)
+    # /tf from the first image to past the last cloud's sweep (motion compensation needs every point's pose).
+    tf_end = max(t0 + int(timeline.duration_s * 1e9), int(cloud_stamps[-1]) + int(1e9 / lidar.rotation_hz))
+    tf_stamps = np.arange(t0, tf_end + 20_000_000, 20_000_000)
     transforms = [
         (int(s), [TransformRecord(int(s), "map", rig.cloud_frame_id, pose(int(s))[0].matrix)])
         for s in tf_stamps
