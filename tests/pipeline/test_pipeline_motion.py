@@ -37,8 +37,17 @@ def test_compensation_recovers_what_the_moving_camera_sees(
     assert baseline.visible_within_half_k < compensated.visible_within_half_k - 0.03
 
 
+def test_odometry_alone_is_nearly_as_good(drive: tuple[Recording, Path], tmp_path: Path) -> None:
+    """KISS-ICP on the clouds alone; over these 4 sweeps (its start-up) 96.9 %, over 2 s 98 % (docs)."""
+    _, folder = drive
+    options = MapRunOptions(trajectory="odometry")
+    result = map_recording(folder / "drive.bag", folder / "true_calibration.yml", tmp_path / "o", options)
+    assert result.trajectory == "odometry"
+    assert score_motion(tmp_path / "o", folder).visible_within_half_k >= 0.96
+
+
 def score_motion_of(folder: Path, out: Path, deskew: str) -> MotionScore:
-    options = MapRunOptions(deskew=deskew)
+    options = MapRunOptions(deskew=deskew, trajectory="tf")
     map_recording(folder / "drive.bag", folder / "true_calibration.yml", out, options)
     return score_motion(out, folder)
 

@@ -43,8 +43,9 @@ def estimate_trajectory(
     name
         Where the clouds come from, named in errors.
 
-    The voxel size of the local map is 1 % of the first sweep's 95th-percentile range (KISS-ICP's rule of
-    1 % of the range), within 0.1-1 m.
+    The voxel size of the local map is 1 % of the first sweep's 95th-percentile range, within 0.1-1 m
+    (KISS-ICP's own default, 1 % of the sensor's maximum range, is 1 m for a 100 m sensor: too coarse
+    indoors).
 
     Raises
     ------
@@ -72,7 +73,7 @@ def estimate_trajectory(
             config = KISSConfig()
             config.data.max_range = max(2.0 * reach, 5.0)
             config.data.min_range = 0.3
-            config.mapping.voxel_size = float(np.clip(0.01 * reach * 3.0, 0.1, 1.0))
+            config.mapping.voxel_size = float(np.clip(0.01 * reach, 0.1, 1.0))
             config.registration.max_num_threads = 1
             odometry = KissICP(config)
         t0, t1 = int(t.min()), int(t.max())
