@@ -101,7 +101,7 @@ def point_times_ns(
         have = ", ".join(cloud.fields) or "none"
         raise InputError(
             f"cloud has no per-point time field ({', '.join(TIME_FIELDS)}; fields: {have}); "
-            "motion compensation needs one (or turn it off with --no-deskew)",
+            "motion compensation needs one (or turn it off: --deskew off)",
             name,
         )
     raw = np.asarray(cloud.fields[field]).astype(np.float64).reshape(-1)
