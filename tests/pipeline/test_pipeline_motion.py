@@ -1,6 +1,6 @@
 """Mapping from a driving robot: motion compensation against the ``drive`` simulation's per-point truth.
 
-One short drive (0.4 s: 4 clouds, 11 images) at 1 m/s and 30 °/s; the numbers of the full 2 s runs and
+One short drive (0.3 s: 3 clouds, 8 images) at 1 m/s and 30 °/s; the numbers of the full 2 s runs and
 of the second configuration are in ``docs/mapping.md``.
 """
 
@@ -22,7 +22,7 @@ from thermomap.sim.scenarios import DriveOptions, simulate_drive
 
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Recording, Path]:
-    rec = simulate_drive(DriveOptions(duration_s=0.4), seed=5)
+    rec = simulate_drive(DriveOptions(duration_s=0.3), seed=5)
     return rec, write_recording(rec, tmp_path_factory.mktemp("drive") / "drive")
 
 
@@ -38,7 +38,7 @@ def test_compensation_recovers_what_the_moving_camera_sees(
 
 
 def test_odometry_alone_is_nearly_as_good(drive: tuple[Recording, Path], tmp_path: Path) -> None:
-    """KISS-ICP on the clouds alone; over these 4 sweeps (its start-up) 96.9 %, over 2 s 98 % (docs)."""
+    """KISS-ICP on the clouds alone; over these 3 sweeps (its start-up), over 2 s 98 % (docs)."""
     _, folder = drive
     options = MapRunOptions(trajectory="odometry")
     result = map_recording(folder / "drive.bag", folder / "true_calibration.yml", tmp_path / "o", options)
@@ -92,11 +92,11 @@ def test_bad_motion_input_is_one_line_and_exit_2(
         "gap of",
         "longer than a sweep",
     )
-    # A TUM trajectory that covers only the first half of the recording.
+    # A TUM trajectory of the first 80 ms only: not even the first sweep is covered, nor the second.
     tum = tmp_path / "short.txt"
     rows = [
         f"{s / 1e9:.9f} {T[0][0, 3]} {T[0][1, 3]} {T[0][2, 3]} 0 0 0 1"
-        for s, T in ((s, [r.T for r in recs]) for s, recs in rec.transforms[:8])
+        for s, T in ((s, [r.T for r in recs]) for s, recs in rec.transforms[:5])
     ]
     tum.write_text("\n".join(rows) + "\n")
     _one_line_exit_2(

@@ -55,7 +55,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _RANGE_FRAMES = 10  # frames the automatic colour range is taken from
-_MAX_UNCOVERED = 2  # clouds a trajectory may miss (the recording's first and last sweep), skipped
 
 
 @dataclass(frozen=True)
@@ -341,6 +340,10 @@ def map_recording(
     pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
     first: tuple[npt.NDArray[np.float64], MappingResult] | None = None
     with_temperature = 0  # points that got a finite temperature, over all frames
+    ends = [
+        0,
+        0,
+    ]  # clouds skipped before the first mapped one, and after: one each may reach past the trajectory
     with atomic_dir(out_dir) as tmp:
         bag = BagWriter(tmp / "mapped.bag") if options.cloud_format == "bag" else None
         if options.cloud_format != "bag":
@@ -395,7 +398,8 @@ def map_recording(
                 except NotCoveredError as err:
                     # The first or last sweep of a recording may reach past its trajectory: skipped, counted.
                     result.uncovered += 1
-                    if result.uncovered > _MAX_UNCOVERED:
+                    ends[result.frames > 0] += 1
+                    if max(ends) > 1:
                         raise InputError(
                             f"{err.reason} ({result.uncovered} clouds outside the trajectory): give a "
                             "trajectory that covers the recording, or --deskew off",
