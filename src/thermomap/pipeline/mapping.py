@@ -35,6 +35,7 @@ from thermomap.pipeline.motion import (
     DEFAULT_SWEEP_PERIOD_NS,
     Motion,
     compensate,
+    has_tf,
     sector_time_ns,
     sweep_period_of,
     trajectory_for,
@@ -219,8 +220,10 @@ def _clouds(source: Path, options: MapRunOptions) -> Iterator[PointCloud]:
 def _motion_for(source: Path, options: MapRunOptions) -> Motion | None:
     """The motion compensation of a run (``--deskew``), or None when it is off.
 
-    ``auto``: on when the clouds carry per-point times (a warning says when they do not), ``on``: refuse
-    clouds without. The sweep period is the spacing of the first two cloud stamps.
+    ``auto``: on when the clouds carry per-point times (a warning says when they do not) and there is a
+    trajectory (``--trajectory``, or for a bag its ``/tf`` or odometry over two clouds or more; a folder of
+    pairs needs ``--trajectory``); ``on``: refuse clouds without. The sweep period is the spacing of the
+    first two cloud stamps.
     """
     if options.deskew == "off":
         return None
@@ -231,6 +234,13 @@ def _motion_for(source: Path, options: MapRunOptions) -> Motion | None:
         if options.deskew == "on":
             point_times_ns(first[0], name=source)  # raises: no time field
         log.warning("%s: the clouds carry no per-point time; mapping without motion compensation", source)
+        return None
+    if (
+        len(first) < 2
+        and options.trajectory == "auto"
+        and not has_tf(source, first[0].frame_id or "velodyne")
+    ):
+        log.warning("%s: one cloud and no /tf: mapping without motion compensation", source)
         return None
     period = sweep_period_of([c.stamp_ns for c in first]) if len(first) > 1 else DEFAULT_SWEEP_PERIOD_NS
     if not 0 < period <= 1_000_000_000:

@@ -33,6 +33,7 @@ __all__ = [
     "DEFAULT_SWEEP_PERIOD_NS",
     "Motion",
     "compensate",
+    "has_tf",
     "sector_time_ns",
     "trajectory_for",
 ]
@@ -161,6 +162,11 @@ def trajectory_for(
     log.info("no trajectory in %s: estimating it from the clouds (LiDAR odometry)", source)
     sweeps = ((c.points, point_times_ns(c, stamp_at=stamp_at, name=source)) for c in clouds)
     return estimate_trajectory(sweeps, name=source), "odometry"
+
+
+def has_tf(source: Path, child_frame: str) -> bool:
+    """Whether ``source`` is a bag whose ``/tf`` holds transforms to ``child_frame``."""
+    return is_bag(source) and _tf_track(source, child_frame) is not None
 
 
 def _tf_track(path: Path, child_frame: str) -> PoseTrack | None:
