@@ -18,7 +18,7 @@ def test_envelope_is_the_sliding_fmin_over_the_window() -> None:
     stack = rng.normal(300.0, 1.0, (frames, 6, 7)).astype(np.float32)
     stack[rng.random(stack.shape) < 0.1] = np.nan  # pixels not seen in some frames
     stack[:, 0, 0] = np.nan  # never seen
-    remover = EnvelopeRemover(window=window, netd_k=0.03, threshold_k=0.5, edge_px=0.0)
+    remover = EnvelopeRemover(window=window, netd_k=0.03, threshold_k=0.5, edge_px=0.0, tolerance_px=0)
     for t in range(frames):
         step = remover.update(stack[t])
         n = min(t + 1, window)

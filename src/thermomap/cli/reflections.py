@@ -50,6 +50,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="registration tolerance at edges, reference px (default: 0.5)",
     )
     parser.add_argument(
+        "--tolerance-px",
+        type=int,
+        default=None,
+        help="envelope: frame-to-frame registration error tolerated on the texture, reference px (default: 2)",
+    )
+    parser.add_argument(
+        "--polarity",
+        choices=("warm", "cold", "both"),
+        default="warm",
+        help="envelope: reflections to remove; both: warm and cold, each on a pixel for less than half "
+        "the window (default: %(default)s)",
+    )
+    parser.add_argument(
         "--registration",
         choices=("markers", "lidar"),
         default="markers",
@@ -83,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
             threshold_k=args.threshold_k,
             window=args.window,
             edge_px=args.edge_px,
+            tolerance_px=args.tolerance_px,
+            polarity=args.polarity,
             registration=args.registration,
             refine=args.refine,
             image_topic=args.image_topic,

@@ -8,7 +8,7 @@ from pathlib import Path
 __all__ = ["SCENARIOS", "add_arguments", "run"]
 
 # as thermomap.pipeline.simulate.SCENARIOS (not imported here: --help stays instant)
-SCENARIOS = ("intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity")
+SCENARIOS = ("intrinsics", "plate", "trihedron", "scene", "reflection", "reflection_fine", "emissivity")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="number of static target poses (scene: rig stops; default: the scenario's)",
     )
     parser.add_argument(
-        "--frames", type=int, default=None, help="frames (default: reflection 48, emissivity 60)"
+        "--frames",
+        type=int,
+        default=None,
+        help="frames (default: reflection, reflection_fine 48, emissivity 60)",
     )
     parser.add_argument(
         "--board",

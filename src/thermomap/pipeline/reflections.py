@@ -35,6 +35,7 @@ from thermomap.reflection import (
     reference_m_per_px,
 )
 from thermomap.reflection.pipeline import Method
+from thermomap.reflection.remover import ReflectionPolarity
 from thermomap.report.framed import ColourBar, framed_picture
 from thermomap.targets import MarkedPlateTarget, Target, load_target_as
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
@@ -146,6 +147,8 @@ def remove_reflections(
     threshold_k: float | None = None,
     window: int | None = None,
     edge_px: float | None = None,
+    tolerance_px: int | None = None,
+    polarity: ReflectionPolarity = "warm",
     registration: Registration = "markers",
     refine: Literal["ecc", "none"] = "ecc",
     image_topic: str = DEFAULT_IMAGE_TOPIC,
@@ -165,9 +168,10 @@ def remove_reflections(
         Output folder (must not exist).
     calibration
         The camera (registration follows its distortion) and, for ``registration="lidar"``, the extrinsic.
-    method, w_fast, w_slow, threshold_k, window, edge_px
+    method, w_fast, w_slow, threshold_k, window, edge_px, tolerance_px, polarity
         The remover (:func:`thermomap.reflection.make_remover`): ``envelope`` (default) or ``paper`` (the two
-        moving averages); unset parameters keep their defaults.
+        moving averages); unset parameters keep their defaults; ``polarity`` (envelope): ``warm``
+        (default), ``cold`` or ``both`` reflections.
     registration, refine
         ``markers`` or ``lidar``; with ``lidar``, ``ecc`` refines by the plate's texture, ``none`` does not.
     image_topic, cloud_topic
@@ -194,7 +198,14 @@ def remove_reflections(
         )
     try:
         remover = make_remover(
-            method, w_fast=w_fast, w_slow=w_slow, threshold_k=threshold_k, window=window, edge_px=edge_px
+            method,
+            w_fast=w_fast,
+            w_slow=w_slow,
+            threshold_k=threshold_k,
+            window=window,
+            edge_px=edge_px,
+            tolerance_px=tolerance_px,
+            polarity=polarity,
         )
     except ValueError as err:
         raise InputError(str(err)) from err

@@ -29,9 +29,17 @@ from thermomap.sim.scenarios import (
 
 __all__ = ["SCENARIOS", "Scenario", "check_recording_out", "save_recording", "simulate"]
 
-Scenario = Literal["intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity"]
-SCENARIOS: tuple[Scenario, ...] = ("intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity")
-_DEFAULT_FRAMES = {"reflection": 48, "emissivity": 60}
+Scenario = Literal["intrinsics", "plate", "trihedron", "scene", "reflection", "reflection_fine", "emissivity"]
+SCENARIOS: tuple[Scenario, ...] = (
+    "intrinsics",
+    "plate",
+    "trihedron",
+    "scene",
+    "reflection",
+    "reflection_fine",
+    "emissivity",
+)
+_DEFAULT_FRAMES = {"reflection": 48, "reflection_fine": 48, "emissivity": 60}
 
 
 def simulate(
@@ -51,7 +59,8 @@ def simulate(
     scenario
         ``intrinsics`` (a heated checkerboard moved in front of the camera), ``plate`` or ``trihedron``
         (calibration recordings), ``scene`` (a room of known temperatures, the rig stopping and moving),
-        ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera).
+        ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera), ``reflection_fine``
+        (another marked plate with finely textured tape, a hot and a cold reflection changing size).
     seed
         Random seed: the same seed gives the same recording.
     lens
@@ -59,7 +68,7 @@ def simulate(
     poses
         Static target poses (``scene``: rig stops); default the scenario's.
     frames
-        Frames (``reflection``: 48, ``emissivity``: 60).
+        Frames (``reflection``, ``reflection_fine``: 48, ``emissivity``: 60).
     board
         The intrinsics scenario's checkerboard (``default`` or ``small``).
     progress
@@ -81,7 +90,7 @@ def simulate(
     if scenario == "intrinsics":
         options = IntrinsicsOptions(lens=lens, board=board, **({"poses": poses} if poses else {}))
         return simulate_intrinsics(options, seed, progress)
-    if scenario in ("reflection", "emissivity"):
+    if scenario in ("reflection", "reflection_fine", "emissivity"):
         count = frames or _DEFAULT_FRAMES[scenario]
         return simulate_surfaces(scenario, SurfaceOptions(lens=lens, frames=count), seed, progress)
     if scenario == "scene":

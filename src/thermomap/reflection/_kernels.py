@@ -18,7 +18,16 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["average_update", "back_warp", "envelope_update", "mask_tiles", "threshold_map", "window_blobs"]
+__all__ = [
+    "average_update",
+    "back_warp",
+    "envelope_update",
+    "mask_tiles",
+    "sliding_min",
+    "square_extreme",
+    "threshold_map",
+    "window_blobs",
+]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -92,56 +101,36 @@ def threshold_map(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def envelope_update(
-    image: Any,
-    buf: Any,
-    prefix: Any,
-    pos: int,
-    bias_k: float,
-    threshold_k: float,
-    edge_px: float,
-    threshold: Any,
-    background: Any,
-    corrected: Any,
-    mask: Any,
-) -> None:
-    """One envelope step: store ``image`` at block position ``pos``; write background, fill, mask.
+def sliding_min(image: Any, sign: float, buf: Any, prefix: Any, pos: int, out: Any) -> None:
+    """Store ``sign · image`` at block position ``pos``; ``out`` = its minimum over the window.
 
-    ``threshold`` is a scratch (rows, cols) buffer. Every loop runs over one row (views), float32.
+    ``sign = -1`` gives minus the window maximum. NaN only where all samples are NaN.
     """
     window, rows, cols = buf.shape
     last = pos == window - 1
-    bias = np.float32(bias_k)
+    sg = np.float32(sign)
     for i in range(rows):
-        x_row, stored, pre, bg = image[i], buf[pos, i], prefix[i], background[i]
+        x_row, stored, pre, o = image[i], buf[pos, i], prefix[i], out[i]
         if pos == 0:
             for j in range(cols):
-                stored[j] = x_row[j]
-                pre[j] = x_row[j]
+                x = sg * x_row[j]
+                stored[j] = x
+                pre[j] = x
         else:
             for j in range(cols):
-                x = x_row[j]
+                x = sg * x_row[j]
                 p = pre[j]
                 stored[j] = x
                 pre[j] = x if (x < p or p != p) else p
         if last:
             for j in range(cols):
-                bg[j] = pre[j] - bias
+                o[j] = pre[j]
         else:
             suffix = buf[pos + 1, i]
             for j in range(cols):
                 p = pre[j]
                 q = suffix[j]
-                bg[j] = (q if (q < p or p != p) else p) - bias
-    threshold_map(background, threshold_k, edge_px, threshold)
-    for i in range(rows):
-        x_row, bg, thr, hit_row, out = image[i], background[i], threshold[i], mask[i], corrected[i]
-        for j in range(cols):
-            b = bg[j]
-            x = x_row[j]
-            hit = x - b > thr[j]
-            hit_row[j] = hit
-            out[j] = b if hit else x
+                o[j] = q if (q < p or p != p) else p
     if last:  # the block is complete: its suffix minima, in place, for the next block
         for k in range(window - 2, -1, -1):
             for i in range(rows):
@@ -150,6 +139,134 @@ def envelope_update(
                     a = a_row[j]
                     q = s_row[j]
                     a_row[j] = q if (q < a or a != a) else a
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def square_extreme(src: Any, radius: int, sign: float, tmp: Any, out: Any) -> None:
+    """``out`` = maximum (``sign = 1``) or minimum (``sign = -1``) of ``src`` over the
+    ``(2·radius + 1)²`` square around each pixel (clipped at the border, NaN ignored); separable."""
+    rows, cols = src.shape
+    sg = np.float32(sign)
+    for i in range(rows):
+        s_row, t_row = src[i], tmp[i]
+        for j in range(cols):
+            m = s_row[j]
+            for k in range(max(j - radius, 0), min(j + radius + 1, cols)):
+                v = s_row[k]
+                if sg * (v - m) > 0 or m != m:
+                    m = v
+            t_row[j] = m
+    for i in range(rows):
+        o = out[i]
+        o[:] = tmp[i]
+        for k in range(max(i - radius, 0), min(i + radius + 1, rows)):
+            if k == i:
+                continue
+            t_row = tmp[k]
+            for j in range(cols):
+                v = t_row[j]
+                m = o[j]
+                if sg * (v - m) > 0 or m != m:
+                    o[j] = v
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_update(
+    image: Any,
+    low_buf: Any,
+    low_prefix: Any,
+    high_buf: Any,
+    high_prefix: Any,
+    pos: int,
+    mean: Any,
+    alpha: float,
+    bias_k: float,
+    threshold_k: float,
+    edge_px: float,
+    radius: int,
+    grow_px: int,
+    polarity: int,
+    cold_ratio: float,
+    scratch: Any,
+    background: Any,
+    corrected: Any,
+    mask: Any,
+) -> None:
+    """One step of the two-sided envelope: store ``image`` at block position ``pos``; write the
+    background, fill and mask (see :class:`~thermomap.reflection.remover.EnvelopeRemover`).
+
+    ``scratch`` is a (7, rows, cols) float32 buffer: the lower and upper envelopes (bias-corrected),
+    their thresholds, their spatial extremes over the tolerance square and a temporary.
+    ``mean`` is the exponential average of the pixel (weight ``alpha``), updated in place.
+    ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
+    ``U − M < cold_ratio · (M − L)``). A pixel is masked where it exceeds its own envelope and lies
+    within ``grow_px`` of one exceeding the envelope's extreme over the ``radius`` square.
+    """
+    rows, cols = image.shape
+    low, high, thr_low, thr_high, low_tol, high_tol, tmp = (
+        scratch[0],
+        scratch[1],
+        scratch[2],
+        scratch[3],
+        scratch[4],
+        scratch[5],
+        scratch[6],
+    )
+    sliding_min(image, 1.0, low_buf, low_prefix, pos, low)
+    sliding_min(image, -1.0, high_buf, high_prefix, pos, high)
+    bias = np.float32(bias_k)  # E[min of n noisy samples] (negative): the envelopes move inwards by it
+    a = np.float32(alpha)
+    for i in range(rows):
+        lo, hi, m_row, x_row = low[i], high[i], mean[i], image[i]
+        for j in range(cols):
+            lo[j] = lo[j] - bias
+            hi[j] = -hi[j] + bias
+            x = x_row[j]
+            m = m_row[j]
+            if m != m:
+                m_row[j] = x
+            elif x == x:
+                m_row[j] = m + a * (x - m)
+    threshold_map(low, threshold_k, edge_px, thr_low)
+    threshold_map(high, threshold_k, edge_px, thr_high)
+    square_extreme(low, radius, 1.0, tmp, low_tol)
+    square_extreme(high, radius, -1.0, tmp, high_tol)
+    rho = np.float32(cold_ratio)
+    strict = tmp  # 1 where the tolerant test fires (tmp is free again)
+    for i in range(rows):
+        lo, hi, m_row, x_row = low[i], high[i], mean[i], image[i]
+        tl, th, lt, ht = thr_low[i], thr_high[i], low_tol[i], high_tol[i]
+        bg, out, hit_row, st = background[i], corrected[i], mask[i], strict[i]
+        for j in range(cols):
+            x = x_row[j]
+            m = m_row[j]
+            if polarity == 0:
+                cold = False
+            elif polarity == 1:
+                cold = True
+            else:
+                cold = (hi[j] - m) < rho * (m - lo[j])
+            if cold:
+                b = hi[j]
+                loose = b - x > th[j]
+                sure = ht[j] - x > th[j]
+            else:
+                b = lo[j]
+                loose = x - b > tl[j]
+                sure = x - lt[j] > tl[j]
+            bg[j] = b
+            hit_row[j] = loose
+            st[j] = np.float32(1.0) if sure else np.float32(0.0)
+    # Hysteresis: a pixel over its own envelope is masked only within grow_px of one over the
+    # envelope's whole neighbourhood (the rim of a reflection, not a texture edge far from any).
+    near = low_tol  # free again
+    square_extreme(strict, grow_px, 1.0, high_tol, near)
+    for i in range(rows):
+        x_row, bg, out, hit_row, nr = image[i], background[i], corrected[i], mask[i], near[i]
+        for j in range(cols):
+            hit = hit_row[j] and nr[j] > 0.5
+            hit_row[j] = hit
+            out[j] = bg[j] if hit else x_row[j]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

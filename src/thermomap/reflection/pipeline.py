@@ -23,7 +23,13 @@ from thermomap.reflection._kernels import back_warp, mask_tiles
 from thermomap.reflection.markers import MarkerNotFoundError, MarkerTracker, check_image_k
 from thermomap.reflection.refine import Alignment, TextureAligner
 from thermomap.reflection.registration import FrameRegistration, PlateView, check_homography
-from thermomap.reflection.remover import AverageRemover, EnvelopeRemover, RemovalStep
+from thermomap.reflection.remover import (
+    POLARITIES,
+    AverageRemover,
+    EnvelopeRemover,
+    ReflectionPolarity,
+    RemovalStep,
+)
 from thermomap.targets import MarkedPlateTarget
 
 __all__ = [
@@ -57,6 +63,7 @@ class Remover(Protocol):
 MAX_THRESHOLD_K = 100.0  # a reflection mask threshold beyond 100 K would find nothing
 MAX_WINDOW_FRAMES = 10_000
 MAX_EDGE_PX = 100.0
+MAX_TOLERANCE_PX = 20
 
 
 def make_remover(
@@ -68,17 +75,22 @@ def make_remover(
     window: int | None = None,
     netd_k: float = 0.03,
     edge_px: float | None = None,
+    tolerance_px: int | None = None,
+    polarity: ReflectionPolarity = "warm",
 ) -> Remover:
     """A remover by name with its defaults; unset parameters keep the defaults.
 
-    ``edge_px`` is the registration tolerance (reference pixels, default 0.5): raise it to the
-    registration's error when that is worse than the markers' (e.g. by the 3D model).
+    ``edge_px`` is the registration tolerance at edges (reference pixels, default 0.5) and
+    ``tolerance_px`` the envelope's spatial tolerance (default 2 reference pixels; raise it to the
+    frame-to-frame registration error when that is worse). ``polarity`` (envelope only): ``warm``,
+    ``cold`` or ``both`` reflections (:class:`~thermomap.reflection.remover.EnvelopeRemover`).
 
     Raises
     ------
     ValueError
         A setting outside its range (weights in (0, 1], ``threshold_k`` in (0, 100] K, ``window`` 2…10000
-        frames, ``edge_px`` in [0, 100] px; NaN and infinity refused), or an unknown method.
+        frames, ``edge_px`` in [0, 100] px, ``tolerance_px`` 0 … 20 px; NaN and infinity refused), an
+        unknown method or polarity.
     """
     edge = (
         0.5
@@ -92,6 +104,10 @@ def make_remover(
         check_number("threshold_k", threshold_k, 0.0, MAX_THRESHOLD_K, unit="K")
     if window is not None:
         check_count("window", window, 2, MAX_WINDOW_FRAMES)
+    if tolerance_px is not None:
+        check_count("tolerance_px", tolerance_px, 0, MAX_TOLERANCE_PX)
+    if polarity not in POLARITIES:
+        raise ValueError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
     if method == "paper":
         kw: dict[str, float] = {"edge_px": edge}
         if w_fast is not None:
@@ -103,7 +119,12 @@ def make_remover(
         return AverageRemover(**kw)
     if method == "envelope":
         return EnvelopeRemover(
-            window=24 if window is None else window, netd_k=netd_k, threshold_k=threshold_k, edge_px=edge
+            window=24 if window is None else window,
+            netd_k=netd_k,
+            threshold_k=threshold_k,
+            edge_px=edge,
+            tolerance_px=2 if tolerance_px is None else int(tolerance_px),
+            polarity=polarity,
         )
     raise ValueError(f"method must be 'paper' or 'envelope', got {method!r}")
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -29,9 +30,19 @@ import numpy.typing as npt
 
 from thermomap.reflection._kernels import average_update, envelope_update
 
-__all__ = ["AverageRemover", "EnvelopeRemover", "RemovalStep", "edge_threshold", "expected_min_normal"]
+__all__ = [
+    "POLARITIES",
+    "AverageRemover",
+    "EnvelopeRemover",
+    "ReflectionPolarity",
+    "RemovalStep",
+    "edge_threshold",
+    "expected_min_normal",
+]
 
 ImageF = npt.NDArray[np.float32]
+ReflectionPolarity = Literal["warm", "cold", "both"]
+POLARITIES: tuple[ReflectionPolarity, ...] = ("warm", "cold", "both")
 Mask = npt.NDArray[np.bool_]
 
 
@@ -175,44 +186,84 @@ def expected_min_normal(n: int) -> float:
 
 
 class EnvelopeRemover:
-    """Lower temporal envelope per registered pixel, with a noise-calibrated mask.
+    """Temporal envelope per registered pixel, with a noise-calibrated, registration-tolerant mask.
+
+    Over the last ``window`` frames each pixel has a lower envelope ``L`` (its minimum) and an upper
+    one ``U`` (its maximum), both corrected for the bias of an extreme of ``window`` noisy samples. A
+    warm reflection only adds signal on a reflector, so its background is ``L`` and the pixel is
+    reflective where it is above it (``polarity="warm"``, the default). A cold one (a cold window or
+    sky mirrored in the metal) only takes signal away: background ``U``, reflective where below
+    (``polarity="cold"``). With ``polarity="both"`` the background of a pixel is whichever envelope it
+    spent most of the window near (``U`` where its exponential mean ``M`` over about ``window`` frames
+    has ``U − M < M − L``): then every reflection, warm or cold, must cover a pixel for less than
+    half the window (warm alone: less than the whole window).
+
+    The mask is registration-tolerant: a pixel is masked where it passes its envelope by the
+    threshold *and* lies within ``tolerance_px + 1`` pixels of one that passes the envelope's extreme
+    over the square of radius ``tolerance_px`` around it (the largest ``L`` nearby for warm, the
+    smallest ``U`` for cold). A texture edge that registration moves from frame to frame stays within
+    what its own neighbourhood showed, while a reflection, an additive blob, passes the background all
+    around; its faint rim is then taken back by the first test. On top, the threshold grows with the
+    envelope's gradient (``edge_px``).
 
     Parameters
     ----------
     window
-        Frames the envelope spans. It must exceed the number of frames a reflection lingers on one
-        pixel (its width over its speed on the plate); longer: more robust, a little colder bias
+        Frames the envelopes span. It must exceed the number of frames a reflection lingers on one
+        pixel (its width over its speed on the plate); longer: more robust, a little larger bias
         and slower to follow a real temperature change of the surface (latency ``window`` frames).
     netd_k
-        Noise (NETD) of one frame, kelvin: the envelope is raised by the expected minimum of
-        ``window`` noisy samples so that it is unbiased.
+        Noise (NETD) of one frame, kelvin: the envelopes are moved inwards by the expected extreme of
+        ``window`` noisy samples so that they are unbiased.
     threshold_k
         Excess over the envelope that marks a pixel as reflective, kelvin (default 5 NETD).
     edge_px
         Registration tolerance, reference pixels: the threshold grows by ``edge_px`` times the local
         gradient of the envelope (:func:`edge_threshold`).
+    tolerance_px
+        Radius (reference pixels, integer 0 … 20) of the square over which the envelope's extreme
+        is taken: the registration error from frame to frame tolerated on the surface's texture.
+    polarity
+        ``warm``, ``cold`` or ``both``: which reflections to remove.
     """
 
     def __init__(
-        self, window: int = 24, netd_k: float = 0.03, threshold_k: float | None = None, edge_px: float = 0.5
+        self,
+        window: int = 24,
+        netd_k: float = 0.03,
+        threshold_k: float | None = None,
+        edge_px: float = 0.5,
+        tolerance_px: int = 2,
+        polarity: ReflectionPolarity = "warm",
+        grow_px: int | None = None,
     ) -> None:
         if window < 2:
             raise ValueError(f"window must be at least 2 frames, got {window}")
         if not netd_k >= 0:
             raise ValueError(f"netd_k must be non-negative, got {netd_k}")
+        if not (isinstance(tolerance_px, int) and 0 <= tolerance_px <= 20):
+            raise ValueError(f"tolerance_px must be an integer 0 … 20, got {tolerance_px!r}")
+        if polarity not in POLARITIES:
+            raise ValueError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
         self.window = int(window)
         self.netd_k = float(netd_k)
         self.threshold_k = 5 * self.netd_k if threshold_k is None else float(threshold_k)
         if not self.threshold_k > 0:
             raise ValueError(f"threshold_k must be positive, got {self.threshold_k}")
         self.edge_px = float(edge_px)
+        self.tolerance_px = int(tolerance_px)
+        self.polarity: ReflectionPolarity = polarity
+        self.grow_px = self.tolerance_px if grow_px is None else int(grow_px)
         self._bias = np.array([expected_min_normal(n) for n in range(1, self.window + 1)]) * self.netd_k
         self.reset()
 
     def reset(self) -> None:
-        self._buf: ImageF | None = None
-        self._prefix: ImageF | None = None
-        self._threshold: ImageF | None = None
+        self._low: ImageF | None = None
+        self._high: ImageF | None = None
+        self._low_prefix: ImageF | None = None
+        self._high_prefix: ImageF | None = None
+        self._mean: ImageF | None = None
+        self._scratch: ImageF | None = None
         self.frames = 0
 
     @property
@@ -225,24 +276,42 @@ class EnvelopeRemover:
 
         The returned arrays are new (the remover keeps its own state buffers).
         """
-        image = _check_frame(image_k, None if self._buf is None else self._buf.shape[1:])
-        if self._buf is None or self._prefix is None or self._threshold is None:
-            self._buf = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
-            self._prefix = np.empty(image.shape, dtype=np.float32)
-            self._threshold = np.empty(image.shape, dtype=np.float32)
+        image = _check_frame(image_k, None if self._low is None else self._low.shape[1:])
+        if (
+            self._low is None
+            or self._high is None
+            or self._low_prefix is None
+            or self._high_prefix is None
+            or self._mean is None
+            or self._scratch is None
+        ):
+            self._low = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
+            self._high = np.full((self.window, *image.shape), np.nan, dtype=np.float32)
+            self._low_prefix = np.empty(image.shape, dtype=np.float32)
+            self._high_prefix = np.empty(image.shape, dtype=np.float32)
+            self._mean = np.full(image.shape, np.nan, dtype=np.float32)
+            self._scratch = np.empty((7, *image.shape), dtype=np.float32)
         n = min(self.frames + 1, self.window)
         background = np.empty_like(image)
         corrected = np.empty_like(image)
         mask = np.empty(image.shape, dtype=bool)
         envelope_update(
             image,
-            self._buf,
-            self._prefix,
+            self._low,
+            self._low_prefix,
+            self._high,
+            self._high_prefix,
             self.frames % self.window,
+            self._mean,
+            2.0 / (self.window + 1),
             float(self._bias[n - 1]),
             self.threshold_k,
             self.edge_px,
-            self._threshold,
+            self.tolerance_px,
+            self.grow_px,
+            POLARITIES.index(self.polarity),
+            1.0,
+            self._scratch,
             background,
             corrected,
             mask,

@@ -14,12 +14,20 @@ reflection mask (where the can changes the apparent temperature by more than ``m
 ~0° to ~70° over ``frames`` frames. Truth: the plate-frame material and temperature rasters, the
 per-frame camera poses and viewing angles at the plate centre.
 
+``reflection_fine``: a deliberately different reflection recording: a landscape plate with five larger
+markers in another layout and finely textured tape (stripes 8 mm wide, printed block letters of
+6 mm strokes, :func:`fine_marked_plate`); the camera approaches the plate while sliding sideways, so
+the reflections change size, and besides the hot can a cold bottle (~255 K, as a cold window or sky
+would be) is mirrored in the metal: a cold reflection. Truth as for ``reflection`` (the clean frame is
+rendered without either object).
+
 Both record the LiDAR (10 Hz) as well, so the plate plane can come from the 3D data.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +51,7 @@ from thermomap.sim.scene import Scene
 from thermomap.sim.textures import Texture
 from thermomap.targets import CircleShape, MarkedPlateTarget, PolygonShape
 
-__all__ = ["SurfaceOptions", "marked_plate", "simulate_surfaces"]
+__all__ = ["SurfaceOptions", "fine_marked_plate", "marked_plate", "simulate_surfaces"]
 
 PLATE_CENTRE_WORLD = np.array([2.5, 0.0, 0.3])
 
@@ -58,6 +66,7 @@ class SurfaceOptions:
     can_temperature_k: float = 350.0
     max_angle_deg: float = 70.0
     mask_threshold_k: float = 0.25
+    cold_temperature_k: float = 255.0
 
 
 def marked_plate() -> MarkedPlateTarget:
@@ -73,6 +82,53 @@ def marked_plate() -> MarkedPlateTarget:
     return MarkedPlateTarget((0.56, 0.70), markers, 0.05, "hot", shapes)
 
 
+# 3×5 block letters, one string per row ("#": a tape cell).
+_FONT = {
+    "T": ("###", ".#.", ".#.", ".#.", ".#."),
+    "H": ("#.#", "#.#", "###", "#.#", "#.#"),
+    "E": ("###", "#..", "##.", "#..", "###"),
+    "R": ("##.", "#.#", "##.", "#.#", "#.#"),
+    "M": ("#.#", "###", "###", "#.#", "#.#"),
+    "O": ("###", "#.#", "#.#", "#.#", "###"),
+}
+
+
+def _text_shapes(text: str, origin_m: tuple[float, float], cell_m: float) -> list[PolygonShape]:
+    """Block letters as filled tape rectangles (one per run of cells in a row), ``cell_m`` per cell."""
+    shapes = []
+    x0, y0 = origin_m
+    for k, letter in enumerate(text):
+        for row, line in enumerate(_FONT[letter]):
+            for m in re.finditer(r"#+", line):
+                xa = x0 + (4 * k + m.start()) * cell_m
+                xb = x0 + (4 * k + m.end()) * cell_m
+                ya, yb = y0 + row * cell_m, y0 + (row + 1) * cell_m
+                corners = np.array([[xa, ya], [xb, ya], [xb, yb], [xa, yb]])
+                shapes.append(PolygonShape(corners, name=f"text {letter}"))
+    return shapes
+
+
+def fine_marked_plate() -> MarkedPlateTarget:
+    """A 0.64 × 0.50 m aluminium plate with five 70 mm markers, tape stripes and printed letters.
+
+    Unlike :func:`marked_plate`: landscape, five markers (not a rectangle), larger, and tape with fine
+    texture: six stripes 8 mm wide 8 mm apart, the word ``THERMO`` in 6 mm strokes, and a stroked
+    square with 10 mm tape.
+    """
+    markers = np.array([[0.06, 0.06], [0.58, 0.06], [0.58, 0.44], [0.06, 0.44], [0.32, 0.06]])
+    stripes = [
+        PolygonShape(
+            np.array([[0.12, y], [0.30, y], [0.30, y + 0.008], [0.12, y + 0.008]]), name=f"stripe {i}"
+        )
+        for i, y in enumerate(0.14 + 0.016 * np.arange(6))
+    ]
+    square = PolygonShape(
+        np.array([[0.40, 0.16], [0.52, 0.16], [0.52, 0.28], [0.40, 0.28]]), stroke_m=0.010, name="square"
+    )
+    text = _text_shapes("THERMO", (0.16, 0.34), 0.006)
+    return MarkedPlateTarget((0.64, 0.50), markers, 0.07, "hot", (*stripes, square, *text))
+
+
 def _plate_pose(target: MarkedPlateTarget) -> Transform:
     """Plate frame (x right, y down, z into the plate) facing the rig: its z along world +x."""
     R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -86,12 +142,12 @@ def _camera_looking_at(position: np.ndarray, target_point: np.ndarray) -> Transf
 
 def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: object = None) -> Recording:
     """Simulate ``reflection`` or ``emissivity``."""
-    if kind not in ("reflection", "emissivity"):
-        raise ValueError(f"kind must be 'reflection' or 'emissivity', got {kind!r}")
+    if kind not in ("reflection", "emissivity", "reflection_fine"):
+        raise ValueError(f"kind must be 'reflection', 'reflection_fine' or 'emissivity', got {kind!r}")
     rng = np.random.default_rng(seed)
     intr = lens_intrinsics(options.lens)
     rig = Rig(intr, random_T_cam_lidar(rng))
-    target = marked_plate()
+    target = fine_marked_plate() if kind == "reflection_fine" else marked_plate()
     T_world_plate = _plate_pose(target)
     room = Room(temperature_k=options.ambient_k, floor_temperature_k=options.ambient_k)
     static: list[Primitive] = room.primitives() + target_primitives(
@@ -106,6 +162,23 @@ def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: o
         positions = centre + 1.5 * (np.cos(angles)[:, None] * n_out + np.sin(angles)[:, None] * side)
         positions[:, 2] += 0.05  # a little above the centre: the camera does not see itself head-on
         can: list[Primitive] = []
+    elif kind == "reflection_fine":
+        # The camera slides 1.4 m sideways while approaching from 2.0 m to 1.2 m (the reflections
+        # change size on the plate as it comes closer); the hot can below and a cold bottle above
+        # the mirror direction of the path's middle, 1.0 m from the plate.
+        s = np.linspace(-0.7, 0.7, n)
+        dist = np.linspace(2.0, 1.2, n)
+        a = math.radians(30)
+        positions = centre + dist[:, None] * (math.cos(a) * n_out + math.sin(a) * side) + s[:, None] * side
+        mirror_dir = math.cos(a) * n_out - math.sin(a) * side
+        can_pose = np.eye(4)
+        can_pose[:3, 3] = centre + 1.0 * mirror_dir + np.array([0.0, 0.0, -0.17])
+        cold_pose = np.eye(4)
+        cold_pose[:3, 3] = centre + 1.0 * mirror_dir + np.array([0.0, 0.0, 0.10])
+        can = [
+            Cylinder(0.06, 0.12, Texture(MATERIAL["wall_paint"], options.can_temperature_k), can_pose),
+            Cylinder(0.05, 0.10, Texture(MATERIAL["wall_paint"], options.cold_temperature_k), cold_pose),
+        ]
     else:
         # The camera slides 1.0 m sideways, 1.6 m from the plate at ~25-45°; the can stands at the
         # mirror position of the path's middle, 0.7 m from the plate.
@@ -200,5 +273,7 @@ def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: o
         arrays["clean_k_images"] = clean
         arrays["reflection_mask_images"] = np.abs(raw - clean) > options.mask_threshold_k
         rec.truth["can"] = {"temperature_k": options.can_temperature_k, "T_world_can": can_pose}
+        if kind == "reflection_fine":
+            rec.truth["cold"] = {"temperature_k": options.cold_temperature_k, "T_world_cold": cold_pose}
     rec.arrays = arrays
     return rec
