@@ -161,6 +161,11 @@ def _score(
 
     plate = np.isin(rec["material_id_images"], [1, 4])  # duct tape, bare aluminium
     late = slice(start, None)
+    kernel = np.ones((5, 5), np.uint8)
+    far = [  # largest change beyond the true mask dilated by 2 px, per scored frame (NaN: rejected)
+        np.nanmax(np.abs(c - r)[cv2.dilate(m.astype(np.uint8), kernel) == 0], initial=0.0)
+        for c, r, m in zip(corrected_k[late], raw_k[late], rec["reflection_mask_images"][late], strict=True)
+    ]
     score = score_removal(
         corrected_k[late],
         raw_k[late],
@@ -171,18 +176,20 @@ def _score(
     return (
         f"inside {score.raw_inside_k:6.2f} K raw -> {score.corrected_inside_k:6.3f} K "
         f"({100 * score.reduction:5.1f} % less), added outside {score.added_outside_k:.3f} K "
-        f"({score.pixels_inside} px inside)"
+        f"({score.pixels_inside} px inside); beyond mask + 2 px > 0.5 K in {sum(f > 0.5 for f in far)} of "
+        f"{len(far)} frames (max {max(far):.2f} K)"
     )
 
 
-def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
+def _quality(rec_dir: Path, start: int, static_frames: int, polarity: str) -> None:
     from thermomap.io import BagReader, read_image
     from thermomap.pipeline.reflections import remove_reflections
     from thermomap.reflection import EnvelopeRemover, ReflectionPipeline
     from thermomap.targets import load_target
 
     rec = dict(np.load(rec_dir / "ground_truth.npz"))
-    with BagReader(rec_dir / "reflection.bag") as bag:
+    bag_path = next(rec_dir.glob("*.bag"))  # reflection.bag or reflection_fine.bag
+    with BagReader(bag_path) as bag:
         raw = np.stack([f.temperature_k() for f in bag.images("/camnode/image_raw")]).astype(np.float64)
     print(f"{rec_dir}: {len(raw)} frames; scores from frame {start} on, plate pixels")
     runs: list[tuple[str, dict[str, Any]]] = [
@@ -196,8 +203,10 @@ def _quality(rec_dir: Path, start: int, static_frames: int) -> None:
         for name, extra in runs:
             out = Path(tmp) / name.replace(" ", "_").replace(",", "")
             c0 = time.process_time()
+            if extra.get("method", "envelope") == "envelope":
+                extra = {**extra, "polarity": polarity}
             run = remove_reflections(
-                rec_dir / "reflection.bag",
+                bag_path,
                 rec_dir / "target.yml",
                 out,
                 calibration=rec_dir / "true_calibration.yml",
@@ -251,7 +260,7 @@ def _registration_error(rec_dir: Path, rec: dict[str, npt.NDArray[np.generic]]) 
     camera = calibration.camera()
     target = load_target(rec_dir / "target.yml")
     assert isinstance(target, MarkedPlateTarget)
-    with BagReader(rec_dir / "reflection.bag") as bag:
+    with BagReader(next(rec_dir.glob("*.bag"))) as bag:
         frames = [(f.stamp_ns, f.temperature_k()) for f in bag.images("/camnode/image_raw")]
         track, m_per_px = lidar_plate_track(bag.clouds("/velodyne_points"), target, calibration)
     w, h = target.plate_size_m
@@ -295,11 +304,14 @@ def main() -> None:
     parser.add_argument(
         "--static-frames", type=int, default=30, help="--quality: frames of the still reflection"
     )
+    parser.add_argument(
+        "--polarity", default="warm", choices=("warm", "cold", "both"), help="--quality: envelope polarity"
+    )
     args = parser.parse_args()
     if args.quality is None:
         _speed()
     else:
-        _quality(args.quality, args.start, args.static_frames)
+        _quality(args.quality, args.start, args.static_frames, args.polarity)
 
 
 if __name__ == "__main__":

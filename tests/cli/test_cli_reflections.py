@@ -67,6 +67,19 @@ def _with_images(recording: Path, folder: Path, replace: Callable[[np.ndarray], 
     return folder
 
 
+def _far_change(frames: np.ndarray, raw: np.ndarray, true_mask: np.ndarray) -> np.ndarray:
+    """Per frame, the largest change outside the true mask dilated by 2 px, kelvin."""
+    import cv2
+
+    kernel = np.ones((5, 5), np.uint8)
+    return np.array(
+        [
+            np.abs(f - r)[cv2.dilate(m.astype(np.uint8), kernel) == 0].max()
+            for f, r, m in zip(frames, raw, true_mask, strict=True)
+        ]
+    )
+
+
 def _raw(recording: Path) -> np.ndarray:
     from thermomap.io import BagReader
 
@@ -127,6 +140,7 @@ def test_reflections_end_to_end_meets_done_when(recording: Path, tmp_path: Path)
     assert raw_rms > 20.0  # the can's reflection is there
     assert corrected_rms < 0.1 * raw_rms  # done when: >= 90 % less RMS error inside the true mask
     assert added_rms <= 0.1  # done when: at most 0.1 K RMS added outside it
+    assert (_far_change(frames[late], raw[late], true_mask[late]) <= 0.5).all()  # done when
     # Untouched pixels keep their input values (to the PNG's 0.01 K step), masked ones are filled.
     untouched = ~masks
     assert np.abs(frames[untouched] - raw[untouched]).max() <= 0.006

@@ -21,10 +21,11 @@ import numpy as np
 __all__ = [
     "average_update",
     "back_warp",
-    "envelope_update",
+    "envelope_decide",
+    "envelope_finish",
+    "envelope_stats",
     "mask_tiles",
     "sliding_min",
-    "square_extreme",
     "threshold_map",
     "window_blobs",
 ]
@@ -142,36 +143,7 @@ def sliding_min(image: Any, sign: float, buf: Any, prefix: Any, pos: int, out: A
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def square_extreme(src: Any, radius: int, sign: float, tmp: Any, out: Any) -> None:
-    """``out`` = maximum (``sign = 1``) or minimum (``sign = -1``) of ``src`` over the
-    ``(2·radius + 1)²`` square around each pixel (clipped at the border, NaN ignored); separable."""
-    rows, cols = src.shape
-    sg = np.float32(sign)
-    for i in range(rows):
-        s_row, t_row = src[i], tmp[i]
-        for j in range(cols):
-            m = s_row[j]
-            for k in range(max(j - radius, 0), min(j + radius + 1, cols)):
-                v = s_row[k]
-                if sg * (v - m) > 0 or m != m:
-                    m = v
-            t_row[j] = m
-    for i in range(rows):
-        o = out[i]
-        o[:] = tmp[i]
-        for k in range(max(i - radius, 0), min(i + radius + 1, rows)):
-            if k == i:
-                continue
-            t_row = tmp[k]
-            for j in range(cols):
-                v = t_row[j]
-                m = o[j]
-                if sg * (v - m) > 0 or m != m:
-                    o[j] = v
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def envelope_update(
+def envelope_stats(
     image: Any,
     low_buf: Any,
     low_prefix: Any,
@@ -183,44 +155,39 @@ def envelope_update(
     bias_k: float,
     threshold_k: float,
     edge_px: float,
-    radius: int,
-    grow_px: int,
-    polarity: int,
-    cold_ratio: float,
     scratch: Any,
-    background: Any,
-    corrected: Any,
-    mask: Any,
 ) -> None:
-    """One step of the two-sided envelope: store ``image`` at block position ``pos``; write the
-    background, fill and mask (see :class:`~thermomap.reflection.remover.EnvelopeRemover`).
+    """First half of an envelope step: store ``image`` at block position ``pos`` of both envelopes.
 
-    ``scratch`` is a (7, rows, cols) float32 buffer: the lower and upper envelopes (bias-corrected),
-    their thresholds, their spatial extremes over the tolerance square and a temporary.
-    ``mean`` is the exponential average of the pixel (weight ``alpha``), updated in place.
-    ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
-    ``U − M < cold_ratio · (M − L)``). A pixel is masked where it exceeds its own envelope and lies
-    within ``grow_px`` of one exceeding the envelope's extreme over the ``radius`` square.
+    ``scratch`` is a (6, rows, cols) float32 buffer; this writes the lower and upper envelopes
+    (bias-corrected) to ``scratch[0]``, ``scratch[1]``, their thresholds to ``scratch[2]``,
+    ``scratch[3]``, and copies of the envelopes with NaN as ``−inf`` / ``+inf`` to ``scratch[4]``,
+    ``scratch[5]`` (for the spatial extremes, taken by OpenCV in place). ``mean`` is the exponential
+    average of the pixel (weight ``alpha``), updated in place.
     """
     rows, cols = image.shape
-    low, high, thr_low, thr_high, low_tol, high_tol, tmp = (
+    low, high, thr_low, thr_high, low_x, high_x = (
         scratch[0],
         scratch[1],
         scratch[2],
         scratch[3],
         scratch[4],
         scratch[5],
-        scratch[6],
     )
     sliding_min(image, 1.0, low_buf, low_prefix, pos, low)
     sliding_min(image, -1.0, high_buf, high_prefix, pos, high)
     bias = np.float32(bias_k)  # E[min of n noisy samples] (negative): the envelopes move inwards by it
     a = np.float32(alpha)
+    inf = np.float32(np.inf)
     for i in range(rows):
-        lo, hi, m_row, x_row = low[i], high[i], mean[i], image[i]
+        lo, hi, m_row, x_row, lx, hx = low[i], high[i], mean[i], image[i], low_x[i], high_x[i]
         for j in range(cols):
-            lo[j] = lo[j] - bias
-            hi[j] = -hi[j] + bias
+            lo_j = lo[j] - bias
+            hi_j = -hi[j] + bias
+            lo[j] = lo_j
+            hi[j] = hi_j
+            lx[j] = lo_j if lo_j == lo_j else -inf
+            hx[j] = hi_j if hi_j == hi_j else inf
             x = x_row[j]
             m = m_row[j]
             if m != m:
@@ -229,42 +196,68 @@ def envelope_update(
                 m_row[j] = m + a * (x - m)
     threshold_map(low, threshold_k, edge_px, thr_low)
     threshold_map(high, threshold_k, edge_px, thr_high)
-    square_extreme(low, radius, 1.0, tmp, low_tol)
-    square_extreme(high, radius, -1.0, tmp, high_tol)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_decide(
+    image: Any,
+    scratch: Any,
+    mean: Any,
+    polarity: int,
+    cold_ratio: float,
+    background: Any,
+    mask: Any,
+    sure: Any,
+) -> None:
+    """Second half: per pixel the background (``L``, or ``U`` for cold), the pixel's own test into
+    ``mask`` and the test against the envelope's spatial extreme (``scratch[4]``: largest ``L``
+    nearby, ``scratch[5]``: smallest ``U``) into ``sure`` (uint8).
+
+    ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
+    ``U − M < cold_ratio · (M − L)``).
+    """
+    rows, cols = image.shape
     rho = np.float32(cold_ratio)
-    strict = tmp  # 1 where the tolerant test fires (tmp is free again)
     for i in range(rows):
-        lo, hi, m_row, x_row = low[i], high[i], mean[i], image[i]
-        tl, th, lt, ht = thr_low[i], thr_high[i], low_tol[i], high_tol[i]
-        bg, out, hit_row, st = background[i], corrected[i], mask[i], strict[i]
+        lo, hi, tl, th, lt, ht = (
+            scratch[0, i],
+            scratch[1, i],
+            scratch[2, i],
+            scratch[3, i],
+            scratch[4, i],
+            scratch[5, i],
+        )
+        x_row, m_row, bg, hit_row, st = image[i], mean[i], background[i], mask[i], sure[i]
         for j in range(cols):
             x = x_row[j]
-            m = m_row[j]
             if polarity == 0:
                 cold = False
             elif polarity == 1:
                 cold = True
             else:
+                m = m_row[j]
                 cold = (hi[j] - m) < rho * (m - lo[j])
             if cold:
                 b = hi[j]
                 loose = b - x > th[j]
-                sure = ht[j] - x > th[j]
+                firm = ht[j] - x > th[j]
             else:
                 b = lo[j]
                 loose = x - b > tl[j]
-                sure = x - lt[j] > tl[j]
+                firm = x - lt[j] > tl[j]
             bg[j] = b
             hit_row[j] = loose
-            st[j] = np.float32(1.0) if sure else np.float32(0.0)
-    # Hysteresis: a pixel over its own envelope is masked only within grow_px of one over the
-    # envelope's whole neighbourhood (the rim of a reflection, not a texture edge far from any).
-    near = low_tol  # free again
-    square_extreme(strict, grow_px, 1.0, high_tol, near)
+            st[j] = 1 if firm else 0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_finish(image: Any, background: Any, near: Any, mask: Any, corrected: Any) -> None:
+    """Last step: ``mask &= near`` (within reach of a firm pixel); fill the masked pixels."""
+    rows, cols = image.shape
     for i in range(rows):
-        x_row, bg, out, hit_row, nr = image[i], background[i], corrected[i], mask[i], near[i]
+        x_row, bg, nr, hit_row, out = image[i], background[i], near[i], mask[i], corrected[i]
         for j in range(cols):
-            hit = hit_row[j] and nr[j] > 0.5
+            hit = hit_row[j] and nr[j] != 0
             hit_row[j] = hit
             out[j] = bg[j] if hit else x_row[j]
 

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from thermomap.reflection._kernels import average_update, envelope_update
+from thermomap.reflection._kernels import average_update, envelope_decide, envelope_finish, envelope_stats
 
 __all__ = [
     "POLARITIES",
@@ -290,12 +290,13 @@ class EnvelopeRemover:
             self._low_prefix = np.empty(image.shape, dtype=np.float32)
             self._high_prefix = np.empty(image.shape, dtype=np.float32)
             self._mean = np.full(image.shape, np.nan, dtype=np.float32)
-            self._scratch = np.empty((7, *image.shape), dtype=np.float32)
+            self._scratch = np.empty((6, *image.shape), dtype=np.float32)
         n = min(self.frames + 1, self.window)
         background = np.empty_like(image)
         corrected = np.empty_like(image)
         mask = np.empty(image.shape, dtype=bool)
-        envelope_update(
+        scratch = self._scratch
+        envelope_stats(
             image,
             self._low,
             self._low_prefix,
@@ -307,14 +308,19 @@ class EnvelopeRemover:
             float(self._bias[n - 1]),
             self.threshold_k,
             self.edge_px,
-            self.tolerance_px,
-            self.grow_px,
-            POLARITIES.index(self.polarity),
-            1.0,
-            self._scratch,
-            background,
-            corrected,
-            mask,
+            scratch,
         )
+        r = self.tolerance_px
+        if r > 0:  # the envelopes' extremes over the tolerance square (OpenCV: SIMD, in place)
+            square = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+            cv2.dilate(scratch[4], square, dst=scratch[4], borderType=cv2.BORDER_REPLICATE)
+            cv2.erode(scratch[5], square, dst=scratch[5], borderType=cv2.BORDER_REPLICATE)
+        sure = np.empty(image.shape, dtype=np.uint8)
+        envelope_decide(
+            image, scratch, self._mean, POLARITIES.index(self.polarity), 1.0, background, mask, sure
+        )
+        g = self.grow_px
+        near = sure if g <= 0 else cv2.dilate(sure, np.ones((2 * g + 1, 2 * g + 1), np.uint8))
+        envelope_finish(image, background, near, mask, corrected)
         self.frames += 1
         return RemovalStep(corrected, mask, background)
