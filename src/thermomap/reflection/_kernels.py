@@ -155,6 +155,7 @@ def envelope_stats(
     bias_k: float,
     threshold_k: float,
     edge_px: float,
+    polarity: int,
     scratch: Any,
 ) -> None:
     """First half of an envelope step: store ``image`` at block position ``pos`` of both envelopes.
@@ -163,9 +164,11 @@ def envelope_stats(
     (bias-corrected) to ``scratch[0]``, ``scratch[1]``, their thresholds to ``scratch[2]``,
     ``scratch[3]``, and copies of the envelopes with NaN as ``−inf`` / ``+inf`` to ``scratch[4]``,
     ``scratch[5]`` (for the spatial extremes, taken by OpenCV in place). ``mean`` is the exponential
-    average of the pixel (weight ``alpha``), updated in place.
+    average of the pixel (weight ``alpha``), updated in place. ``polarity`` 0 (warm) skips the upper
+    envelope and the mean, 1 (cold) the lower one and the mean (their buffers keep stale values).
     """
     rows, cols = image.shape
+    use_low, use_high, use_mean = polarity != 1, polarity != 0, polarity == 2
     low, high, thr_low, thr_high, low_x, high_x = (
         scratch[0],
         scratch[1],
@@ -174,34 +177,48 @@ def envelope_stats(
         scratch[4],
         scratch[5],
     )
-    sliding_min(image, 1.0, low_buf, low_prefix, pos, low)
-    sliding_min(image, -1.0, high_buf, high_prefix, pos, high)
+    if use_low:
+        sliding_min(image, 1.0, low_buf, low_prefix, pos, low)
+    if use_high:
+        sliding_min(image, -1.0, high_buf, high_prefix, pos, high)
     bias = np.float32(bias_k)  # E[min of n noisy samples] (negative): the envelopes move inwards by it
     a = np.float32(alpha)
     inf = np.float32(np.inf)
     for i in range(rows):
         lo, hi, m_row, x_row, lx, hx = low[i], high[i], mean[i], image[i], low_x[i], high_x[i]
-        for j in range(cols):
-            lo_j = lo[j] - bias
-            hi_j = -hi[j] + bias
-            lo[j] = lo_j
-            hi[j] = hi_j
-            lx[j] = lo_j if lo_j == lo_j else -inf
-            hx[j] = hi_j if hi_j == hi_j else inf
-            x = x_row[j]
-            m = m_row[j]
-            if m != m:
-                m_row[j] = x
-            elif x == x:
-                m_row[j] = m + a * (x - m)
-    threshold_map(low, threshold_k, edge_px, thr_low)
-    threshold_map(high, threshold_k, edge_px, thr_high)
+        if use_low:
+            for j in range(cols):
+                lo_j = lo[j] - bias
+                lo[j] = lo_j
+                lx[j] = lo_j if lo_j == lo_j else -inf
+        if use_high:
+            for j in range(cols):
+                hi_j = -hi[j] + bias
+                hi[j] = hi_j
+                hx[j] = hi_j if hi_j == hi_j else inf
+        if use_mean:
+            for j in range(cols):
+                x = x_row[j]
+                m = m_row[j]
+                if m != m:
+                    m_row[j] = x
+                elif x == x:
+                    m_row[j] = m + a * (x - m)
+    if use_low:
+        threshold_map(low, threshold_k, edge_px, thr_low)
+    if use_high:
+        threshold_map(high, threshold_k, edge_px, thr_high)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def envelope_decide(
     image: Any,
-    scratch: Any,
+    low: Any,
+    high: Any,
+    thr_low: Any,
+    thr_high: Any,
+    low_tol: Any,
+    high_tol: Any,
     mean: Any,
     polarity: int,
     cold_ratio: float,
@@ -209,9 +226,9 @@ def envelope_decide(
     mask: Any,
     sure: Any,
 ) -> None:
-    """Second half: per pixel the background (``L``, or ``U`` for cold), the pixel's own test into
-    ``mask`` and the test against the envelope's spatial extreme (``scratch[4]``: largest ``L``
-    nearby, ``scratch[5]``: smallest ``U``) into ``sure`` (uint8).
+    """Second half: per pixel the background (``low`` = ``L``, or ``high`` = ``U`` for cold), the
+    pixel's own test into ``mask`` and the test against the envelope's spatial extreme (``low_tol``:
+    largest ``L`` nearby, ``high_tol``: smallest ``U``) into ``sure`` (uint8).
 
     ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
     ``U − M < cold_ratio · (M − L)``).
@@ -219,35 +236,35 @@ def envelope_decide(
     rows, cols = image.shape
     rho = np.float32(cold_ratio)
     for i in range(rows):
-        lo, hi, tl, th, lt, ht = (
-            scratch[0, i],
-            scratch[1, i],
-            scratch[2, i],
-            scratch[3, i],
-            scratch[4, i],
-            scratch[5, i],
-        )
+        lo, hi, tl, th, lt, ht = low[i], high[i], thr_low[i], thr_high[i], low_tol[i], high_tol[i]
         x_row, m_row, bg, hit_row, st = image[i], mean[i], background[i], mask[i], sure[i]
-        for j in range(cols):
-            x = x_row[j]
-            if polarity == 0:
-                cold = False
-            elif polarity == 1:
-                cold = True
-            else:
-                m = m_row[j]
-                cold = (hi[j] - m) < rho * (m - lo[j])
-            if cold:
-                b = hi[j]
-                loose = b - x > th[j]
-                firm = ht[j] - x > th[j]
-            else:
+        if polarity == 0:
+            for j in range(cols):
+                x = x_row[j]
                 b = lo[j]
-                loose = x - b > tl[j]
-                firm = x - lt[j] > tl[j]
-            bg[j] = b
-            hit_row[j] = loose
-            st[j] = 1 if firm else 0
+                bg[j] = b
+                hit_row[j] = x - b > tl[j]
+                st[j] = x - lt[j] > tl[j]
+        elif polarity == 1:
+            for j in range(cols):
+                x = x_row[j]
+                b = hi[j]
+                bg[j] = b
+                hit_row[j] = b - x > th[j]
+                st[j] = ht[j] - x > th[j]
+        else:
+            for j in range(cols):
+                x = x_row[j]
+                m = m_row[j]
+                if (hi[j] - m) < rho * (m - lo[j]):
+                    b = hi[j]
+                    hit_row[j] = b - x > th[j]
+                    st[j] = ht[j] - x > th[j]
+                else:
+                    b = lo[j]
+                    hit_row[j] = x - b > tl[j]
+                    st[j] = x - lt[j] > tl[j]
+                bg[j] = b
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

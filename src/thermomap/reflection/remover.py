@@ -290,7 +290,9 @@ class EnvelopeRemover:
             self._low_prefix = np.empty(image.shape, dtype=np.float32)
             self._high_prefix = np.empty(image.shape, dtype=np.float32)
             self._mean = np.full(image.shape, np.nan, dtype=np.float32)
-            self._scratch = np.empty((6, *image.shape), dtype=np.float32)
+            self._scratch = np.zeros(
+                (6, *image.shape), dtype=np.float32
+            )  # unused planes stay 0 (not denormal)
         n = min(self.frames + 1, self.window)
         background = np.empty_like(image)
         corrected = np.empty_like(image)
@@ -308,16 +310,26 @@ class EnvelopeRemover:
             float(self._bias[n - 1]),
             self.threshold_k,
             self.edge_px,
+            POLARITIES.index(self.polarity),
             scratch,
         )
         r = self.tolerance_px
         if r > 0:  # the envelopes' extremes over the tolerance square (OpenCV: SIMD, in place)
             square = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
-            cv2.dilate(scratch[4], square, dst=scratch[4], borderType=cv2.BORDER_REPLICATE)
-            cv2.erode(scratch[5], square, dst=scratch[5], borderType=cv2.BORDER_REPLICATE)
+            if self.polarity != "cold":
+                cv2.dilate(scratch[4], square, dst=scratch[4], borderType=cv2.BORDER_REPLICATE)
+            if self.polarity != "warm":
+                cv2.erode(scratch[5], square, dst=scratch[5], borderType=cv2.BORDER_REPLICATE)
         sure = np.empty(image.shape, dtype=np.uint8)
         envelope_decide(
-            image, scratch, self._mean, POLARITIES.index(self.polarity), 1.0, background, mask, sure
+            image,
+            *scratch,
+            self._mean,
+            POLARITIES.index(self.polarity),
+            1.0,
+            background,
+            mask,
+            sure,
         )
         g = self.grow_px
         near = sure if g <= 0 else cv2.dilate(sure, np.ones((2 * g + 1, 2 * g + 1), np.uint8))
