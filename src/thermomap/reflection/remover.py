@@ -323,7 +323,12 @@ class EnvelopeRemover:
         sure = np.empty(image.shape, dtype=np.uint8)
         envelope_decide(
             image,
-            *scratch,
+            scratch[0],
+            scratch[1],
+            scratch[2],
+            scratch[3],
+            scratch[4],
+            scratch[5],
             self._mean,
             POLARITIES.index(self.polarity),
             1.0,
