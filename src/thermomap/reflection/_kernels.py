@@ -231,7 +231,9 @@ def envelope_decide(
     largest ``L`` nearby, ``high_tol``: smallest ``U``) into ``sure`` (uint8).
 
     ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
-    ``U − M < cold_ratio · (M − L)``).
+    ``U − M < cold_ratio · (M − L)``; a firm pixel must then also be off its mean ``M`` by the
+    threshold on the same side: near an edge moved by registration neither envelope need be the
+    background).
     """
     rows, cols = image.shape
     rho = np.float32(cold_ratio)
@@ -258,12 +260,14 @@ def envelope_decide(
                 m = m_row[j]
                 if (hi[j] - m) < rho * (m - lo[j]):
                     b = hi[j]
+                    off = m - x > th[j]  # and colder than the pixel's mean
                     hit_row[j] = b - x > th[j]
-                    st[j] = ht[j] - x > th[j]
+                    st[j] = off and ht[j] - x > th[j]
                 else:
                     b = lo[j]
+                    off = x - m > tl[j]  # and warmer than the pixel's mean
                     hit_row[j] = x - b > tl[j]
-                    st[j] = x - lt[j] > tl[j]
+                    st[j] = off and x - lt[j] > tl[j]
                 bg[j] = b
 
 
