@@ -201,6 +201,7 @@ def test_a_bag_without_the_marked_plate_is_one_line_and_no_output(
         ("--threshold-k", "inf", r"threshold_k must be a finite number in \(0, 100\] K"),
         ("--window", "1", r"window must be an integer in 2\.\.10000"),
         ("--edge-px", "nan", r"edge_px must be a finite number in \[0, 100\] px"),
+        ("--tolerance-px", "21", r"tolerance_px must be an integer in 0\.\.20"),
     ],
 )
 def test_remover_settings_outside_their_range_are_one_line(
