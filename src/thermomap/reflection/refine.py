@@ -14,10 +14,11 @@ otherwise pull the alignment along with it. Two guards:
 
 1. **clip**: both images are clipped at the plate texture's upper level (the median of the pixels
    above the template's Otsu threshold, plus 3 MAD and ``clip_margin_k``), so a reflection hotter than
-   the tape has no more contrast than a tape edge, and the whole tape pattern outweighs it;
+   the tape has no more contrast than a tape edge, and the whole tape pattern outweighs it; and at its
+   lower level likewise (the same rule on the negated values), for a cold reflection;
 2. **residual mask**: before each pass, pixels that are warmer than everything within ``search_px``
-   in the other image (``a > dilate(b) + residual_k``, both ways: the reflection in the frame and the
-   one in the template) are left out, grown by 3 px. The first pass tolerates the LiDAR error
+   in the other image (``a > dilate(b) + residual_k``), or colder (``a < erode(b) − residual_k``),
+   both ways (the reflection in the frame and the one in the template), are left out, grown by 3 px. The first pass tolerates the LiDAR error
    (``search_px``), the next ones 2 px.
 
 A pass that does not converge or moves a plate corner by more than ``max_shift_px`` leaves the LiDAR
@@ -156,6 +157,7 @@ class TextureAligner:
         self._template: ImageF | None = None
         self._template_valid: npt.NDArray[np.bool_] | None = None
         self.clip_k = float("nan")
+        self.floor_k = float("nan")
         self._offset_k = 0.0
         self.frames = 0
         self.failures = 0
@@ -174,14 +176,18 @@ class TextureAligner:
         fill = float(np.median(image[inner]))
         if not np.isfinite(self.clip_k):
             self.clip_k = texture_clip_k(image[inner], self.clip_margin_k)
+            # and the lower level (a cold reflection is clipped there): the upper one of -image
+            self.floor_k = -texture_clip_k(-image[inner], self.clip_margin_k)
             self._offset_k = fill
         # Relative to a fixed offset: ECC's float32 sums on ~300 K values lose the 20 K texture.
-        out = np.minimum(np.where(valid, image, fill), self.clip_k) - self._offset_k
+        out = np.clip(np.where(valid, image, fill), self.floor_k, self.clip_k) - self._offset_k
         return np.asarray(out, dtype=np.float32), inner
 
     def _unexplained(self, a: ImageF, b: ImageF, radius_px: int) -> npt.NDArray[np.bool_]:
+        """Pixels of ``a`` warmer than everything within ``radius_px`` in ``b``, or colder."""
         kernel = np.ones((2 * radius_px + 1, 2 * radius_px + 1), dtype=np.uint8)
-        return np.asarray(a > cv2.dilate(b, kernel) + np.float32(self.residual_k), dtype=np.bool_)
+        r = np.float32(self.residual_k)
+        return np.asarray((a > cv2.dilate(b, kernel) + r) | (a < cv2.erode(b, kernel) - r), dtype=np.bool_)
 
     def align(self, image_ref: npt.ArrayLike) -> Alignment:
         """Align the next registered frame to the template (the first frame becomes the template).
