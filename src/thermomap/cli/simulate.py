@@ -8,7 +8,17 @@ from pathlib import Path
 __all__ = ["SCENARIOS", "add_arguments", "run"]
 
 # as thermomap.pipeline.simulate.SCENARIOS (not imported here: --help stays instant)
-SCENARIOS = ("intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity", "drive", "drive-weave")
+SCENARIOS = (
+    "intrinsics",
+    "plate",
+    "trihedron",
+    "scene",
+    "reflection",
+    "reflection-fine",
+    "emissivity",
+    "drive",
+    "drive-weave",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--frames",
         type=int,
         default=None,
-        help="frames (default: reflection 48, emissivity 60, drive 50 = 2 s)",
+        help="frames (default: reflection, reflection-fine 48, emissivity 60, drive 50 = 2 s)",
     )
     parser.add_argument(
         "--board",

@@ -33,7 +33,15 @@ from thermomap.sim.scenarios import (
 __all__ = ["SCENARIOS", "Scenario", "check_recording_out", "save_recording", "simulate"]
 
 Scenario = Literal[
-    "intrinsics", "plate", "trihedron", "scene", "reflection", "emissivity", "drive", "drive-weave"
+    "intrinsics",
+    "plate",
+    "trihedron",
+    "scene",
+    "reflection",
+    "reflection-fine",
+    "emissivity",
+    "drive",
+    "drive-weave",
 ]
 SCENARIOS: tuple[Scenario, ...] = (
     "intrinsics",
@@ -41,11 +49,12 @@ SCENARIOS: tuple[Scenario, ...] = (
     "trihedron",
     "scene",
     "reflection",
+    "reflection-fine",
     "emissivity",
     "drive",
     "drive-weave",
 )
-_DEFAULT_FRAMES = {"reflection": 48, "emissivity": 60, "drive": 50, "drive-weave": 50}
+_DEFAULT_FRAMES = {"reflection": 48, "reflection-fine": 48, "emissivity": 60, "drive": 50, "drive-weave": 50}
 _IMAGE_RATE_HZ = 25.0  # the simulated camera's frame rate (drive: --frames sets the duration)
 
 
@@ -70,7 +79,8 @@ def simulate(
         (calibration recordings), ``scene`` (a room of known temperatures, the rig stopping and moving),
         ``reflection`` or ``emissivity`` (a marked plate seen from a moving camera), ``drive`` (the room
         mapped from a robot driving at 1 m/s, turning 30 °/s, Velodyne point times) or ``drive-weave``
-        (0.5-1.5 m/s, ±45 °/s, the camera rolled 90°, Ouster point times stamped at the sweep's end).
+        (0.5-1.5 m/s, ±45 °/s, the camera rolled 90°, Ouster point times stamped at the sweep's end), ``reflection-fine``
+        (another marked plate with finely textured tape, a hot and a cold reflection changing size).
     seed
         Random seed: the same seed gives the same recording.
     lens
@@ -78,7 +88,7 @@ def simulate(
     poses
         Static target poses (``scene``: rig stops); default the scenario's.
     frames
-        Frames (``reflection``: 48, ``emissivity``: 60; ``drive``: 50 camera frames, i.e. 2 s).
+        Frames (``reflection``, ``reflection-fine``: 48, ``emissivity``: 60; ``drive``: 50 camera frames, i.e. 2 s).
     board
         The intrinsics scenario's checkerboard (``default`` or ``small``).
     snapshots
@@ -112,7 +122,7 @@ def simulate(
                 options, marker_every=4, half_out=3, heating_gradient_k=4.0, vignetting_k=3.0, auto_gain=True
             )
         return simulate_intrinsics(options, seed, progress)
-    if scenario in ("reflection", "emissivity"):
+    if scenario in ("reflection", "reflection-fine", "emissivity"):
         count = frames or _DEFAULT_FRAMES[scenario]
         return simulate_surfaces(scenario, SurfaceOptions(lens=lens, frames=count), seed, progress)
     if scenario in ("drive", "drive-weave"):

@@ -18,7 +18,17 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["average_update", "back_warp", "envelope_update", "mask_tiles", "threshold_map", "window_blobs"]
+__all__ = [
+    "average_update",
+    "back_warp",
+    "envelope_decide",
+    "envelope_finish",
+    "envelope_stats",
+    "mask_tiles",
+    "sliding_min",
+    "threshold_map",
+    "window_blobs",
+]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -92,56 +102,36 @@ def threshold_map(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def envelope_update(
-    image: Any,
-    buf: Any,
-    prefix: Any,
-    pos: int,
-    bias_k: float,
-    threshold_k: float,
-    edge_px: float,
-    threshold: Any,
-    background: Any,
-    corrected: Any,
-    mask: Any,
-) -> None:
-    """One envelope step: store ``image`` at block position ``pos``; write background, fill, mask.
+def sliding_min(image: Any, sign: float, buf: Any, prefix: Any, pos: int, out: Any) -> None:
+    """Store ``sign · image`` at block position ``pos``; ``out`` = its minimum over the window.
 
-    ``threshold`` is a scratch (rows, cols) buffer. Every loop runs over one row (views), float32.
+    ``sign = -1`` gives minus the window maximum. NaN only where all samples are NaN.
     """
     window, rows, cols = buf.shape
     last = pos == window - 1
-    bias = np.float32(bias_k)
+    sg = np.float32(sign)
     for i in range(rows):
-        x_row, stored, pre, bg = image[i], buf[pos, i], prefix[i], background[i]
+        x_row, stored, pre, o = image[i], buf[pos, i], prefix[i], out[i]
         if pos == 0:
             for j in range(cols):
-                stored[j] = x_row[j]
-                pre[j] = x_row[j]
+                x = sg * x_row[j]
+                stored[j] = x
+                pre[j] = x
         else:
             for j in range(cols):
-                x = x_row[j]
+                x = sg * x_row[j]
                 p = pre[j]
                 stored[j] = x
                 pre[j] = x if (x < p or p != p) else p
         if last:
             for j in range(cols):
-                bg[j] = pre[j] - bias
+                o[j] = pre[j]
         else:
             suffix = buf[pos + 1, i]
             for j in range(cols):
                 p = pre[j]
                 q = suffix[j]
-                bg[j] = (q if (q < p or p != p) else p) - bias
-    threshold_map(background, threshold_k, edge_px, threshold)
-    for i in range(rows):
-        x_row, bg, thr, hit_row, out = image[i], background[i], threshold[i], mask[i], corrected[i]
-        for j in range(cols):
-            b = bg[j]
-            x = x_row[j]
-            hit = x - b > thr[j]
-            hit_row[j] = hit
-            out[j] = b if hit else x
+                o[j] = q if (q < p or p != p) else p
     if last:  # the block is complete: its suffix minima, in place, for the next block
         for k in range(window - 2, -1, -1):
             for i in range(rows):
@@ -150,6 +140,147 @@ def envelope_update(
                     a = a_row[j]
                     q = s_row[j]
                     a_row[j] = q if (q < a or a != a) else a
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_stats(
+    image: Any,
+    low_buf: Any,
+    low_prefix: Any,
+    high_buf: Any,
+    high_prefix: Any,
+    pos: int,
+    mean: Any,
+    alpha: float,
+    bias_k: float,
+    threshold_k: float,
+    edge_px: float,
+    polarity: int,
+    scratch: Any,
+) -> None:
+    """First half of an envelope step: store ``image`` at block position ``pos`` of both envelopes.
+
+    ``scratch`` is a (6, rows, cols) float32 buffer; this writes the lower and upper envelopes
+    (bias-corrected) to ``scratch[0]``, ``scratch[1]``, their thresholds to ``scratch[2]``,
+    ``scratch[3]``, and copies of the envelopes with NaN as ``−inf`` / ``+inf`` to ``scratch[4]``,
+    ``scratch[5]`` (for the spatial extremes, taken by OpenCV in place). ``mean`` is the exponential
+    average of the pixel (weight ``alpha``), updated in place. ``polarity`` 0 (warm) skips the upper
+    envelope and the mean, 1 (cold) the lower one and the mean (their buffers keep stale values).
+    """
+    rows, cols = image.shape
+    use_low, use_high, use_mean = polarity != 1, polarity != 0, polarity == 2
+    low, high, thr_low, thr_high, low_x, high_x = (
+        scratch[0],
+        scratch[1],
+        scratch[2],
+        scratch[3],
+        scratch[4],
+        scratch[5],
+    )
+    if use_low:
+        sliding_min(image, 1.0, low_buf, low_prefix, pos, low)
+    if use_high:
+        sliding_min(image, -1.0, high_buf, high_prefix, pos, high)
+    bias = np.float32(bias_k)  # E[min of n noisy samples] (negative): the envelopes move inwards by it
+    a = np.float32(alpha)
+    inf = np.float32(np.inf)
+    for i in range(rows):
+        lo, hi, m_row, x_row, lx, hx = low[i], high[i], mean[i], image[i], low_x[i], high_x[i]
+        if use_low:
+            for j in range(cols):
+                lo_j = lo[j] - bias
+                lo[j] = lo_j
+                lx[j] = lo_j if lo_j == lo_j else -inf
+        if use_high:
+            for j in range(cols):
+                hi_j = -hi[j] + bias
+                hi[j] = hi_j
+                hx[j] = hi_j if hi_j == hi_j else inf
+        if use_mean:
+            for j in range(cols):
+                x = x_row[j]
+                m = m_row[j]
+                if m != m:
+                    m_row[j] = x
+                elif x == x:
+                    m_row[j] = m + a * (x - m)
+    if use_low:
+        threshold_map(low, threshold_k, edge_px, thr_low)
+    if use_high:
+        threshold_map(high, threshold_k, edge_px, thr_high)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_decide(
+    image: Any,
+    low: Any,
+    high: Any,
+    thr_low: Any,
+    thr_high: Any,
+    low_tol: Any,
+    high_tol: Any,
+    mean: Any,
+    polarity: int,
+    cold_ratio: float,
+    background: Any,
+    mask: Any,
+    sure: Any,
+) -> None:
+    """Second half: per pixel the background (``low`` = ``L``, or ``high`` = ``U`` for cold), the
+    pixel's own test into ``mask`` and the test against the envelope's spatial extreme (``low_tol``:
+    largest ``L`` nearby, ``high_tol``: smallest ``U``) into ``sure`` (uint8).
+
+    ``polarity``: 0 warm reflections only (background ``L``), 1 cold only (``U``), 2 both (``U`` where
+    ``U − M < cold_ratio · (M − L)``; a firm pixel must then also be off its mean ``M`` by the
+    threshold on the same side: near an edge moved by registration neither envelope need be the
+    background).
+    """
+    rows, cols = image.shape
+    rho = np.float32(cold_ratio)
+    for i in range(rows):
+        lo, hi, tl, th, lt, ht = low[i], high[i], thr_low[i], thr_high[i], low_tol[i], high_tol[i]
+        x_row, m_row, bg, hit_row, st = image[i], mean[i], background[i], mask[i], sure[i]
+        if polarity == 0:
+            for j in range(cols):
+                x = x_row[j]
+                b = lo[j]
+                bg[j] = b
+                hit_row[j] = x - b > tl[j]
+                st[j] = x - lt[j] > tl[j]
+        elif polarity == 1:
+            for j in range(cols):
+                x = x_row[j]
+                b = hi[j]
+                bg[j] = b
+                hit_row[j] = b - x > th[j]
+                st[j] = ht[j] - x > th[j]
+        else:
+            for j in range(cols):
+                x = x_row[j]
+                m = m_row[j]
+                if (hi[j] - m) < rho * (m - lo[j]):
+                    b = hi[j]
+                    off = m - x > th[j]  # and colder than the pixel's mean
+                    hit_row[j] = b - x > th[j]
+                    st[j] = off and ht[j] - x > th[j]
+                else:
+                    b = lo[j]
+                    off = x - m > tl[j]  # and warmer than the pixel's mean
+                    hit_row[j] = x - b > tl[j]
+                    st[j] = off and x - lt[j] > tl[j]
+                bg[j] = b
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def envelope_finish(image: Any, background: Any, near: Any, mask: Any, corrected: Any) -> None:
+    """Last step: ``mask &= near`` (within reach of a firm pixel); fill the masked pixels."""
+    rows, cols = image.shape
+    for i in range(rows):
+        x_row, bg, nr, hit_row, out = image[i], background[i], near[i], mask[i], corrected[i]
+        for j in range(cols):
+            hit = hit_row[j] and nr[j] != 0
+            hit_row[j] = hit
+            out[j] = bg[j] if hit else x_row[j]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
