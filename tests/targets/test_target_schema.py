@@ -296,3 +296,56 @@ def test_marked_plate_reads_its_shapes() -> None:
     assert isinstance(triangle, PolygonShape) and triangle.name == "triangle" and triangle.stroke_m == 0.02
     assert isinstance(square, PolygonShape) and square.stroke_m is None and square.vertices_m.shape == (4, 2)
     assert isinstance(circle, CircleShape) and circle.centre_m == (0.40, 0.22) and circle.diameter_m == 0.12
+
+
+MARKER_SHAPE_PLATE = """\
+type: marked_plate
+plate_size_m: [0.56, 0.70]
+markers_m: [[0.06, 0.06], [0.50, 0.06], [0.50, 0.64], [0.06, 0.64]]
+"""
+
+
+@pytest.mark.parametrize(
+    ("shape", "kind", "axes", "enclosing"),
+    [
+        ("{kind: circle, diameter_m: 0.05}", "circle", (0.05, 0.05), 0.05),
+        ("{kind: ellipse, axes_m: [0.08, 0.04], angle_deg: 30}", "ellipse", (0.08, 0.04), 0.08),
+        ("{kind: square, side_m: 0.04}", "square", (0.04, 0.04), 0.04 * 2**0.5),
+    ],
+)
+def test_marker_shapes_read_round_trip_and_paint(
+    tmp_path: Path, shape: str, kind: str, axes: tuple[float, float], enclosing: float
+) -> None:
+    target = target_from_dict(yaml.safe_load(MARKER_SHAPE_PLATE + f"marker_shape: {shape}\n"))
+    assert isinstance(target, MarkedPlateTarget)
+    assert target.marker.kind == kind and target.marker.axes_m == axes
+    assert target.marker_diameter_m == pytest.approx(enclosing)
+    save_target(tmp_path / "t.yml", target)
+    assert load_target(tmp_path / "t.yml") == target
+    # painted area of one marker on a 0.5 mm grid against the shape's own area
+    g = np.arange(-0.06, 0.06, 0.0005) + 0.00025
+    gx, gy = np.meshgrid(g + 0.06, g + 0.06)
+    painted = target.painted_mask(np.column_stack([gx.ravel(), gy.ravel()]))
+    assert painted.sum() * 0.0005**2 == pytest.approx(target.marker.area_m2, rel=0.02)
+    if kind == "ellipse":  # the long axis turned 30° from x towards y
+        c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+        assert target.painted_mask(np.array([[0.06 + 0.039 * c, 0.06 + 0.039 * s]]))[0]
+        assert not target.painted_mask(np.array([[0.06 + 0.039 * c, 0.06 - 0.039 * s]]))[0]
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ("", "marker_diameter_m or marker_shape"),
+        ("marker_shape: {kind: hexagon, side_m: 0.04}", "unknown kind 'hexagon'"),
+        ("marker_shape: {kind: ellipse, axes_m: [0.08]}", "axes_m must be [x, x]"),
+        ("marker_shape: {kind: square, side_m: -0.04}", "side_m must be positive"),
+        ("marker_shape: {kind: square, side_m: 0.04, axes_m: [1, 2]}", "unknown key(s) axes_m"),
+        ("marker_diameter_m: 0.03\nmarker_shape: {kind: square, side_m: 0.04}", "enclosing diameter"),
+        ("marker_shape: {kind: ellipse, axes_m: [0.2, 0.04]}", "does not fit"),
+    ],
+)
+def test_bad_marker_shapes_raise_input_error(extra: str, needle: str) -> None:
+    with pytest.raises(InputError) as err:
+        target_from_dict(yaml.safe_load(MARKER_SHAPE_PLATE + extra + "\n"), source="t.yml")
+    assert needle in str(err.value) and "t.yml" in str(err.value)

@@ -1,11 +1,13 @@
 """Find the markers of a ``marked_plate`` target in a thermal frame.
 
-The markers are high-emissivity discs on a low-emissivity plate: with ``polarity: hot`` they are warm
-blobs on a cold-looking plate. Detection (method):
+The markers are high-emissivity discs, ellipses or squares (the target's ``marker_shape``) on a
+low-emissivity plate: with ``polarity: hot`` they are warm blobs on a cold-looking plate. Detection (method):
 
 1. threshold half-way between the image's median and its 99.5th percentile (``cold``: the mirror);
-2. connected components of the right size and fill (an ellipse fills π/4 of its box), so that the
-   taped outlines (strokes: low fill) and specks drop out;
+2. connected components of the right size and fill, so that the taped outlines (strokes: low fill)
+   and specks drop out: discs seen at an angle are ellipses, which fill π/4 of their box; ellipse and
+   square markers (any rotation) are told by their solidity, the share of their convex hull they fill,
+   and an elongation of at most six times the marker's own;
 3. sub-pixel centres: centroid weighted by the temperature above the threshold level, clipped at the
    blob's own plateau so that a warm reflection touching the blob weighs no more than the marker;
 4. the M candidates that fit the marker layout: every M-subset, ordered by angle around its centroid
@@ -30,7 +32,7 @@ import numpy.typing as npt
 
 from thermomap.errors import ThermomapError
 from thermomap.reflection._kernels import window_blobs
-from thermomap.targets import MarkedPlateTarget
+from thermomap.targets import MarkedPlateTarget, MarkerShape
 
 __all__ = ["MarkerDetection", "MarkerNotFoundError", "MarkerTracker", "check_image_k", "detect_markers"]
 
@@ -42,6 +44,7 @@ ImageF = npt.NDArray[np.float32]
 _MAX_CANDIDATES = 12
 _MIN_AREA_PX = 6
 _THRESHOLD_FRACTIONS = (0.35, 0.2, 0.5)
+_MIN_SOLIDITY = 0.8  # filled ellipses and squares; a taped outline fills about half its hull
 _PROBE_CACHE: list[tuple[MarkedPlateTarget, _ShapeProbe]] = []
 
 
@@ -83,10 +86,16 @@ def _signed(image: ImageF, target: MarkedPlateTarget) -> ImageF:
     return image if target.polarity == "hot" else -image
 
 
-def _blobs(signed: ImageF, threshold: float, offset: tuple[int, int] = (0, 0)) -> tuple[Array, Array]:
-    """Centres (N, 2) and areas (N,) of the filled, roundish components above ``threshold``."""
+def _blobs(
+    signed: ImageF, threshold: float, offset: tuple[int, int] = (0, 0), marker: MarkerShape | None = None
+) -> tuple[Array, Array]:
+    """Centres (N, 2) and areas (N,) of the filled, marker-like components above ``threshold``.
+
+    ``marker`` ``None`` or a circle: roundish components (an ellipse's fill of its box); an ellipse or a
+    square: solid components (of their convex hull) no more elongated than six times the marker.
+    """
     binary = (signed > threshold).astype(np.uint8)
-    n, _labels, stats, _centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    n, labels, stats, _centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
     stats = stats[1:]
     if n <= 1:
         return np.empty((0, 2)), np.empty(0)
@@ -94,7 +103,14 @@ def _blobs(signed: ImageF, threshold: float, offset: tuple[int, int] = (0, 0)) -
     w = stats[:, cv2.CC_STAT_WIDTH].astype(np.float64)
     h = stats[:, cv2.CC_STAT_HEIGHT].astype(np.float64)
     fill = area / (w * h)
-    keep = (area >= _MIN_AREA_PX) & (fill > 0.6) & (fill < 0.95) & (np.maximum(w, h) < 6 * np.minimum(w, h))
+    if marker is None or marker.kind == "circle":
+        keep = (
+            (area >= _MIN_AREA_PX) & (fill > 0.6) & (fill < 0.95) & (np.maximum(w, h) < 6 * np.minimum(w, h))
+        )
+    else:
+        keep = (area > 12) & (fill > 0.3) & (np.maximum(w, h) < 6 * marker.aspect * np.minimum(w, h))
+        for i in np.flatnonzero(keep):  # the few components that may be markers
+            keep[i] = _solidity(np.asarray(labels, dtype=np.int32), i + 1, stats[i]) > _MIN_SOLIDITY
     keep |= (area >= _MIN_AREA_PX) & (area <= 12) & (fill > 0.5)  # tiny discs are blocky
     idx = np.flatnonzero(keep)
     centres = np.empty((len(idx), 2))
@@ -103,6 +119,17 @@ def _blobs(signed: ImageF, threshold: float, offset: tuple[int, int] = (0, 0)) -
         centres[k] = _weighted_centre(signed, threshold, x0, y0, bw, bh)
     centres += np.asarray(offset, dtype=np.float64)
     return centres, area[idx]
+
+
+def _solidity(labels: npt.NDArray[np.int32], label: int, stat: npt.NDArray[np.int32]) -> float:
+    """Pixels of one component over the area of its convex hull (pixel squares, not centres)."""
+    x0, y0, bw, bh = (int(v) for v in stat[:4])
+    ys, xs = np.nonzero(labels[y0 : y0 + bh, x0 : x0 + bw] == label)
+    corners = np.concatenate([np.column_stack([xs + dx, ys + dy]) for dx in (0, 1) for dy in (0, 1)]).astype(
+        np.float32
+    )
+    hull = cv2.convexHull(corners)
+    return float(len(xs)) / max(float(cv2.contourArea(hull)), 1.0)
 
 
 def _weighted_centre(signed: ImageF, threshold: float, x0: int, y0: int, bw: int, bh: int) -> Array:
@@ -188,7 +215,7 @@ def _ordered_cyclic(points: Array) -> npt.NDArray[np.intp]:
 
 def _search(signed: ImageF, threshold: float, target: MarkedPlateTarget) -> tuple[float, Array, Array] | None:
     """Best (score, centres, homography) at one threshold, or None."""
-    centres, areas = _blobs(signed, threshold)
+    centres, areas = _blobs(signed, threshold, marker=target.marker)
     m = len(target.markers_m)
     if len(centres) < m:
         return None
@@ -197,7 +224,7 @@ def _search(signed: ImageF, threshold: float, target: MarkedPlateTarget) -> tupl
         centres, areas = centres[order], areas[order]
     layout = np.asarray(target.markers_m, dtype=np.float64)
     layout_order = _ordered_cyclic(layout)
-    disc_m2 = np.pi * (target.marker_diameter_m / 2) ** 2
+    marker_m2 = target.marker.area_m2
     probe = _probe(target)
     best: tuple[float, Array, Array] | None = None
     for subset in itertools.combinations(range(len(centres)), m):
@@ -211,7 +238,7 @@ def _search(signed: ImageF, threshold: float, target: MarkedPlateTarget) -> tupl
             H = _homography(layout, dst)
             if H is None:
                 continue
-            predicted = _area_scale(H, layout) * disc_m2
+            predicted = _area_scale(H, layout) * marker_m2
             ratio = sub_areas[perm] / np.maximum(predicted, 1e-9)
             if not np.all((ratio > 0.5) & (ratio < 2.0)):
                 continue
@@ -330,7 +357,10 @@ class MarkerTracker:
             return None
         window = signed[y0:y1, x0:x1]
         lo, hi = float(window.min()), float(window.max())
-        centres, areas = window_blobs(window, (lo + hi) / 2, _MIN_AREA_PX)
+        if self.target.marker.kind == "circle":
+            centres, areas = window_blobs(window, (lo + hi) / 2, _MIN_AREA_PX)
+        else:
+            centres, areas = _blobs(window, (lo + hi) / 2, marker=self.target.marker)
         if len(centres) == 0:
             return None
         centres = centres + np.array([x0, y0], dtype=np.float64)

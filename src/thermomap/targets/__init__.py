@@ -1,7 +1,14 @@
 """Calibration targets: patterns, plates, the trihedron and their ``target.yml`` schema."""
 
 from thermomap.targets.patterns import CheckerboardPattern, CircleGridPattern, Polarity
-from thermomap.targets.plate import CircleShape, MarkedPlateTarget, PlateTarget, PolygonShape, Shape
+from thermomap.targets.plate import (
+    CircleShape,
+    MarkedPlateTarget,
+    MarkerShape,
+    PlateTarget,
+    PolygonShape,
+    Shape,
+)
 from thermomap.targets.schema import (
     Target,
     load_target,
@@ -17,6 +24,7 @@ __all__ = [
     "CircleGridPattern",
     "CircleShape",
     "MarkedPlateTarget",
+    "MarkerShape",
     "PlateTarget",
     "Polarity",
     "PolygonShape",

@@ -9,14 +9,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from thermomap.targets.patterns import CheckerboardPattern, Polarity, check_points_xy, positive
 
-__all__ = ["CircleShape", "MarkedPlateTarget", "PlateTarget", "PolygonShape", "Shape"]
+__all__ = [
+    "MARKER_KINDS",
+    "CircleShape",
+    "MarkedPlateTarget",
+    "MarkerKind",
+    "MarkerShape",
+    "PlateTarget",
+    "PolygonShape",
+    "Shape",
+]
 
 _FIT_TOL_M = 1e-9
 
@@ -222,11 +231,89 @@ class CircleShape:
 Shape = PolygonShape | CircleShape
 
 
+MarkerKind = Literal["circle", "ellipse", "square"]
+MARKER_KINDS: tuple[MarkerKind, ...] = ("circle", "ellipse", "square")
+
+
+@dataclass(frozen=True)
+class MarkerShape:
+    """The outline of every marker of a marked plate, centred on each marker centre.
+
+    Attributes
+    ----------
+    kind
+        ``circle`` (a disc), ``ellipse`` or ``square`` (filled).
+    axes_m
+        ``(a, b)`` in metres: the full sizes along the shape's own two axes. A circle's diameter and a
+        square's side give ``a == b``; an ellipse has its two axes (``a`` along plate ``x`` before rotation).
+    angle_deg
+        Rotation of the shape's ``a`` axis from plate ``x`` towards plate ``y``, degrees.
+    """
+
+    kind: MarkerKind
+    axes_m: tuple[float, float]
+    angle_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in MARKER_KINDS:
+            raise ValueError(f"marker kind must be one of {', '.join(MARKER_KINDS)}, got {self.kind!r}")
+        pair = tuple(self.axes_m)
+        if len(pair) != 2:
+            raise ValueError(f"marker axes_m must be two sizes, got {self.axes_m!r}")
+        a, b = positive(pair[0], "marker axis"), positive(pair[1], "marker axis")
+        if self.kind != "ellipse" and a != b:
+            raise ValueError(f"a {self.kind} marker has one size, got axes {a} and {b}")
+        object.__setattr__(self, "axes_m", (a, b))
+        angle = float(self.angle_deg)
+        if not math.isfinite(angle):
+            raise ValueError(f"marker angle_deg must be finite, got {self.angle_deg!r}")
+        object.__setattr__(self, "angle_deg", angle)
+
+    @classmethod
+    def circle(cls, diameter_m: float) -> MarkerShape:
+        return cls("circle", (diameter_m, diameter_m))
+
+    @property
+    def area_m2(self) -> float:
+        """Area of one marker, m²."""
+        a, b = self.axes_m
+        return a * b if self.kind == "square" else math.pi * a * b / 4
+
+    @property
+    def enclosing_diameter_m(self) -> float:
+        """Diameter of the smallest circle about the centre that holds the marker, metres."""
+        a, b = self.axes_m
+        return math.hypot(a, b) if self.kind == "square" else max(a, b)
+
+    @property
+    def aspect(self) -> float:
+        """Ratio of the longer to the shorter axis (1 for circles and squares)."""
+        return max(self.axes_m) / min(self.axes_m)
+
+    def contains(self, offsets_m: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+        """(N,) True where offsets (N, 2) from a marker centre, metres, lie on the marker."""
+        c, s = math.cos(math.radians(self.angle_deg)), math.sin(math.radians(self.angle_deg))
+        u = offsets_m[:, 0] * c + offsets_m[:, 1] * s
+        v = -offsets_m[:, 0] * s + offsets_m[:, 1] * c
+        a, b = self.axes_m[0] / 2, self.axes_m[1] / 2
+        if self.kind == "square":
+            return np.asarray((np.abs(u) <= a) & (np.abs(v) <= b), dtype=np.bool_)
+        return np.asarray((u / a) ** 2 + (v / b) ** 2 <= 1.0, dtype=np.bool_)
+
+    def extent_m(self) -> tuple[float, float]:
+        """Half sizes ``(along x, along y)`` of the marker's axis-aligned box, metres."""
+        c, s = abs(math.cos(math.radians(self.angle_deg))), abs(math.sin(math.radians(self.angle_deg)))
+        a, b = self.axes_m[0] / 2, self.axes_m[1] / 2
+        if self.kind == "square":
+            return (a * c + b * s, a * s + b * c)
+        return (math.hypot(a * c, b * s), math.hypot(a * s, b * c))
+
+
 @dataclass(frozen=True, eq=False)
 class MarkedPlateTarget:
     """A low-emissivity (aluminium) plate with high-emissivity markers, for reflection/emissivity work.
 
-    The markers (round tags, seen as ellipses) register images of the plate taken from
+    The markers (round tags by default; ellipses or squares with ``marker_shape``) register images of the plate taken from
     different viewing angles; the optional shapes describe further high-emissivity areas
     (the original SmokeBot plate's duct-tape triangle, square and circle) as ground truth for material maps.
 
@@ -237,12 +324,16 @@ class MarkedPlateTarget:
     markers_m
         (M, 2) marker centres in plate coordinates, metres; M ≥ 4 (a homography needs four).
     marker_diameter_m
-        Marker diameter, metres; markers lie wholly on the plate and do not touch.
+        Marker diameter, metres; markers lie wholly on the plate and do not touch. With
+        ``marker_shape``, the diameter of the circle that holds one marker
+        (:attr:`MarkerShape.enclosing_diameter_m`, or more).
     polarity
         How the markers appear: ``hot`` by default, since high-emissivity tags on a heated
         aluminium plate look warmer than the plate.
     shapes
         Further high-emissivity areas on the plate.
+    marker_shape
+        The markers' outline; ``None``: discs of ``marker_diameter_m`` (see :attr:`marker`).
     """
 
     type: ClassVar[str] = "marked_plate"
@@ -252,6 +343,7 @@ class MarkedPlateTarget:
     marker_diameter_m: float
     polarity: Polarity = "hot"
     shapes: tuple[Shape, ...] = field(default=())
+    marker_shape: MarkerShape | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "plate_size_m", _plate_size(self.plate_size_m))
@@ -266,8 +358,17 @@ class MarkedPlateTarget:
         object.__setattr__(self, "marker_diameter_m", diameter)
         if self.polarity not in ("cold", "hot"):
             raise ValueError(f"polarity must be 'cold' or 'hot', got {self.polarity!r}")
-        r = diameter / 2
-        low, high = markers.min(axis=0) - r, markers.max(axis=0) + r
+        if self.marker_shape is not None:
+            if not isinstance(self.marker_shape, MarkerShape):
+                raise ValueError(f"marker_shape must be a MarkerShape, got {self.marker_shape!r}")
+            if diameter < self.marker_shape.enclosing_diameter_m - _FIT_TOL_M:
+                raise ValueError(
+                    f"marker_diameter_m {diameter} is smaller than the {self.marker_shape.kind} marker's "
+                    f"enclosing diameter {self.marker_shape.enclosing_diameter_m:.4g} m"
+                )
+        reach = np.asarray(self.marker.extent_m())
+        low = markers.min(axis=0) - reach
+        high = markers.max(axis=0) + reach
         _check_fits((low[0], low[1], high[0], high[1]), self.plate_size_m, "the markers", "plate")
         gaps = np.linalg.norm(markers[:, None, :] - markers[None, :, :], axis=2)
         np.fill_diagonal(gaps, np.inf)
@@ -292,6 +393,7 @@ class MarkedPlateTarget:
             and self.marker_diameter_m == other.marker_diameter_m
             and self.polarity == other.polarity
             and self.shapes == other.shapes
+            and self.marker == other.marker
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -299,6 +401,11 @@ class MarkedPlateTarget:
     def corner_points(self) -> npt.NDArray[np.float64]:
         """(4, 3) plate corners in metres: top-left, top-right, bottom-right, bottom-left."""
         return _corner_points(*self.plate_size_m)
+
+    @property
+    def marker(self) -> MarkerShape:
+        """The markers' outline: ``marker_shape``, or a disc of ``marker_diameter_m``."""
+        return self.marker_shape or MarkerShape.circle(self.marker_diameter_m)
 
     def marker_points(self) -> npt.NDArray[np.float64]:
         """(M, 3) marker centres in the plate frame, metres."""
@@ -311,10 +418,10 @@ class MarkedPlateTarget:
     def painted_mask(self, points_xy_m: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """(N,) True where plate points (N, 2) in metres lie on a marker or a shape (high emissivity)."""
         points = check_points_xy(points_xy_m)
-        r2 = (self.marker_diameter_m / 2) ** 2
+        marker = self.marker
         mask = np.zeros(points.shape[0], dtype=np.bool_)
         for centre in self.markers_m:
-            mask |= np.sum((points - centre) ** 2, axis=1) <= r2
+            mask |= marker.contains(points - centre)
         for shape in self.shapes:
             mask |= shape.contains(points)
         return mask

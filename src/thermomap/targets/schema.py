@@ -16,6 +16,7 @@ Three types::
     marker_diameter_m: 0.04
     markers_m: [[0.04, 0.04], [0.52, 0.04], [0.52, 0.66], [0.04, 0.66]]   # (M >= 4, 2) centres
     polarity: hot                    # optional; markers look hot on a heated aluminium plate
+    marker_shape: {kind: ellipse, axes_m: [0.06, 0.035], angle_deg: 0}   # optional, instead of the diameter
     shapes:                          # optional further high-emissivity areas
       - {kind: polygon, name: triangle, vertices_m: [[0.1, 0.3], [0.25, 0.3], [0.175, 0.17]], stroke_m: 0.02}
       - {kind: circle, name: ring, centre_m: [0.4, 0.25], diameter_m: 0.12, stroke_m: 0.02}
@@ -25,6 +26,10 @@ A pattern's ``kind`` is ``checkerboard`` (``inner_corners: [cols, rows]``, ``squ
 ``diameter_m``); ``origin_m`` is the first inner corner / circle centre (omitted: the pattern
 is centred on its plate or face) and ``polarity`` is ``cold`` (default) or ``hot``. A shape's
 ``stroke_m`` is the width of a tape stripe along its outline; without it the shape is filled.
+A ``marker_shape`` is ``{kind: circle, diameter_m}``, ``{kind: ellipse, axes_m: [a, b]}`` (its two full
+axes, ``a`` along ``x``) or ``{kind: square, side_m}``, each with an optional ``angle_deg`` (rotation from
+``x`` towards ``y``); with it ``marker_diameter_m`` may be left out (it then is the diameter of the circle
+holding one marker, which keeps markers from touching); without it markers are discs of ``marker_diameter_m``.
 Sizes are in metres and must be positive; unknown keys are errors (they are usually typos);
 patterns, circles, markers and shapes must lie wholly on their plate or face.
 """
@@ -50,7 +55,14 @@ from thermomap.targets.patterns import (
     CircleGridPattern,
     Polarity,
 )
-from thermomap.targets.plate import CircleShape, MarkedPlateTarget, PlateTarget, PolygonShape, Shape
+from thermomap.targets.plate import (
+    CircleShape,
+    MarkedPlateTarget,
+    MarkerShape,
+    PlateTarget,
+    PolygonShape,
+    Shape,
+)
 from thermomap.targets.trihedron import TrihedronTarget
 
 __all__ = ["Target", "load_target", "load_target_as", "save_target", "target_from_dict", "target_to_dict"]
@@ -62,12 +74,20 @@ _T = TypeVar("_T")
 _TARGET_KEYS = {
     "plate": ({"type", "plate_size_m", "pattern"}, set()),
     "trihedron": ({"type", "face_size_m", "pattern"}, set()),
-    "marked_plate": ({"type", "plate_size_m", "markers_m", "marker_diameter_m"}, {"polarity", "shapes"}),
+    "marked_plate": (
+        {"type", "plate_size_m", "markers_m"},
+        {"marker_diameter_m", "marker_shape", "polarity", "shapes"},
+    ),
 }
 _PATTERN_KEYS = {
     "checkerboard": ({"kind", "inner_corners", "square_m"}, {"origin_m", "polarity"}),
     "circles_symmetric": ({"kind", "grid", "spacing_m", "diameter_m"}, {"origin_m", "polarity"}),
     "circles_asymmetric": ({"kind", "grid", "spacing_m", "diameter_m"}, {"origin_m", "polarity"}),
+}
+_MARKER_KEYS = {
+    "circle": ({"kind", "diameter_m"}, {"angle_deg"}),
+    "ellipse": ({"kind", "axes_m"}, {"angle_deg"}),
+    "square": ({"kind", "side_m"}, {"angle_deg"}),
 }
 _SHAPE_KEYS = {
     "polygon": ({"kind", "vertices_m"}, {"stroke_m", "name"}),
@@ -220,6 +240,28 @@ def _shape(data: object, index: int, source: PathLike | None) -> Shape:
     return reader.build(lambda: CircleShape((centre[0], centre[1]), diameter, stroke, name))
 
 
+def _marker_shape(data: object, source: PathLike | None) -> MarkerShape:
+    reader = _Reader(data, "marker_shape", source)
+    reader.check_keys(_MARKER_KEYS, "kind")
+    kind = reader.data["kind"]
+    angle = reader.number("angle_deg", positive=False) if "angle_deg" in reader.data else 0.0
+    if kind == "ellipse":
+        a, b = reader.numbers("axes_m", 2, positive=True)
+    else:
+        a = b = reader.number("diameter_m" if kind == "circle" else "side_m")
+    return reader.build(lambda: MarkerShape(kind, (a, b), angle))
+
+
+def _markers(reader: _Reader, source: PathLike | None) -> tuple[float, MarkerShape | None]:
+    """``marker_diameter_m`` and ``marker_shape`` of a marked plate: at least one of them."""
+    shape = _marker_shape(reader.data["marker_shape"], source) if "marker_shape" in reader.data else None
+    if "marker_diameter_m" in reader.data:
+        return reader.number("marker_diameter_m"), shape
+    if shape is None:
+        reader.fail("missing key(s) marker_diameter_m or marker_shape for type marked_plate")
+    return shape.enclosing_diameter_m, shape
+
+
 def target_from_dict(data: Mapping[str, Any], source: PathLike | None = None) -> Target:
     """Build a target from its ``target.yml`` mapping (see the module docstring for the schema).
 
@@ -250,13 +292,15 @@ def target_from_dict(data: Mapping[str, Any], source: PathLike | None = None) ->
         assert isinstance(board, CheckerboardPattern)
         return reader.build(lambda: PlateTarget((width, height), board))
     markers = reader.points("markers_m", 4)
-    diameter = reader.number("marker_diameter_m")
+    diameter, marker_shape = _markers(reader, source)
     polarity = reader.polarity("hot")
     shapes_data = reader.data.get("shapes", [])
     if not isinstance(shapes_data, list):
         reader.fail(f"shapes must be a list, got {type(shapes_data).__name__}")
     shapes = tuple(_shape(item, i, source) for i, item in enumerate(shapes_data))
-    return reader.build(lambda: MarkedPlateTarget((width, height), markers, diameter, polarity, shapes))
+    return reader.build(
+        lambda: MarkedPlateTarget((width, height), markers, diameter, polarity, shapes, marker_shape)
+    )
 
 
 def _pattern_to_dict(pattern: CheckerboardPattern | CircleGridPattern) -> dict[str, Any]:
@@ -292,6 +336,16 @@ def _shape_to_dict(shape: Shape) -> dict[str, Any]:
     return out
 
 
+def _marker_shape_to_dict(shape: MarkerShape) -> dict[str, Any]:
+    out: dict[str, Any] = {"kind": shape.kind}
+    if shape.kind == "ellipse":
+        out["axes_m"] = list(shape.axes_m)
+    else:
+        out["diameter_m" if shape.kind == "circle" else "side_m"] = shape.axes_m[0]
+    out["angle_deg"] = shape.angle_deg
+    return out
+
+
 def target_to_dict(target: Target) -> dict[str, Any]:
     """The ``target.yml`` mapping of ``target``: plain lists, floats and strings, optional keys included."""
     if isinstance(target, TrihedronTarget):
@@ -305,6 +359,8 @@ def target_to_dict(target: Target) -> dict[str, Any]:
         out["pattern"] = _pattern_to_dict(target.pattern)
         return out
     out["marker_diameter_m"] = target.marker_diameter_m
+    if target.marker_shape is not None:
+        out["marker_shape"] = _marker_shape_to_dict(target.marker_shape)
     out["markers_m"] = target.markers_m.tolist()
     out["polarity"] = target.polarity
     if target.shapes:
