@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -58,22 +59,12 @@ def test_bad_prior_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert "contact_sigma_k" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The issue's numbers on `simulate emissivity` (12 views, 0-70°), scored on the reference view's pixels
-    more than BORDER_PX from another material or the plate edge; pixels left unclassified count as wrong."""
+def _score(recording: Path, out: Path, plate_k: float, tape_k: float) -> tuple[dict[str, Any], np.ndarray]:
+    """Check the issue's numbers on the reference view's pixels more than BORDER_PX from another material
+    or the plate edge (pixels left unclassified or uncorrected count as wrong); returns the summary and the
+    metal pixels scored."""
     from thermomap.emissivity import DIELECTRIC, METAL
     from thermomap.io import read_image
-
-    out = tmp_path / "out"
-    args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
-    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
-    assert main([*args, "--contact-sigma-k", "1", "--baseline-stride", "6"]) == 0
-    printed = capsys.readouterr().out
-    assert "12 frames used, 0 skipped" in printed and "metal" in printed and "dielectric" in printed
-    assert "seed per-pixel baseline" in printed
-    for name in ("materials.png", "materials.npy", "corrected_k.tiff", "sigma_k.tiff", "before_after.png"):
-        assert (out / name).stat().st_size > 0, name
 
     truth = np.load(recording / "ground_truth.npz")
     info = yaml.safe_load((out / "summary.yml").read_text())
@@ -90,8 +81,28 @@ def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.C
 
     corrected_k = read_image(out / "corrected_k.tiff").image
     assert corrected_k.dtype == np.float32 and corrected_k.shape == labels.shape
-    assert np.mean(np.abs(corrected_k[metal] - T_PLATE_K) <= 2.0) >= 0.90  # NaN counts as a miss
-    assert np.mean(np.abs(corrected_k[tape] - T_TAPE_K) <= 0.5) >= 0.95
+    assert np.mean(np.abs(corrected_k[metal] - plate_k) <= 2.0) >= 0.90  # NaN counts as a miss
+    assert np.mean(np.abs(corrected_k[tape] - tape_k) <= 0.5) >= 0.95
+    assert info["constraints"]["contact_sigma_k"] == 1.0  # the default: tape on the plate is one body
+    assert all(entry["determined"] for entry in info["determination"].values()), info["determination"]
+    return info, metal
+
+
+@pytest.mark.slow
+def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's numbers with the defaults on `simulate emissivity` (12 views, 0-70°)."""
+    from thermomap.io import read_image
+
+    out = tmp_path / "out"
+    args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
+    assert main([*args, "--baseline-stride", "6"]) == 0
+    printed = capsys.readouterr().out
+    assert "12 frames used, 0 skipped" in printed and "metal" in printed and "dielectric" in printed
+    assert "seed per-pixel baseline" in printed and "poorly determined" not in printed
+    for name in ("materials.png", "materials.npy", "corrected_k.tiff", "sigma_k.tiff", "before_after.png"):
+        assert (out / name).stat().st_size > 0, name
+    info, metal = _score(recording, out, T_PLATE_K, T_TAPE_K)
     raw_median_k = info["classes"]["metal"]["apparent_k"]["median"]
     assert raw_median_k < T_PLATE_K - 15.0  # the raw image is ~21 K too cold: the correction matters
     fitted = {m["label"]: m for m in info["materials"]}
@@ -105,7 +116,60 @@ def test_emissivity_end_to_end(recording: Path, tmp_path: Path, capsys: pytest.C
     assert np.mean(np.abs(baseline_k[fitted_metal] - T_PLATE_K) <= 2.0) < 0.2
     assert info["baseline"]["metal"]["pixels"] >= fitted_metal.sum()
 
-    assert main([*args, "--contact-sigma-k", "1"]) == 2  # the folder exists now
+    assert main(args) == 2  # the folder exists now
+
+
+@pytest.mark.slow
+def test_without_contact_the_metal_is_said_to_be_undetermined(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """`--no-contact` on the same recording: radiometry alone leaves the bare metal's temperature to a few
+    kelvin; the printed summary, the log (stderr) and summary.yml say so and name what would determine it."""
+    out = tmp_path / "out"
+    args = ["emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
+    args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out), "--no-contact"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "warning: the metal's corrected temperature is poorly determined" in printed
+    logged = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any("metal's corrected temperature is poorly determined" in m for m in logged), logged
+    info = yaml.safe_load((out / "summary.yml").read_text())
+    assert info["constraints"]["contact_sigma_k"] is None
+    metal = info["determination"]["metal"]
+    assert not metal["determined"] and metal["median_sigma_k"] > 1.0
+    assert any("median sigma" in r for r in metal["reasons"])
+    fixes = " ".join(metal["would_determine_it"])
+    assert "thermal contact" in fixes and "--ambient-k" in fixes and "oblique" in fixes
+    assert info["determination"]["dielectric"]["determined"]
+
+
+@pytest.fixture(scope="module")
+def oxidised(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from thermomap.sim.recording import write_recording
+    from thermomap.sim.scenarios import OxidisedPlateOptions, simulate_oxidised_plate
+
+    out = tmp_path_factory.mktemp("emis_ox") / "rec"
+    write_recording(simulate_oxidised_plate(OxidisedPlateOptions(frames=12), seed=3), out)
+    return out
+
+
+@pytest.mark.slow
+def test_emissivity_defaults_on_the_oxidised_plate(oxidised: Path, tmp_path: Path) -> None:
+    """The second, different recording (oxidised aluminium n 3.0, k 10.8, elliptic tags, other tape
+    layout, 283 K room, the orbit the other way round): the same numbers with the defaults."""
+    from thermomap.sim.scenarios import OxidisedPlateOptions
+    from thermomap.targets import load_target
+
+    assert load_target(oxidised / "target.yml").marker.kind == "ellipse"
+    out = tmp_path / "out"
+    args = ["-q", "emissivity", str(oxidised / "emissivity.bag"), "--target", str(oxidised / "target.yml")]
+    args += ["--calibration", str(oxidised / "true_calibration.yml"), "--out", str(out)]
+    assert main(args) == 0
+    opts = OxidisedPlateOptions()
+    info, _ = _score(oxidised, out, opts.plate_temperature_k, opts.tape_temperature_k)
+    assert info["frames"]["used"] == 12
+    fitted = {m["label"]: m for m in info["materials"]}
+    assert abs(fitted["metal"]["normal_emissivity"] - 0.0905) < 0.01  # 4n / ((n + 1)² + k²)
 
 
 @pytest.mark.slow
@@ -115,7 +179,7 @@ def test_viewing_angles_from_the_lidar(recording: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     args = ["-q", "emissivity", str(recording / "emissivity.bag"), "--target", str(recording / "target.yml")]
     args += ["--calibration", str(recording / "true_calibration.yml"), "--out", str(out)]
-    assert main([*args, "--contact-sigma-k", "1", "--angles-from", "lidar"]) == 0
+    assert main([*args, "--angles-from", "lidar"]) == 0
     info = yaml.safe_load((out / "summary.yml").read_text())
     angles = info["viewing_angles"]
     assert angles["source"] == "lidar"

@@ -16,6 +16,7 @@ from thermomap.emissivity import (
     UNKNOWN,
     FitOptions,
     correct_emissivity,
+    determination,
     estimate_ambient,
     fit_constrained,
     fit_per_pixel,
@@ -72,6 +73,11 @@ def test_radiometry_alone_leaves_bare_metal_uncertain_and_says_so(plate_stack: o
     assert sigma > 1.0 and sigma > 10 * np.median(r.sigma_noise_k[metal])  # shared, not pixel noise
     # far better than the camera's reading all the same
     assert abs(err) < 0.5 * np.median(s.truth_k[metal] - r.apparent_k[metal])  # type: ignore[attr-defined]
+    verdict = determination(r)
+    assert not verdict["metal"]["determined"] and verdict["metal"]["median_sigma_k"] > 1.0
+    fixes = " ".join(verdict["metal"]["would_determine_it"])
+    assert "thermal contact" in fixes and "ambient" in fixes and "oblique" in fixes
+    assert verdict["dielectric"]["determined"]
 
 
 def test_a_known_reflected_temperature_pins_the_metal(plate_stack: object) -> None:
@@ -81,6 +87,17 @@ def test_a_known_reflected_temperature_pins_the_metal(plate_stack: object) -> No
     metal = _interior(s.labels, METAL)  # type: ignore[attr-defined]
     assert _within(r.corrected_k, s.truth_k, metal, 2.0) >= 0.9  # type: ignore[attr-defined]
     assert np.median(r.sigma_k[metal]) < 1.0
+    assert all(v["determined"] for v in determination(r, opts).values())
+
+
+def test_a_contradicted_constraint_is_reported() -> None:
+    """A known ambient 3 K off what the views show: the fit cannot honour it, and says so."""
+    s = make_stack(np.random.default_rng(8), width=64, height=48, n_views=30)
+    opts = FitOptions(ambient_k=298.0, ambient_sigma_k=0.01)
+    r = fit_constrained(s.apparent_k, s.theta_rad, s.labels, mask=s.plate, options=opts)
+    verdict = determination(r, opts)
+    assert not verdict["metal"]["determined"]
+    assert not verdict["dielectric"]["determined"], verdict
 
 
 def test_uncertainties_are_honest() -> None:

@@ -49,3 +49,9 @@ def test_the_first_example_of_each_type_is_what_simulate_writes(tmp_path: Path) 
 def test_the_acfr_board_example_is_the_test_fixture(tmp_path: Path) -> None:
     fixture = load_target(ROOT / "tests" / "targets" / "acfr_board.yml")
     assert any(_load(tmp_path, i) == fixture for i in range(len(BLOCKS)))
+
+
+def test_the_elliptic_tag_example_is_the_oxidised_plate(tmp_path: Path) -> None:
+    from thermomap.sim.scenarios.oxidised import oxidised_plate
+
+    assert any(_load(tmp_path, i) == oxidised_plate() for i in range(len(BLOCKS)))

@@ -12,6 +12,10 @@ from pathlib import Path
 
 from thermomap.cli.options import add_topic_arguments
 
+DEFAULT_CONTACT_SIGMA_K = (
+    1.0  # thermomap.emissivity.DEFAULT_CONTACT_SIGMA_K (not imported: --help stays fast)
+)
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -20,12 +24,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", type=Path, required=True, help="target.yml of a marked_plate")
     parser.add_argument("--calibration", type=Path, required=True, help="intrinsics or calibration .yml")
     parser.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
-    parser.add_argument(
+    contact = parser.add_mutually_exclusive_group()
+    contact.add_argument(
         "--contact-sigma-k",
         type=float,
-        default=None,
-        help="regions are in thermal contact: prior sigma of their mean temperature difference, kelvin "
-        "(default: none, no such prior)",
+        default=DEFAULT_CONTACT_SIGMA_K,
+        help="the tape is stuck on the plate (one body): prior sigma of the difference of the metal's and "
+        "the tape's mean temperatures, kelvin (default: %(default)s)",
+    )
+    contact.add_argument(
+        "--no-contact",
+        action="store_true",
+        help="the regions are not in thermal contact: no such prior (the metal's temperature then usually "
+        "is poorly determined unless --ambient-k is known; the summary says so)",
     )
     parser.add_argument(
         "--ambient-k",
@@ -68,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         options = EmissivityRunOptions(
             image_topic=args.image_topic,
             max_frames=args.max_frames,
-            contact_sigma_k=args.contact_sigma_k,
+            contact_sigma_k=None if args.no_contact else args.contact_sigma_k,
             ambient_k=args.ambient_k,
             ambient_sigma_k=float("inf") if args.ambient_sigma_k is None else args.ambient_sigma_k,
             baseline_stride=args.baseline_stride,

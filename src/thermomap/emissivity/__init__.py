@@ -14,8 +14,14 @@ from thermomap.emissivity.classify import (
 )
 from thermomap.emissivity.fit import correct_emissivity, fit_constrained
 from thermomap.emissivity.lm import BatchedLMResult, batched_least_squares
-from thermomap.emissivity.options import FitOptions, MaterialPrior
-from thermomap.emissivity.outputs import material_image, output_arrays, render_before_after, summary
+from thermomap.emissivity.options import DEFAULT_CONTACT_SIGMA_K, FitOptions, MaterialPrior
+from thermomap.emissivity.outputs import (
+    determination,
+    material_image,
+    output_arrays,
+    render_before_after,
+    summary,
+)
 from thermomap.emissivity.perpixel import PerPixelFit, fit_per_pixel
 from thermomap.emissivity.result import EmissivityResult, MaterialFit
 from thermomap.emissivity.viewing import (
@@ -30,6 +36,7 @@ from thermomap.emissivity.viewing import (
 )
 
 __all__ = [
+    "DEFAULT_CONTACT_SIGMA_K",
     "DIELECTRIC",
     "METAL",
     "UNKNOWN",
@@ -45,6 +52,7 @@ __all__ = [
     "classify_materials",
     "classify_paper",
     "correct_emissivity",
+    "determination",
     "estimate_ambient",
     "fit_constrained",
     "fit_per_pixel",

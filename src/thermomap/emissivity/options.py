@@ -7,7 +7,25 @@ from dataclasses import dataclass, field
 
 from thermomap.emissivity.classify import DIELECTRIC, METAL
 
-__all__ = ["DEFAULT_PRIORS", "FitOptions", "MaterialPrior"]
+__all__ = [
+    "DEFAULT_CONTACT_SIGMA_K",
+    "DEFAULT_PRIORS",
+    "TENSION_SIGMAS",
+    "WELL_DETERMINED_NOISE_RATIO",
+    "WELL_DETERMINED_SIGMA_K",
+    "FitOptions",
+    "MaterialPrior",
+]
+
+DEFAULT_CONTACT_SIGMA_K = 1.0
+"""Thermal-contact prior of a ``marked_plate`` run, kelvin: tape on a heated plate is one body, its
+mean temperature within about a kelvin of the plate's (the emissivity stage's default)."""
+WELL_DETERMINED_SIGMA_K = 1.0
+"""A region whose corrected temperatures have a median σ above this (kelvin) is poorly determined."""
+WELL_DETERMINED_NOISE_RATIO = 3.0
+"""A fit whose residual noise exceeds this many times the camera's NETD does not describe the views."""
+TENSION_SIGMAS = 3.0
+"""A fit that ends this many prior σ from a constraint it was given (contact, known ambient) contradicts it."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +92,7 @@ class FitOptions:
     max_sample_pixels: int = 10000
     border_px: int = 2
     max_chi2: float = 4.0
-    max_iter: int = 200
+    max_iter: int = 500
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.netd_k) and self.netd_k > 0):

@@ -16,9 +16,22 @@ import numpy as np
 import numpy.typing as npt
 
 from thermomap.emissivity.classify import DIELECTRIC, LABEL_NAMES, METAL, UNKNOWN
+from thermomap.emissivity.options import (
+    TENSION_SIGMAS,
+    WELL_DETERMINED_NOISE_RATIO,
+    WELL_DETERMINED_SIGMA_K,
+    FitOptions,
+)
 from thermomap.emissivity.result import EmissivityResult
 
-__all__ = ["MATERIAL_COLOURS_BGR", "material_image", "output_arrays", "render_before_after", "summary"]
+__all__ = [
+    "MATERIAL_COLOURS_BGR",
+    "determination",
+    "material_image",
+    "output_arrays",
+    "render_before_after",
+    "summary",
+]
 
 # The seed's Fig. 7(b): white = metal, black = dielectric, grey = not specified.
 MATERIAL_COLOURS_BGR = {METAL: (255, 255, 255), DIELECTRIC: (0, 0, 0), UNKNOWN: (128, 128, 128)}
@@ -159,8 +172,93 @@ def _stats(values: npt.NDArray[np.float64]) -> dict[str, float]:
     return {"median": p50, "p5": p5, "p95": p95}
 
 
-def summary(result: EmissivityResult) -> dict[str, Any]:
-    """A YAML-ready summary (plain Python types): shared parameters, materials and per-class statistics."""
+def determination(result: EmissivityResult, options: FitOptions | None = None) -> dict[str, Any]:
+    """Whether each material's corrected temperature is determined, why not, and what would determine it.
+
+    A material is poorly determined when the median σ of its corrected temperatures, to 0.1 K, exceeds
+    :data:`~thermomap.emissivity.options.WELL_DETERMINED_SIGMA_K`, when the fit of the shared
+    parameters did not converge, when its residual noise exceeds
+    :data:`~thermomap.emissivity.options.WELL_DETERMINED_NOISE_RATIO` times the NETD, or when fewer
+    than half its pixels could be corrected, or when the fit had to break a prior it was given (the
+    regions' temperatures more than :data:`~thermomap.emissivity.options.TENSION_SIGMAS` contact σ
+    apart, the ambient as far from a known ambient): then the views contradict the constraint.
+
+    Parameters
+    ----------
+    result
+        The fit.
+    options
+        The settings it ran with (which constraints were used); ``None``: the defaults of :class:`FitOptions`.
+
+    Returns
+    -------
+    dict
+        Per material name: ``determined`` (bool), ``median_sigma_k`` and, when not determined,
+        ``reasons`` and ``would_determine_it`` (the constraints not used, then more oblique views).
+    """
+    opts = options or FitOptions()
+    fixes = []
+    if opts.contact_sigma_k is None:
+        fixes.append("thermal contact between tape and plate (the default, turned off by --no-contact)")
+    if opts.ambient_k is None or not math.isfinite(opts.ambient_sigma_k):
+        fixes.append("a known ambient (reflected) temperature (--ambient-k with --ambient-sigma-k)")
+    fixes.append("more oblique views (viewing angles up to 70-80 degrees)")
+    tension = _constraint_tension(result, opts)
+    out: dict[str, Any] = {}
+    for m in result.materials:
+        region = result.labels == m.label
+        sigma = result.sigma_k[region]
+        finite = np.isfinite(sigma)
+        median = float(np.median(sigma[finite])) if finite.any() else math.inf
+        reasons = []
+        if round(median, 1) > WELL_DETERMINED_SIGMA_K:  # σ is itself known to ~0.1 K
+            reasons.append(f"median sigma {median:.2g} K > {WELL_DETERMINED_SIGMA_K:g} K")
+        if not result.converged:
+            reasons.append("the fit of the shared parameters did not converge")
+        if result.noise_k > WELL_DETERMINED_NOISE_RATIO * opts.netd_k:
+            reasons.append(
+                f"residual noise {result.noise_k:.3f} K > {WELL_DETERMINED_NOISE_RATIO:g} x NETD "
+                f"{opts.netd_k:g} K (the model does not fit the views)"
+            )
+        if region.any() and finite.mean() < 0.5:
+            reasons.append(f"only {100 * finite.mean():.0f} % of its pixels could be corrected")
+        reasons.extend(tension)
+        entry: dict[str, Any] = {"determined": not reasons, "median_sigma_k": median}
+        if reasons:
+            entry["reasons"] = reasons
+            entry["would_determine_it"] = list(fixes)
+        out[m.name] = entry
+    return out
+
+
+def _constraint_tension(result: EmissivityResult, opts: FitOptions) -> list[str]:
+    """The priors the fit had to break: the regions' temperatures against thermal contact, the
+    reflected temperature against a known ambient (more than 3 σ of the prior apart)."""
+    out = []
+    if opts.contact_sigma_k is not None:
+        medians = [
+            float(np.nanmedian(result.corrected_k[result.labels == m.label]))
+            for m in result.materials
+            if np.isfinite(result.corrected_k[result.labels == m.label]).any()
+        ]
+        if len(medians) > 1 and max(medians) - min(medians) > TENSION_SIGMAS * opts.contact_sigma_k:
+            out.append(
+                f"the regions' corrected temperatures differ by {max(medians) - min(medians):.1f} K "
+                f"against the thermal-contact prior of {opts.contact_sigma_k:g} K"
+            )
+    if opts.ambient_k is not None and math.isfinite(opts.ambient_sigma_k):
+        gap = abs(result.ambient_k - opts.ambient_k)
+        if gap > TENSION_SIGMAS * opts.ambient_sigma_k:
+            out.append(
+                f"the fitted ambient is {gap:.3f} K from the known {opts.ambient_k:g} ± {opts.ambient_sigma_k:g} K"
+            )
+    return out
+
+
+def summary(result: EmissivityResult, options: FitOptions | None = None) -> dict[str, Any]:
+    """A YAML-ready summary (plain Python types): shared parameters, the constraints used, materials,
+    per-class statistics and :func:`determination` (``options``: the settings the fit ran with)."""
+    opts = options or FitOptions()
     classes: dict[str, Any] = {}
     for value, name in LABEL_NAMES.items():
         sel = result.labels == value
@@ -176,6 +274,11 @@ def summary(result: EmissivityResult) -> dict[str, Any]:
         "noise_k": float(result.noise_k),
         "converged": bool(result.converged),
         "iterations": int(result.iterations),
+        "constraints": {
+            "contact_sigma_k": opts.contact_sigma_k,
+            "ambient_k": opts.ambient_k,
+            "ambient_sigma_k": opts.ambient_sigma_k if math.isfinite(opts.ambient_sigma_k) else None,
+        },
         "materials": [
             {
                 "label": m.name,
@@ -189,4 +292,5 @@ def summary(result: EmissivityResult) -> dict[str, Any]:
             for m in result.materials
         ],
         "classes": classes,
+        "determination": determination(result, opts),
     }

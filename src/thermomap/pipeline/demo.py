@@ -421,7 +421,7 @@ def run_demo(
             emis_dir / "target.yml",
             calibration_yml,
             out,
-            EmissivityRunOptions(contact_sigma_k=1.0),
+            EmissivityRunOptions(),
         )
         truth = np.load(emis_dir / "ground_truth.npz")
         info = yaml.safe_load((out / "summary.yml").read_text())

@@ -22,6 +22,7 @@ import yaml
 from thermomap.camera.base import CameraModel
 from thermomap.detect import find_plates
 from thermomap.emissivity import (
+    DEFAULT_CONTACT_SIGMA_K,
     METAL,
     EmissivityResult,
     FitOptions,
@@ -80,8 +81,9 @@ class EmissivityRunOptions:
     max_frames
         Use at most this many frames (``None``: all).
     contact_sigma_k
-        Prior on the difference of the regions' mean temperatures in kelvin (tape in thermal contact
-        with the plate); ``None`` for no such prior.
+        Prior on the difference of the regions' mean temperatures in kelvin: a marked plate's tape is
+        stuck on the plate, one body (default 1 K); ``None`` for no such prior (the metal's temperature
+        then rests on radiometry alone and is usually poorly determined: the summary says so).
     ambient_k
         Known reflected temperature in kelvin; ``None`` to estimate it.
     ambient_sigma_k
@@ -105,7 +107,7 @@ class EmissivityRunOptions:
 
     image_topic: str = DEFAULT_IMAGE_TOPIC
     max_frames: int | None = None
-    contact_sigma_k: float | None = None
+    contact_sigma_k: float | None = DEFAULT_CONTACT_SIGMA_K
     ambient_k: float | None = None
     ambient_sigma_k: float = float("inf")
     edge_margin_m: float = 0.005
@@ -163,6 +165,10 @@ class EmissivityRunResult:
     def frames_used(self) -> int:
         return int(self.T_cam_plate.shape[0])
 
+    def warnings(self) -> list[str]:
+        """One line per material whose corrected temperature is poorly determined: why, and what would fix it."""
+        return _warning_lines(self.summary)
+
     def summary_lines(self) -> list[str]:
         """Human-readable lines: frames, ambient, noise, each material's n, k, ε and corrected median."""
         info = self.summary
@@ -186,6 +192,7 @@ class EmissivityRunResult:
                 f"eps {m['normal_emissivity']:.3f} ± {m['sigma_normal_emissivity']:.3f}  "
                 f"median corrected {median}"
             )
+        lines.extend(f"  {line}" for line in self.warnings())
         base = info.get("baseline")
         if base is not None:
             parts = [
@@ -197,6 +204,18 @@ class EmissivityRunResult:
                 f"  seed per-pixel baseline (every {base['stride_px']} px): median " + ", ".join(parts)
             )
         return lines
+
+
+def _warning_lines(info: dict[str, Any]) -> list[str]:
+    out = []
+    for name, entry in info.get("determination", {}).items():
+        if not entry["determined"]:
+            out.append(
+                f"warning: the {name}'s corrected temperature is poorly determined "
+                f"({'; '.join(entry['reasons'])}); it would be determined by "
+                + " or ".join(entry["would_determine_it"])
+            )
+    return out
 
 
 def check_centres(centres_px: npt.ArrayLike, m: int) -> FloatArray:
@@ -367,7 +386,9 @@ def emissivity_from_frames(
         ambient_sigma_k=options.ambient_sigma_k,
     )
     result = correct_emissivity(stack, theta, mask=mask, options=fit, view_pixels=pixels)
-    info = summary(result)
+    info = summary(result, fit)
+    for line in _warning_lines(info):
+        log.warning("%s", line)
     info["frames"] = {"used": len(images), "skipped": skipped, "reference_stamp_ns": stamps[0]}
     info["viewing_angles"] = angle_info
     baseline, baseline_labels = None, None

@@ -20,6 +20,7 @@ Both record the LiDAR (10 Hz) as well, so the plate plane can come from the 3D d
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ import numpy as np
 from thermomap.camera import camera_from_intrinsics
 from thermomap.geometry import Transform
 from thermomap.sim.lidar import VLP16
+from thermomap.sim.materials import DEFAULT_MATERIALS, Material
 from thermomap.sim.parallel import parallel_map
 from thermomap.sim.primitives import Cylinder, Primitive
 from thermomap.sim.recording import Recording
@@ -43,7 +45,7 @@ from thermomap.sim.scene import Scene
 from thermomap.sim.textures import Texture
 from thermomap.targets import CircleShape, MarkedPlateTarget, PolygonShape
 
-__all__ = ["SurfaceOptions", "marked_plate", "simulate_surfaces"]
+__all__ = ["Orbit", "SurfaceOptions", "marked_plate", "simulate_surfaces"]
 
 PLATE_CENTRE_WORLD = np.array([2.5, 0.0, 0.3])
 
@@ -84,14 +86,38 @@ def _camera_looking_at(position: np.ndarray, target_point: np.ndarray) -> Transf
     return Transform(look_rotation(target_point - position, np.array([0.0, 0.0, -1.0])), position)
 
 
-def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: object = None) -> Recording:
-    """Simulate ``reflection`` or ``emissivity``."""
+@dataclass(frozen=True)
+class Orbit:
+    """The ``emissivity`` camera path: a circle of ``radius_m`` about the plate centre, ``height_m``
+    above it, turning towards the plate's ``+x`` (``side = 1``) or ``-x`` (``side = -1``) edge."""
+
+    radius_m: float = 1.5
+    height_m: float = 0.05
+    side: float = 1.0
+
+
+def simulate_surfaces(
+    kind: str,
+    options: SurfaceOptions,
+    seed: int,
+    progress: object = None,
+    *,
+    target: MarkedPlateTarget | None = None,
+    materials: Sequence[Material] = DEFAULT_MATERIALS,
+    orbit: Orbit = Orbit(),
+) -> Recording:
+    """Simulate ``reflection`` or ``emissivity``.
+
+    ``target``, ``materials`` and ``orbit`` change the recording (defaults: :func:`marked_plate`, the
+    simulator's materials, the 1.5 m orbit): the plate's metal and tape are the materials at the
+    indices of ``bare_aluminium`` and ``duct_tape`` in the default table.
+    """
     if kind not in ("reflection", "emissivity"):
         raise ValueError(f"kind must be 'reflection' or 'emissivity', got {kind!r}")
     rng = np.random.default_rng(seed)
     intr = lens_intrinsics(options.lens)
     rig = Rig(intr, random_T_cam_lidar(rng))
-    target = marked_plate()
+    target = marked_plate() if target is None else target
     T_world_plate = _plate_pose(target)
     room = Room(temperature_k=options.ambient_k, floor_temperature_k=options.ambient_k)
     static: list[Primitive] = room.primitives() + target_primitives(
@@ -103,8 +129,9 @@ def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: o
     n = options.frames
     if kind == "emissivity":
         angles = np.radians(np.linspace(0.0, options.max_angle_deg, n))
-        positions = centre + 1.5 * (np.cos(angles)[:, None] * n_out + np.sin(angles)[:, None] * side)
-        positions[:, 2] += 0.05  # a little above the centre: the camera does not see itself head-on
+        around = np.cos(angles)[:, None] * n_out + orbit.side * np.sin(angles)[:, None] * side
+        positions = centre + orbit.radius_m * around
+        positions[:, 2] += orbit.height_m  # a little above the centre: the camera does not see itself head-on
         can: list[Primitive] = []
     else:
         # The camera slides 1.0 m sideways, 1.6 m from the plate at ~25-45°; the can stands at the
@@ -120,8 +147,8 @@ def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: o
 
     image_stamps = rig.clock.image_stamps_ns((n - 1) / rig.clock.image_rate_hz, rng)[:n]
     camera = camera_from_intrinsics(intr)
-    with_can = Scene(static + can, room.temperature_k)
-    without_can = Scene(static, room.temperature_k)
+    with_can = Scene(static + can, room.temperature_k, materials)
+    without_can = Scene(static, room.temperature_k, materials)
     total = 2 * n if can else n
 
     def job(i: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
@@ -168,12 +195,13 @@ def simulate_surfaces(kind: str, options: SurfaceOptions, seed: int, progress: o
     rec = Recording(kind, seed, rig, images=frames, clouds=clouds, target=target)
     rec.truth = {
         "options": options.__dict__,
+        "orbit": orbit.__dict__,
         "plate": {
             "T_world_plate": T_world_plate.matrix,
             "temperature_k": options.plate_temperature_k,
             "tape_temperature_k": options.tape_temperature_k,
-            "metal": "bare_aluminium",
-            "dielectric": "duct_tape",
+            "metal": materials[MATERIAL["bare_aluminium"]].name,
+            "dielectric": materials[MATERIAL["duct_tape"]].name,
             "raster_m": 0.002,
         },
         "ambient_k": options.ambient_k,
