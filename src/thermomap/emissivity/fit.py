@@ -79,6 +79,9 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 _FIRST_PASS_ITER = 30
+# Metal (n, k) starts of the refit besides the first pass's point: oxidised (ε_n ≈ 0.1) and clean
+# (ε_n ≈ 0.02) sheet; the profiled cost of a metal can have more than one valley.
+_METAL_STARTS = ((3.0, 10.0), (60.0, 50.0))
 
 
 def fit_constrained(
@@ -175,7 +178,10 @@ def _fit_checked(
         # metal first when present: its intercept is the reflected temperature almost exactly
         prior_mean[0], prior_sigma[0] = initial_ambient(views[0], priors[0], constants), math.inf
         if not math.isfinite(prior_mean[0]):
-            raise CalibrationError("emissivity fit: cannot start the reflected temperature")
+            raise CalibrationError(
+                "emissivity fit: the views do not determine the reflected temperature (too narrow a range "
+                "of viewing angles?); more oblique views or a known ambient (--ambient-k) would"
+            )
     for i, p in enumerate(priors):
         prior_mean[1 + 2 * i : 3 + 2 * i] = (math.log(p.n), math.log(p.k))
         prior_sigma[1 + 2 * i : 3 + 2 * i] = (p.sigma_log_n, p.sigma_log_k)
@@ -193,7 +199,16 @@ def _fit_checked(
         kept.append(v.rows(keep))
         logger.debug("emissivity stage 1: keeping %d of %d sample pixels", keep.sum(), keep.size)
     problem = SharedProblem(kept, prior_mean, prior_sigma, constants, options.contact_sigma_k)
-    g, iters2, converged = problem.solve(g, noise_k, options.max_iter)
+    # the profiled cost of a metal can have more than one valley: a short pass from the first pass's
+    # point and from other metals' n, k on the trimmed sample; the lowest cost goes on
+    g_best, best_cost = g, math.inf
+    for start in _starts(g, region_labels):
+        g_s, iters_s, _ = problem.solve(start, noise_k, min(options.max_iter, _FIRST_PASS_ITER))
+        cost_s = problem.evaluate(g_s, noise_k, False)[0]
+        iters += iters_s
+        if cost_s < best_cost:
+            g_best, best_cost = g_s, cost_s
+    g, iters2, converged = problem.solve(g_best, noise_k, options.max_iter)
     noise_k = problem.residual_noise_k(g)
     _, H, _, _ = problem.evaluate(g, noise_k, True)
     cov = np.asarray(np.linalg.pinv(H), dtype=np.float64)
@@ -251,6 +266,17 @@ def _fit_checked(
         iterations=iters + iters2,
         converged=converged,
     )
+
+
+def _starts(g: FloatArray, region_labels: list[int]) -> list[FloatArray]:
+    """Starting points of the refit: ``g``, then ``g`` with the metal at :data:`_METAL_STARTS`."""
+    starts = [g.copy()]
+    if region_labels and region_labels[0] == METAL:
+        for n0, k0 in _METAL_STARTS:
+            start = g.copy()
+            start[1:3] = (math.log(n0), math.log(k0))
+            starts.append(start)
+    return starts
 
 
 def _interior(labels: npt.NDArray[np.int8], mask: BoolArray, label: int, border_px: int) -> BoolArray:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -330,22 +331,30 @@ class MarkerTracker:
             logger.debug("markers lost by the tracker; searching the whole frame")
         self.full_searches += 1
         found = detect_markers(image, self.target)
-        self._remember(image, found.centres_px)
+        self._remember(image, found.centres_px, found.H_img_plate)
         return found
 
-    def _remember(self, image: ImageF, centres: Array) -> None:
+    def _remember(self, image: ImageF, centres: Array, H: Array) -> None:
         signed = _signed(image, self.target)
         areas = np.empty(len(centres))
-        radius = self._radius(centres)
+        layout = np.asarray(self.target.markers_m, dtype=np.float64)
+        radius = self._radius(centres, float(np.max(_area_scale(H, layout))) * self.target.marker.area_m2)
         for k, c in enumerate(centres):
             got = self._window_blob(signed, c, radius)
             areas[k] = got[1] if got is not None else np.nan
         self._centres, self._areas = centres, areas
 
-    def _radius(self, centres: Array) -> float:
+    def _radius(self, centres: Array, marker_area_px: float) -> float:
+        """Window half size: ``search_radius_px``, widened for ellipse and square markers to one enclosing
+        diameter as seen (so that an elongated marker that moved is not clipped), within 0.45 of the
+        closest pair of markers."""
         gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2)
         np.fill_diagonal(gaps, np.inf)
-        return float(min(self.search_radius_px, 0.45 * gaps.min()))
+        radius = self.search_radius_px
+        marker = self.target.marker
+        if marker.kind != "circle" and np.isfinite(marker_area_px):
+            radius = max(radius, math.sqrt(marker_area_px / marker.area_m2) * marker.enclosing_diameter_m)
+        return float(min(radius, 0.45 * gaps.min()))
 
     def _window_blob(self, signed: ImageF, centre: Array, radius: float) -> tuple[Array, float] | None:
         hgt, wid = signed.shape
@@ -370,7 +379,7 @@ class MarkerTracker:
     def _track(self, image: ImageF) -> MarkerDetection | None:
         assert self._centres is not None and self._areas is not None
         signed = _signed(image, self.target)
-        radius = self._radius(self._centres)
+        radius = self._radius(self._centres, float(np.nanmax(self._areas)))
         new = np.empty_like(self._centres)
         areas = np.empty(len(new))
         for k, c in enumerate(self._centres):  # M markers
