@@ -149,7 +149,7 @@ def oxidised(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from thermomap.sim.scenarios import OxidisedPlateOptions, simulate_oxidised_plate
 
     out = tmp_path_factory.mktemp("emis_ox") / "rec"
-    write_recording(simulate_oxidised_plate(OxidisedPlateOptions(frames=12), seed=3), out)
+    write_recording(simulate_oxidised_plate(OxidisedPlateOptions(frames=8), seed=3), out)
     return out
 
 
@@ -167,7 +167,7 @@ def test_emissivity_defaults_on_the_oxidised_plate(oxidised: Path, tmp_path: Pat
     assert main(args) == 0
     opts = OxidisedPlateOptions()
     info, _ = _score(oxidised, out, opts.plate_temperature_k, opts.tape_temperature_k)
-    assert info["frames"]["used"] == 12
+    assert info["frames"]["used"] == 8
     fitted = {m["label"]: m for m in info["materials"]}
     assert abs(fitted["metal"]["normal_emissivity"] - 0.0905) < 0.01  # 4n / ((n + 1)² + k²)
 
