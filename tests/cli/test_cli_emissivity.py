@@ -228,3 +228,11 @@ def test_frames_at_absolute_zero_are_refused(
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "absolute zero" in err and str(bad) in err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_commands_contact_default_is_the_stages() -> None:
+    from thermomap.cli.emissivity import DEFAULT_CONTACT_SIGMA_K
+    from thermomap.emissivity import DEFAULT_CONTACT_SIGMA_K as LIBRARY_DEFAULT
+    from thermomap.pipeline.emissivity import EmissivityRunOptions
+
+    assert DEFAULT_CONTACT_SIGMA_K == LIBRARY_DEFAULT == EmissivityRunOptions().contact_sigma_k
