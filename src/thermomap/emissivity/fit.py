@@ -79,6 +79,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 _FIRST_PASS_ITER = 30
+_START_ITER = 10  # iterations of each refit start before the lowest cost is chosen
 # Metal (n, k) starts of the refit besides the first pass's point: oxidised (ε_n ≈ 0.1) and clean
 # (ε_n ≈ 0.02) sheet; the profiled cost of a metal can have more than one valley.
 _METAL_STARTS = ((3.0, 10.0), (60.0, 50.0))
@@ -203,7 +204,7 @@ def _fit_checked(
     # point and from other metals' n, k on the trimmed sample; the lowest cost goes on
     g_best, best_cost = g, math.inf
     for start in _starts(g, region_labels):
-        g_s, iters_s, _ = problem.solve(start, noise_k, min(options.max_iter, _FIRST_PASS_ITER))
+        g_s, iters_s, _ = problem.solve(start, noise_k, min(options.max_iter, _START_ITER))
         cost_s = problem.evaluate(g_s, noise_k, False)[0]
         iters += iters_s
         if cost_s < best_cost:
