@@ -58,8 +58,21 @@ def test_map_writes_clouds_pictures_and_a_fused_map(
     assert np.isfinite(t[visible]).mean() > 0.97
     assert np.nanmean(err < 0.5) > 0.95
     np.testing.assert_array_equal(cloud.fields["intensity"], cloud.fields["temperature"])
+    # Every temperature has its σ; on the room's static pairs (the true calibration, so only noise and
+    # edges) the errors are about as large as the σ says, erring to the safe side (0.70 measured).
+    sigma = cloud.fields["temperature_sigma"].astype(np.float64)
+    assert np.array_equal(np.isfinite(sigma), np.isfinite(t)) and np.nanmin(sigma) > 0.0
+    z = []
+    for k in np.flatnonzero(static_pairs):
+        a, b = truth["cloud_point_offsets"][k], truth["cloud_point_offsets"][k + 1]
+        c = read_cloud(names[k], drop_invalid=False)
+        e = c.fields["temperature"].astype(np.float64) - truth["point_apparent_temperature_k"][a:b]
+        z.append((e / c.fields["temperature_sigma"])[np.isfinite(e)])
+    rms = float(np.sqrt(np.mean(np.concatenate(z) ** 2)))
+    assert 0.6 <= rms <= 1.5, rms
     fused = read_cloud(out / "fused_map.ply")
-    assert len(fused) > 1000 and {"temperature", "count", "spread"} <= set(fused.fields)
+    assert len(fused) > 1000 and {"temperature", "count", "spread", "temperature_sigma"} <= set(fused.fields)
+    assert np.isfinite(fused.fields["temperature_sigma"]).mean() > 0.99
     assert (out / "overlay.png").stat().st_size > 10_000 and (out / "cloud_view.png").exists()
 
 

@@ -12,7 +12,9 @@ at a time. :meth:`VoxelMap.finalize` reduces every voxel to
   dropped instead of averaged in),
 
 plus the number of observations and their spread: the weighted median absolute deviation scaled by
-1.4826, a robust standard deviation (kelvin).
+1.4826, a robust standard deviation (kelvin); and, when the observations carry a temperature σ
+(:mod:`thermomap.mapping.uncertainty`), the voxel's σ: the weighted root-mean-square of its observations'
+σ (a calibration error moves every view alike, so the views' errors do not average out).
 
 Weights. :func:`observation_weights` gives ``cos θ / (1 + (r / range_ref_m)²)``: the inverse of the
 pixel's footprint area on the surface (∝ r² / cos θ, regularised below ``range_ref_m``), which is how
@@ -59,12 +61,15 @@ class FusedMap:
         (M,) number of observations (frames × points) in the voxel.
     spread_k
         (M,) robust standard deviation of the observations (1.4826 × weighted MAD), kelvin.
+    sigma_k
+        (M,) the fused temperature's σ (module notes), kelvin; NaN where no observation carried one.
     """
 
     centres: FloatArray
     temperature_k: FloatArray
     count: npt.NDArray[np.int64]
     spread_k: FloatArray
+    sigma_k: FloatArray
 
     def __iter__(self) -> Iterator[npt.NDArray[np.generic]]:
         return iter((self.centres, self.temperature_k, self.count, self.spread_k))
@@ -175,6 +180,8 @@ class VoxelMap:
         self._weight = np.zeros(0)
         self._count = np.zeros(0, np.int64)
         self._pending: list[tuple[IntArray, IntArray, FloatArray]] = []
+        # per observation with a σ: voxel key, weight, weight × σ² (reduced per voxel in finalize)
+        self._sigma_parts: list[tuple[IntArray, FloatArray, FloatArray]] = []
         self._n_pending = 0
         self._n_observations = 0
 
@@ -206,7 +213,11 @@ class VoxelMap:
         return out
 
     def add(
-        self, points_world: npt.ArrayLike, temperature_k: npt.ArrayLike, weights: npt.ArrayLike | None = None
+        self,
+        points_world: npt.ArrayLike,
+        temperature_k: npt.ArrayLike,
+        weights: npt.ArrayLike | None = None,
+        sigma_k: npt.ArrayLike | None = None,
     ) -> None:
         """Add observations.
 
@@ -218,6 +229,8 @@ class VoxelMap:
             (N,) their temperatures, kelvin; NaN entries (no temperature) are skipped.
         weights
             (N,) non-negative weights (:func:`observation_weights`), default 1; zero weights are skipped.
+        sigma_k
+            (N,) the temperatures' σ, kelvin (NaN: unknown), combined per voxel (module notes).
 
         Raises
         ------
@@ -236,12 +249,33 @@ class VoxelMap:
         key = self._keys(P[ok])
         bins = np.rint(t[ok] / self.resolution_k).astype(np.int64)
         self._pending.append((key, bins, w[ok]))
+        if sigma_k is not None:
+            s = check_array(sigma_k, (n,), "sigma_k", finite=False)[ok]
+            known = np.isfinite(s)
+            wk = w[ok][known]
+            self._sigma_parts.append((key[known], wk, wk * s[known] ** 2))
         self._n_pending += key.size
         self._n_observations += key.size
         if self._n_pending >= self.compact_every:
             self._merge()
 
+    def _merge_sigmas(self) -> None:
+        """The σ parts reduced to one row per voxel (memory bounded by the voxels, as the histograms)."""
+        if len(self._sigma_parts) < 2:
+            return
+        k = np.concatenate([p[0] for p in self._sigma_parts])
+        w = np.concatenate([p[1] for p in self._sigma_parts])
+        ws2 = np.concatenate([p[2] for p in self._sigma_parts])
+        keys, which = np.unique(k, return_inverse=True)
+        merged: tuple[IntArray, FloatArray, FloatArray] = (
+            keys.astype(np.int64),
+            np.bincount(which, w, keys.size).astype(np.float64),
+            np.bincount(which, ws2, keys.size).astype(np.float64),
+        )
+        self._sigma_parts = [merged]
+
     def _merge(self) -> None:
+        self._merge_sigmas()
         if not self._pending:
             return
         key = np.concatenate([self._key, *(p[0] for p in self._pending)])
@@ -268,7 +302,7 @@ class VoxelMap:
         key, weight = self._key, self._weight
         value = np.asarray(self._bin * self.resolution_k, dtype=np.float64)
         if key.size == 0:
-            return FusedMap(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
+            return FusedMap(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
         start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         group = np.repeat(np.arange(start.size), np.diff(np.r_[start, key.size]))
         median = _weighted_median(value, weight, group, start)
@@ -283,7 +317,22 @@ class VoxelMap:
             kept = np.where(deviation <= limit[group], weight, 0.0)
             fused = np.bincount(group, kept * value, start.size) / np.bincount(group, kept, start.size)
         count = np.add.reduceat(self._count, start)
-        return FusedMap(self._centres(key[start]), fused, count, spread)
+        return FusedMap(self._centres(key[start]), fused, count, spread, self._sigmas(key[start]))
+
+    def _sigmas(self, keys: IntArray) -> FloatArray:
+        """Per voxel of ``keys`` (sorted): the weighted RMS of its observations' σ; NaN where none."""
+        out = np.full(keys.size, np.nan)
+        if not self._sigma_parts:
+            return out
+        self._merge_sigmas()
+        k, w, ws2 = self._sigma_parts[0]
+        pos = np.clip(np.searchsorted(keys, k), 0, max(keys.size - 1, 0))
+        found = keys[pos] == k
+        total_w = np.bincount(pos[found], w[found], keys.size)
+        total_ws2 = np.bincount(pos[found], ws2[found], keys.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(total_w > 0, np.sqrt(total_ws2 / total_w), np.nan)
+        return out
 
 
 def _weighted_median(value: FloatArray, weight: FloatArray, group: IntArray, start: IntArray) -> FloatArray:

@@ -26,7 +26,13 @@ from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
-from thermomap.pipeline.calibration import CalibrationLike, as_calibration
+from thermomap.mapping.uncertainty import (
+    DEFAULT_UNCERTAINTY,
+    PointUncertainty,
+    UncertaintyModel,
+    temperature_sigma,
+)
+from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
@@ -84,10 +90,14 @@ class MappedFrame:
         NaN where the point got none: outside the image, behind the camera, hidden from it, or no data).
     result
         Per point: pixel, range, visibility, incidence, and the outcome counts.
+    uncertainty
+        Per point: the temperature's σ (also the cloud's ``temperature_sigma`` field, kelvin) and whether
+        it is flagged as uncertain (:mod:`thermomap.mapping.uncertainty`); None when not asked for.
     """
 
     cloud: PointCloud
     result: MappingResult
+    uncertainty: PointUncertainty | None = None
 
     @property
     def temperature_k(self) -> npt.NDArray[np.float64]:
@@ -102,6 +112,7 @@ def map_frame(
     *,
     occlusion: bool | OcclusionConfig = True,
     name: str | os.PathLike[str] | None = None,
+    uncertainty: UncertaintyModel | None = DEFAULT_UNCERTAINTY,
 ) -> MappedFrame:
     """Give every point of ``cloud`` the temperature the thermal ``image`` sees there.
 
@@ -118,11 +129,14 @@ def map_frame(
         Hide points the camera cannot see (parallax between the sensors); ``False`` is the naive projection.
     name
         Where the cloud comes from, named in errors.
+    uncertainty
+        The sensors' noise for every point's temperature σ (with the calibration's covariance, when it has
+        one); None: no σ.
 
     Returns
     -------
     MappedFrame
-        The cloud with a ``temperature`` field and the per-point result.
+        The cloud with ``temperature`` and ``temperature_sigma`` fields and the per-point result.
 
     Raises
     ------
@@ -151,7 +165,30 @@ def map_frame(
     )
     fields = dict(points.fields)
     fields["temperature"] = result.temperature_k
-    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result)
+    sigma = None
+    if uncertainty is not None:
+        sigma = temperature_sigma(
+            points.points,
+            result.uv,
+            kelvin,
+            camera,
+            T,
+            cal.covariance,
+            _with_ring_sigma(uncertainty, cal),
+            mapped=np.isfinite(result.temperature_k),
+        )
+        fields["temperature_sigma"] = sigma.sigma_k
+    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result, sigma)
+
+
+def _with_ring_sigma(model: UncertaintyModel, cal: Calibration) -> UncertaintyModel:
+    """``model`` with the calibration's ring offsets' σ (their RMS over the rings applied), if any."""
+    offsets = cal.ring_offsets
+    if offsets is None or model.ring_offset_sigma_m > 0.0 or not cal.ring_offsets_applied:
+        return model
+    std = np.asarray(offsets.std_m, dtype=np.float64)
+    std = std[np.isfinite(std)]
+    return replace(model, ring_offset_sigma_m=float(np.sqrt(np.mean(std**2)))) if std.size else model
 
 
 def _pose_track(source: Path, options: MapRunOptions, child_frame: str) -> PoseTrack:
@@ -203,9 +240,10 @@ def map_recording(
     Output folder (written atomically)::
 
         OUT/pointcloud_rgb/NNNNNN_<stamp>.pcd        x y z rgb (false colour, uint32 0x00RRGGBB)
-        OUT/pointcloud_intensity/NNNNNN_<stamp>.pcd  x y z intensity temperature (kelvin; NaN = none)
+        OUT/pointcloud_intensity/NNNNNN_<stamp>.pcd  x y z intensity temperature temperature_sigma
+                                                     (kelvin; NaN = none)
         OUT/mapped.bag                               /pointcloud_rgb and /pointcloud_intensity (--format bag)
-        OUT/fused_map.ply                            x y z temperature count spread (--fuse)
+        OUT/fused_map.ply                            x y z temperature count spread temperature_sigma (--fuse)
         OUT/overlay.png, OUT/cloud_view.png          pictures of the first pair and of the mapped clouds
         OUT/summary.yml
 
@@ -249,9 +287,10 @@ def map_recording(
             rgb_cloud = PointCloud(cloud.points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
             last[:] = [rgb_cloud]
             t32 = temperature.astype(np.float32)
-            int_cloud = PointCloud(
-                cloud.points, {"intensity": t32, "temperature": t32}, cloud.stamp_ns, cloud.frame_id
-            )
+            int_fields: dict[str, npt.NDArray[np.generic]] = {"intensity": t32, "temperature": t32}
+            if "temperature_sigma" in cloud.fields:
+                int_fields["temperature_sigma"] = np.asarray(cloud.fields["temperature_sigma"], np.float32)
+            int_cloud = PointCloud(cloud.points, int_fields, cloud.stamp_ns, cloud.frame_id)
             if bag is not None:
                 bag.write_cloud(RGB_CLOUD_TOPIC, rgb_cloud)
                 bag.write_cloud(INTENSITY_CLOUD_TOPIC, int_cloud)
@@ -294,7 +333,8 @@ def map_recording(
                     T_world = track.at(pair.cloud.stamp_ns)
                     if T_world is not None:
                         weights = observation_weights(mapped.range_m, mapped.cos_incidence)
-                        fused.add(T_world.apply(pair.cloud.points), mapped.temperature_k, weights)
+                        sigma = None if frame.uncertainty is None else frame.uncertainty.sigma_k
+                        fused.add(T_world.apply(pair.cloud.points), mapped.temperature_k, weights, sigma)
                 result.frames += 1
                 with_temperature += int(np.count_nonzero(np.isfinite(mapped.temperature_k)))
                 if range_k is None:
@@ -338,6 +378,7 @@ def map_recording(
                         "temperature": fmap.temperature_k.astype(np.float32),
                         "count": fmap.count.astype(np.uint32),
                         "spread": fmap.spread_k.astype(np.float32),
+                        "temperature_sigma": fmap.sigma_k.astype(np.float32),
                     },
                     frame_id=track.frame_id if track else "map",
                 ),

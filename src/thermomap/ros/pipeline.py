@@ -4,8 +4,9 @@
 full camera model, ring-mesh occlusion, bilinear kelvin lookup) and builds the two published clouds
 in the input cloud's frame and stamp:
 
-- ``/pointcloud_intensity``: ``x y z intensity`` with ``intensity`` = temperature in kelvin
-  (float32), the seed's intensity cloud;
+- ``/pointcloud_intensity``: ``x y z intensity temperature_sigma`` with ``intensity`` = temperature in
+  kelvin (float32), the seed's intensity cloud, and every point's temperature σ in kelvin
+  (:mod:`thermomap.mapping.uncertainty`);
 - ``/pointcloud_rgb``: ``x y z rgb`` with ``rgb`` packed ``0x00RRGGBB`` (sent as float32 bits, as
   RViz expects), false colours from :func:`thermomap.mapping.colormap.colorize`.
 
@@ -20,6 +21,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from thermomap.camera import CameraModel
 from thermomap.mapping import MappingResult
@@ -134,7 +136,10 @@ class MappingPipeline:
         points = mapped.cloud.points[keep]
         rgb_cloud = PointCloud(points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
         intensity = temperature_k[keep].astype(np.float32)
-        intensity_cloud = PointCloud(points, {"intensity": intensity}, cloud.stamp_ns, cloud.frame_id)
+        fields: dict[str, npt.NDArray[np.generic]] = {"intensity": intensity}
+        if mapped.uncertainty is not None:
+            fields["temperature_sigma"] = mapped.uncertainty.sigma_k[keep].astype(np.float32)
+        intensity_cloud = PointCloud(points, fields, cloud.stamp_ns, cloud.frame_id)
         seconds = time.perf_counter() - start
         logger.debug("mapped %d of %d points in %.1f ms", int(keep.sum()), len(cloud), 1e3 * seconds)
         return MappedClouds(rgb_cloud, intensity_cloud, result, seconds)
