@@ -150,3 +150,61 @@ def test_map_into_an_existing_out_does_not_load_the_pipeline(tmp_path: Path) -> 
     )
     assert done.stdout.split() == ["2", "False", "False"], done.stdout + done.stderr
     assert "exists already" in done.stderr
+
+
+def test_check_tells_the_true_calibration_from_a_rotated_one(
+    scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``thermomap check`` on the room: the true extrinsic is consistent (exit 0), one rotated by 0.5° has
+    drifted (exit 1), and the correction it proposes points back towards the truth."""
+    import math
+
+    from thermomap.calib.health import perturbed
+    from thermomap.pipeline.calibration import Calibration
+
+    true_file = scene_dir / "true_calibration.yml"
+    picture = tmp_path / "check.png"
+    assert (
+        main(
+            [
+                "check",
+                str(scene_dir / "scene.bag"),
+                "--calibration",
+                str(true_file),
+                "--picture",
+                str(picture),
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert out.startswith("CONSISTENT") and picture.stat().st_size > 10_000
+    cal = Calibration.load(true_file)
+    assert cal.T_cam_lidar is not None
+    rng = np.random.default_rng(3)
+    from thermomap.pipeline.check import check_recording
+
+    for _ in range(2):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        delta = np.r_[axis * math.radians(0.5), 0.0, 0.0, 0.0]
+        moved = Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, delta))
+        result = check_recording(scene_dir / "scene.bag", moved)
+        assert not result.health.consistent, result.summary_lines()
+        # the rotation part of the correction undoes most of the perturbation
+        assert np.linalg.norm(result.health.drift[:3] + delta[:3]) < 0.6 * np.linalg.norm(delta[:3])
+    bad = tmp_path / "moved.yml"
+    Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, [0.0, 0.0, math.radians(1.0), 0, 0, 0])).save(bad)
+    assert main(["check", str(scene_dir / "scene.bag"), "--calibration", str(bad)]) == 1
+    assert capsys.readouterr().out.startswith("DRIFTED")
+
+
+def test_check_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = str(scene_dir / "scene.bag")
+    cal = str(scene_dir / "true_calibration.yml")
+    code = main(["check", bag, "--calibration", str(tmp_path / "none.yml")])
+    _one_line_exit_2(code, capsys.readouterr().err, "no such file")
+    code = main(["check", bag, "--calibration", cal, "--max-frames", "1"])
+    _one_line_exit_2(code, capsys.readouterr().err, "--max-frames")
+    code = main(["check", str(tmp_path / "none.bag"), "--calibration", cal])
+    _one_line_exit_2(code, capsys.readouterr().err, "no such file")

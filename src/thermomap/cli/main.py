@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "play": ("play", "publish a bag's images and clouds to a running ROS 1 master (for the nodes)"),
     "verify": ("verify", "check a dataset's calibration pairs: report page, accept/reject review"),
     "emissivity": ("emissivity", "classify materials of a marked plate and correct its temperatures"),
+    "check": ("check", "check a calibration against any recording, without a target (edge alignment)"),
 }
 
 
