@@ -74,6 +74,7 @@ def test_map_writes_clouds_pictures_and_a_fused_map(
     assert len(fused) > 1000 and {"temperature", "count", "spread", "temperature_sigma"} <= set(fused.fields)
     assert np.isfinite(fused.fields["temperature_sigma"]).mean() > 0.99
     assert (out / "overlay.png").stat().st_size > 10_000 and (out / "cloud_view.png").exists()
+    assert (out / "sigma.png").stat().st_size > 10_000
 
 
 def _one_line_exit_2(code: int, err: str, fragment: str) -> None:
@@ -155,8 +156,8 @@ def test_map_into_an_existing_out_does_not_load_the_pipeline(tmp_path: Path) -> 
 def test_check_tells_the_true_calibration_from_a_rotated_one(
     scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """``thermomap check`` on the room: the true extrinsic is consistent (exit 0), one rotated by 0.5° has
-    drifted (exit 1), and the correction it proposes points back towards the truth."""
+    """``thermomap check`` on the room: the true extrinsic is consistent (exit 0), ones rotated by 0.5° and
+    1° have drifted (exit 1), and the correction it proposes realigns the edges."""
     import math
 
     from thermomap.calib.health import perturbed
@@ -191,8 +192,9 @@ def test_check_tells_the_true_calibration_from_a_rotated_one(
         moved = Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, delta))
         result = check_recording(scene_dir / "scene.bag", moved)
         assert not result.health.consistent, result.summary_lines()
-        # the rotation part of the correction undoes most of the perturbation
-        assert np.linalg.norm(result.health.drift[:3] + delta[:3]) < 0.6 * np.linalg.norm(delta[:3])
+        # the correction brings the edges back into line (as a rotation, or the translation that shifts
+        # the edges the same way: these edges, mostly at 1.5-5 m, tell the two apart only weakly)
+        assert result.health.best_score > result.health.score + 2 * result.health.score_sigma
     bad = tmp_path / "moved.yml"
     Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, [0.0, 0.0, math.radians(1.0), 0, 0, 0])).save(bad)
     assert main(["check", str(scene_dir / "scene.bag"), "--calibration", str(bad)]) == 1

@@ -245,6 +245,7 @@ def map_recording(
         OUT/mapped.bag                               /pointcloud_rgb and /pointcloud_intensity (--format bag)
         OUT/fused_map.ply                            x y z temperature count spread temperature_sigma (--fuse)
         OUT/overlay.png, OUT/cloud_view.png          pictures of the first pair and of the mapped clouds
+        OUT/sigma.png                                the first pair's points coloured by their σ
         OUT/summary.yml
 
     When the calibration carries per-laser range offsets (``lidarRingRangeOffsets``), every cloud is
@@ -272,6 +273,7 @@ def map_recording(
     range_k = options.range_k
     pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
     first: tuple[npt.NDArray[np.float64], MappingResult] | None = None
+    first_sigma: PointUncertainty | None = None
     with_temperature = 0  # points that got a finite temperature, over all frames
     with atomic_dir(out_dir) as tmp:
         bag = BagWriter(tmp / "mapped.bag") if options.cloud_format == "bag" else None
@@ -327,6 +329,7 @@ def map_recording(
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
                     first = (pair.frame.temperature_k(), mapped)
+                    first_sigma = frame.uncertainty
                 if fused is not None:
                     if track is None:
                         track = _pose_track(source, options, pair.cloud.frame_id or "velodyne")
@@ -367,6 +370,14 @@ def map_recording(
         # a second automatic range.
         assert first is not None
         result.pictures.append(overlay_picture(tmp / "overlay.png", first[0], first[1], range_k))
+        if first_sigma is not None:
+            from thermomap.report.health_pictures import sigma_picture
+
+            result.pictures.append(
+                sigma_picture(
+                    tmp / "sigma.png", first[0], first[1].uv, first_sigma.sigma_k, first_sigma.flagged
+                )
+            )
         if fused is not None:
             fmap = fused.finalize()
             result.fused_voxels = len(fmap)
