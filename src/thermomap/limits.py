@@ -12,6 +12,8 @@ import math
 from thermomap.errors import InputError
 
 __all__ = [
+    "CHECK_TOLERANCE_DEG",
+    "CHECK_TOLERANCE_M",
     "MAX_FRAMES",
     "MAX_IMAGE_SIDE_PX",
     "MAX_POSES",
@@ -78,3 +80,8 @@ def check_count(name: str, value: int, lo: int, hi: int) -> int:
     if isinstance(value, bool) or int(value) != value or not lo <= int(value) <= hi:
         raise InputError(f"{name} must be an integer in {lo}..{hi}, got {value!r}")
     return int(value)
+
+
+# The calibration health check's resolution (``thermomap check``): drifts below these are not reported.
+CHECK_TOLERANCE_DEG = 0.12
+CHECK_TOLERANCE_M = 0.006

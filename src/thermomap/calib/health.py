@@ -38,9 +38,12 @@ from scipy.ndimage import gaussian_filter
 
 from thermomap.camera import CameraModel
 from thermomap.geometry import Transform, so3_exp
+from thermomap.limits import CHECK_TOLERANCE_DEG, CHECK_TOLERANCE_M
 
 __all__ = [
     "CHI2_6_99",
+    "DEFAULT_TOLERANCE_DEG",
+    "DEFAULT_TOLERANCE_M",
     "MIN_FRAMES",
     "EdgeFrame",
     "HealthResult",
@@ -53,6 +56,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 CHI2_6_99 = 16.812  # 99 % quantile of χ² with 6 degrees of freedom
+DEFAULT_TOLERANCE_DEG = CHECK_TOLERANCE_DEG  # the check's resolution: drifts below these are not reported
+DEFAULT_TOLERANCE_M = CHECK_TOLERANCE_M
 MIN_FRAMES = 7  # the frames' spread of a 6-vector gradient needs at least 7 of them
 _START_STEP = np.array([math.radians(0.5)] * 3 + [0.02] * 3)
 _MIN_STEP = np.array([math.radians(0.02)] * 3 + [0.0005] * 3)
@@ -371,8 +376,8 @@ def check_extrinsic(
     T_cam_lidar: Transform,
     covariance: npt.ArrayLike | None = None,
     *,
-    tolerance_deg: float = 0.12,
-    tolerance_m: float = 0.006,
+    tolerance_deg: float = DEFAULT_TOLERANCE_DEG,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
 ) -> HealthResult:
     """Is ``T_cam_lidar`` consistent with the edges of ``frames``? (module notes)
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
+from thermomap.limits import CHECK_TOLERANCE_DEG, CHECK_TOLERANCE_M
 
 __all__ = ["add_arguments", "run"]
 
@@ -36,13 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tolerance-deg",
         type=float,
-        default=0.12,
+        default=CHECK_TOLERANCE_DEG,
         help="drifts below this rotation are not reported, degrees (default: %(default)g)",
     )
     parser.add_argument(
         "--tolerance-mm",
         type=float,
-        default=6.0,
+        default=1000.0 * CHECK_TOLERANCE_M,
         help="drifts below this translation are not reported, millimetres (default: %(default)g)",
     )
     add_kelvin_per_count(parser)

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from thermomap.calib.health import HealthResult, check_extrinsic, edge_frame, perturbed
+from thermomap.calib.health import (
+    DEFAULT_TOLERANCE_DEG,
+    DEFAULT_TOLERANCE_M,
+    HealthResult,
+    check_extrinsic,
+    edge_frame,
+    perturbed,
+)
 from thermomap.errors import InputError
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import synced_pairs
@@ -32,8 +39,8 @@ class CheckOptions:
     cloud_suffix: str | None = None
     kelvin_per_count: float = 0.01
     max_frames: int = 60  # frames used, evenly spread over the recording
-    tolerance_deg: float = 0.08
-    tolerance_m: float = 0.004
+    tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+    tolerance_m: float = DEFAULT_TOLERANCE_M
 
 
 @dataclass
@@ -93,7 +100,7 @@ def check_recording(
     options
         Topics, pairing and the check's resolution.
     picture
-        Where to draw the edge alignment of the middle frame as given and corrected (PNG), if wanted.
+        Where to draw the edge alignment of one frame as given and corrected (PNG), if wanted.
 
     Raises
     ------
@@ -145,11 +152,11 @@ def check_recording(
     if picture is not None:
         from thermomap.report.health_pictures import alignment_picture
 
-        mid = len(frames) // 2
+        # the frame with the most depth-edge points inside the image shows the alignment best
+        inside = [np.count_nonzero(camera.in_image(camera.project(T.apply(f.points))[0])) for f in frames]
+        k = int(np.argmax(inside))
         result.pictures.append(
-            alignment_picture(
-                picture, images[mid], frames[mid], camera, T, perturbed(T, health.drift), health
-            )
+            alignment_picture(picture, images[k], frames[k], camera, T, perturbed(T, health.drift), health)
         )
     result.seconds = time.perf_counter() - start
     return result
