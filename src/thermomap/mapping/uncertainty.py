@@ -175,14 +175,14 @@ def pixel_covariance(
         A[:, 1, 0], A[:, 1, 2] = -z, x
         A[:, 2, 0], A[:, 2, 1] = y, -x
         A[:, :, 3:] = np.eye(3)
-        Je = J @ A
-        S += Je @ C @ np.swapaxes(Je, 1, 2)
+        Je = np.einsum("nij,njk->nik", J, A)
+        S += np.einsum("nik,kl,njl->nij", Je, C, Je, optimize=True)
     sigma_r2 = model.range_sigma_m**2 + model.ring_offset_sigma_m**2
     if sigma_r2 > 0.0:
         origin = np.zeros(3) if lidar_origin is None else np.asarray(lidar_origin, dtype=np.float64)
         ray = P - origin
         with np.errstate(invalid="ignore", divide="ignore"):
-            d = ray / np.linalg.norm(ray, axis=1, keepdims=True)
+            d = ray / np.sqrt(np.einsum("ij,ij->i", ray, ray))[:, None]
         jr = np.einsum("nij,nj->ni", J, d @ T_cam_lidar.R.T)
         S += sigma_r2 * jr[:, :, None] * jr[:, None, :]
     if model.time_offset_s > 0.0:
@@ -205,6 +205,7 @@ def temperature_sigma(
     model: UncertaintyModel = UncertaintyModel(),
     *,
     mapped: npt.ArrayLike | None = None,
+    range_m: npt.ArrayLike | None = None,
 ) -> PointUncertainty:
     """The temperature σ of every mapped point (module notes).
 
@@ -224,6 +225,9 @@ def temperature_sigma(
         The sensors' noise (:class:`UncertaintyModel`).
     mapped
         (N,) the points that got a temperature; the others get NaN (default: every point with a pixel).
+    range_m
+        (N,) the points' distance from the camera (``MappingResult.range_m``), for the depth edges;
+        default: computed.
 
     Returns
     -------
@@ -247,14 +251,11 @@ def temperature_sigma(
         return PointUncertainty(sigma, pixel, noise, flagged)
     S = pixel_covariance(P[idx], camera, T_cam_lidar, covariance, model)
     footprint = model.blur_px**2 + 1.0 / 12.0
-    lo, hi = float(image.min()), float(image.max())
-    if math.isfinite(lo) and math.isfinite(hi):
-        finite = image
-    else:  # pixels without data: the frame's mean stands in (they are no point's temperature)
+    finite = image
+    if not np.isfinite(image).all():
+        # pixels without data: the frame's mean stands in (they are no point's temperature)
         finite = np.nan_to_num(image, nan=float(np.nanmean(image)))
-        lo, hi = float(finite.min()), float(finite.max())
-    evals, evecs = np.linalg.eigh(np.nan_to_num(S, nan=footprint))
-    evals = np.clip(evals, 0.0, None)
+    evals, evecs = _eig2(S, footprint)
     centre = UV[idx]
     height, width = image.shape
     steps = [_UT_SCALE * np.sqrt(evals[:, k])[:, None] * evecs[:, :, k] for k in range(2)]
@@ -272,14 +273,20 @@ def temperature_sigma(
     geometric = np.nansum(w * (V - mean) ** 2, axis=0) / np.sum(w * np.isfinite(V), axis=0)
     # Where the pixel may lie outside the frame, the frame cannot say what is there: anything it shows,
     # a two-valued temperature over its whole range with the outside samples' weight.
-    scene_range = hi - lo
+    # the range of what the points read: what the frame shows of the scene
+    reads = V[0][np.isfinite(V[0])]
+    scene_range = float(reads.max() - reads.min()) if reads.size else 0.0
     geometric += outside * (1.0 - outside) * scene_range**2
     # The samples' own noise spreads them too: its expected share, (1 − Σ wᵢ²) NETD² Σ bᵢ² with
     # the samples' weights w and the bilinear weights b, is not the pixel's position.
     read_noise2 = model.netd_k**2 * _bilinear_weight_sq(centre)
     geometric = np.maximum(geometric - _UT_NOISE_SHARE * read_noise2, 0.0)
     noise2 = read_noise2 + model.emissivity_sigma_k**2
-    depth2 = _depth_edge_variance(P, UV, idx, finite, camera, T_cam_lidar, model)
+    if range_m is None:
+        depth = T_cam_lidar.apply(P)[:, 2]
+    else:
+        depth = np.asarray(range_m, dtype=np.float64).reshape(n)
+    depth2 = _depth_edge_variance(depth, UV, idx, V[0], image.shape, camera, model)
     total = np.sqrt(geometric + depth2 + noise2)
     bad = ~np.isfinite(S).all(axis=(1, 2))
     total[bad] = np.nan
@@ -291,12 +298,12 @@ def temperature_sigma(
 
 
 def _depth_edge_variance(
-    P: FloatArray,
+    z: FloatArray,
     UV: FloatArray,
     idx: npt.NDArray[np.intp],
-    image: FloatArray,
+    own: FloatArray,
+    shape: tuple[int, ...],
     camera: CameraModel,
-    T_cam_lidar: Transform,
     model: UncertaintyModel,
 ) -> FloatArray:
     """Variance of the points of ``idx`` on either side of a depth edge within the gap between rings (in
@@ -308,11 +315,10 @@ def _depth_edge_variance(
     Worked on a grid of cells half a ring gap wide (the neighbourhood of a point: its cell and the
     8 around it), so that its cost stays a fraction of the mapping's.
     """
-    height, width = image.shape
+    height, width = shape[0], shape[1]
     K = camera.intrinsics.K
     cell = max(2, math.ceil(0.5 * float(K[0, 0]) * math.radians(model.ring_spacing_deg)))
     rows, cols = max(1, height // cell), max(1, width // cell)  # the last cells take the remainder
-    z = T_cam_lidar.apply(P)[:, 2]
     inside = np.isfinite(UV).all(axis=1) & (z > 0)
     u = np.where(inside, UV[:, 0], -1.0)
     v = np.where(inside, UV[:, 1], -1.0)
@@ -327,16 +333,15 @@ def _depth_edge_variance(
     np.minimum.at(farthest, flat[inside], inv_z[inside])
     nearest = maximum_filter(nearest.reshape(rows, cols), size=3, mode="nearest")
     farthest = minimum_filter(farthest.reshape(rows, cols), size=3, mode="nearest")
-    # What the other surface reads: the extremes of what the points around read in the frame.
-    reads = sample_bilinear(image, np.column_stack([u[inside], v[inside]]))
+    # What the other surface reads: the extremes of what the mapped points around read (``own``).
+    readable = inside[idx] & np.isfinite(own)
     hi_read = np.full(rows * cols, -np.inf)
     lo_read = np.full(rows * cols, np.inf)
-    np.maximum.at(hi_read, flat[inside], reads)
-    np.minimum.at(lo_read, flat[inside], reads)
+    np.maximum.at(hi_read, flat[idx[readable]], own[readable])
+    np.minimum.at(lo_read, flat[idx[readable]], own[readable])
     hi_read = maximum_filter(hi_read.reshape(rows, cols), size=3, mode="nearest")
     lo_read = minimum_filter(lo_read.reshape(rows, cols), size=3, mode="nearest")
     r, c = ci[idx], cj[idx]
-    own = sample_bilinear(image, np.column_stack([u[idx], v[idx]]))
     # the difference pure noise makes (~±3 NETD) is no edge
     spread = np.maximum(np.maximum(hi_read[r, c] - own, own - lo_read[r, c]) - 3.0 * model.netd_k, 0.0)
     spread = np.where(np.isfinite(spread), spread, 0.0)
@@ -346,20 +351,37 @@ def _depth_edge_variance(
     behind |= farthest[r, c] < inv_z[idx] * (1.0 - tolerance)
     # Where the image has no point of the cloud within a cell around (above the top ring, beyond the
     # LiDAR's range), a surface the LiDAR did not scan may stand nearer than any point: points within two
-    # cells of such a region count as behind one, over the frame's range across two cells.
+    # cells of such a region count as behind one, over what the points read across two cells.
     occupied = np.zeros(rows * cols, dtype=bool)
     occupied[flat[inside]] = True
     uncovered = ~maximum_filter(occupied.reshape(rows, cols), size=3, mode="nearest")
     open_side = maximum_filter(uncovered, size=5, mode="nearest")[r, c] & ~behind
-    blocks = image[: rows * cell, : cols * cell].reshape(rows, cell, cols, cell)
-    hi5 = maximum_filter(blocks.max(axis=(1, 3)), size=5, mode="nearest")
-    lo5 = minimum_filter(blocks.min(axis=(1, 3)), size=5, mode="nearest")
-    wide_spread = np.maximum(hi5 - lo5 - 6.0 * model.netd_k, 0.0)
-    spread_at = np.where(open_side, wide_spread[r, c], spread)
+    hi5 = maximum_filter(hi_read, size=3, mode="nearest")
+    lo5 = minimum_filter(lo_read, size=3, mode="nearest")
+    wide_spread = np.maximum(np.maximum(hi5[r, c] - own, own - lo5[r, c]) - 3.0 * model.netd_k, 0.0)
+    wide_spread = np.where(np.isfinite(wide_spread), wide_spread, 0.0)
+    spread_at = np.where(open_side, wide_spread, spread)
     behind |= open_side
     p = model.edge_probability
     out: FloatArray = np.where(behind, p * (1.0 - p) * spread_at**2, 0.0)
     return out
+
+
+def _eig2(S: FloatArray, fallback: float) -> tuple[FloatArray, FloatArray]:
+    """Eigenvalues (ascending, >= 0) and unit eigenvectors (columns) of (N, 2, 2) symmetric matrices, in
+    closed form; a non-finite matrix counts as ``fallback`` times the identity."""
+    a, b, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    bad = ~(np.isfinite(a) & np.isfinite(b) & np.isfinite(d))
+    a, b, d = np.where(bad, fallback, a), np.where(bad, 0.0, b), np.where(bad, fallback, d)
+    mean = 0.5 * (a + d)
+    radius = np.sqrt((0.5 * (a - d)) ** 2 + b**2)
+    evals = np.clip(np.stack([mean - radius, mean + radius], axis=1), 0.0, None)
+    # the larger eigenvalue's axis is at half the angle of (a − d, 2b)
+    angle = 0.5 * np.arctan2(2.0 * b, a - d)
+    major = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    minor = np.stack([-major[:, 1], major[:, 0]], axis=1)
+    evecs = np.stack([minor, major], axis=2)
+    return evals, evecs
 
 
 def _bilinear_weight_sq(uv: FloatArray) -> FloatArray:

@@ -176,6 +176,7 @@ def map_frame(
             cal.covariance,
             _with_ring_sigma(uncertainty, cal),
             mapped=np.isfinite(result.temperature_k),
+            range_m=result.range_m,
         )
         fields["temperature_sigma"] = sigma.sigma_k
     return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result, sigma)
