@@ -59,7 +59,7 @@ def test_map_writes_clouds_pictures_and_a_fused_map(
     assert np.nanmean(err < 0.5) > 0.95
     np.testing.assert_array_equal(cloud.fields["intensity"], cloud.fields["temperature"])
     # Every temperature has its σ; on the room's static pairs (the true calibration, so only noise and
-    # edges) the errors are about as large as the σ says, erring to the safe side (0.70 measured).
+    # edges) the errors are about as large as the σ says, erring to the safe side (0.73 measured).
     sigma = cloud.fields["temperature_sigma"].astype(np.float64)
     assert np.array_equal(np.isfinite(sigma), np.isfinite(t)) and np.nanmin(sigma) > 0.0
     z = []

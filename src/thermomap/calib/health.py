@@ -22,7 +22,10 @@ calibration is *consistent* when
 
 ``C_δ`` that covariance, ``C_cal`` the calibration's own covariance (if known) and ``C_tol``
 the check's resolution (``tolerance_deg``, ``tolerance_m``: drifts below these are not reported, they are
-below what edges in a few frames resolve); else it has *drifted*, by ``δ`` (the most likely correction).
+below what edges in a few frames resolve) and the correction does not raise the score, frame by frame,
+by more than 4.5 standard errors of its mean (where rotation and translation shift the edges alike the
+correction is poorly placed, but its gain still shows); else it has *drifted*, by ``δ`` (the most
+likely correction).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ __all__ = [
     "CHI2_6_99",
     "DEFAULT_TOLERANCE_DEG",
     "DEFAULT_TOLERANCE_M",
+    "GAIN_T_MAX",
     "MIN_FRAMES",
     "EdgeFrame",
     "HealthResult",
@@ -58,6 +62,7 @@ FloatArray = npt.NDArray[np.float64]
 CHI2_6_99 = 16.812  # 99 % quantile of χ² with 6 degrees of freedom
 DEFAULT_TOLERANCE_DEG = CHECK_TOLERANCE_DEG  # the check's resolution: drifts below these are not reported
 DEFAULT_TOLERANCE_M = CHECK_TOLERANCE_M
+GAIN_T_MAX = 4.5  # a correction that raises the score by more standard errors than this is a drift
 MIN_FRAMES = 7  # the frames' spread of a 6-vector gradient needs at least 7 of them
 _START_STEP = np.array([math.radians(0.5)] * 3 + [0.02] * 3)
 _MIN_STEP = np.array([math.radians(0.02)] * 3 + [0.0005] * 3)
@@ -335,6 +340,8 @@ class HealthResult:
         (6, 6) the covariance of ``drift`` from the frames' spread (module notes).
     mahalanobis_sq
         ``m²`` of the module notes.
+    gain_t
+        The best correction's gain in score, frame by frame, in standard errors of its mean.
     score, best_score
         The score of the extrinsic as given and at the best correction.
     score_sigma
@@ -347,6 +354,7 @@ class HealthResult:
     drift: FloatArray
     drift_covariance: FloatArray
     mahalanobis_sq: float
+    gain_t: float
     score: float
     best_score: float
     score_sigma: float
@@ -423,8 +431,13 @@ def check_extrinsic(
     m2 = float(best @ np.linalg.solve(C, best))
     per_frame = at[0] / weights_total
     score_sigma = float(np.std(per_frame, ddof=1) / math.sqrt(n))
+    # the gain of the best correction, frame by frame, in standard errors of its mean
+    gain = (at[1] - at[0]) / weights_total
+    gain_se = float(np.std(gain, ddof=1) / math.sqrt(n))
+    gain_t = float(gain.mean() / gain_se) if gain_se > 0 else (math.inf if gain.mean() > 0 else 0.0)
     return HealthResult(
-        consistent=m2 <= CHI2_6_99,
+        consistent=m2 <= CHI2_6_99 and gain_t <= GAIN_T_MAX,
+        gain_t=gain_t,
         drift=best,
         drift_covariance=C_drift,
         mahalanobis_sq=m2,

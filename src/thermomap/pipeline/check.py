@@ -59,7 +59,8 @@ class CheckRunResult:
         ts = 1000.0 * h.drift_sigma[3:]
         verdict = "CONSISTENT" if h.consistent else "DRIFTED"
         lines = [
-            f"{verdict}: m² = {h.mahalanobis_sq:.1f} (drifted above 16.8) over {h.frames} frames, "
+            f"{verdict}: m² = {h.mahalanobis_sq:.1f} (drifted above 16.8), gain of the best correction "
+            f"{h.gain_t:.1f} standard errors (drifted above 4.5), over {h.frames} frames, "
             f"{h.edge_points} depth-edge points",
             f"edge alignment score {h.score:.3f} ± {h.score_sigma:.3f}; best nearby {h.best_score:.3f}",
             "most likely correction: rotation "
