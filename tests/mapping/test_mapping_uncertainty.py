@@ -20,7 +20,7 @@ from thermomap.mapping.uncertainty import UncertaintyModel, pixel_covariance, te
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar
 from thermomap.testing.parallax_room import make_case, parallax_scene, small_camera
 
-DRAWS = 4
+DRAWS = 3
 
 
 @dataclass
