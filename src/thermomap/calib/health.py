@@ -85,7 +85,7 @@ class EdgeFrame:
 
     points: FloatArray
     weights: FloatArray
-    edge_map: FloatArray
+    edge_map: npt.NDArray[np.float32]
 
 
 def edge_frame(
@@ -135,7 +135,7 @@ def edge_frame(
     return EdgeFrame(P[idx[edge]], weight[edge], edge_map(image, blur_px))
 
 
-def edge_map(image: npt.ArrayLike, blur_px: float | None = None) -> FloatArray:
+def edge_map(image: npt.ArrayLike, blur_px: float | None = None) -> npt.NDArray[np.float32]:
     """(H, W) gradient magnitude of ``image`` (grey for a colour one) in [0, 1], blurred (module notes)."""
     img = np.asarray(image)
     if img.ndim == 3:
@@ -152,7 +152,8 @@ def edge_map(image: npt.ArrayLike, blur_px: float | None = None) -> FloatArray:
     s = max(1.5, grey.shape[1] / 320.0) if blur_px is None else blur_px
     out: FloatArray = gaussian_filter(magnitude, s)
     peak = float(out.max())
-    return out / peak if peak > 0 else out
+    scaled: npt.NDArray[np.float32] = (out / peak if peak > 0 else out).astype(np.float32)
+    return scaled
 
 
 def perturbed(T: Transform, delta: npt.ArrayLike) -> Transform:
@@ -178,7 +179,7 @@ class _Stacked:
     weights: FloatArray  # (M,)
     frame: npt.NDArray[np.intp]  # (M,) index into the stack of maps
     unit: npt.NDArray[np.intp]  # (M,) index of the unit
-    maps: FloatArray  # (F, H, W)
+    maps: npt.NDArray[np.float32]  # (F, H, W)
     count: int  # units
 
     @classmethod
@@ -233,7 +234,9 @@ def _frame_scores(stack: _Stacked, camera: CameraModel, T: Transform, deltas: Fl
     return out
 
 
-def _bilinear(maps: FloatArray, f: npt.NDArray[np.intp], u: FloatArray, v: FloatArray) -> FloatArray:
+def _bilinear(
+    maps: npt.NDArray[np.float32], f: npt.NDArray[np.intp], u: FloatArray, v: FloatArray
+) -> FloatArray:
     _, h, w = maps.shape
     u0 = np.clip(np.floor(u).astype(np.intp), 0, w - 2)
     v0 = np.clip(np.floor(v).astype(np.intp), 0, h - 2)

@@ -18,6 +18,7 @@ import numpy as np
 from thermomap.calib.health import (
     DEFAULT_TOLERANCE_DEG,
     DEFAULT_TOLERANCE_M,
+    EdgeFrame,
     HealthResult,
     check_extrinsic,
     edge_frame,
@@ -111,32 +112,35 @@ def check_recording(
     start = time.perf_counter()
     cal = as_calibration(calibration)
     T = cal.extrinsic("check")
-    pairs = list(
-        synced_pairs(
-            source,
-            image_topic=options.image_topic,
-            cloud_topic=options.cloud_topic,
-            max_dt_ns=options.max_dt_ns,
-            cloud_suffix=options.cloud_suffix,
-            kelvin_per_count=options.kelvin_per_count,
-        )
-    )
-    if not pairs:
-        raise InputError(f"no cloud has an image within {options.max_dt_ns / 1e6:g} ms", source)
-    if len(pairs) > options.max_frames:
-        keep = np.unique(np.linspace(0, len(pairs) - 1, options.max_frames).round().astype(int))
-        pairs = [pairs[k] for k in keep]
-    frames = []
-    images = []
-    for pair in pairs:
+    # Frames are kept evenly spread without holding the recording: when more than max_frames are kept,
+    # every other one goes and only every (doubled) stride-th pair is read on.
+    frames: list[EdgeFrame] = []
+    stamps: list[int] = []
+    shape: tuple[int, int] | None = None
+    stride, seen = 1, 0
+    for pair in synced_pairs(
+        source,
+        image_topic=options.image_topic,
+        cloud_topic=options.cloud_topic,
+        max_dt_ns=options.max_dt_ns,
+        cloud_suffix=options.cloud_suffix,
+        kelvin_per_count=options.kelvin_per_count,
+    ):
+        seen += 1
+        if (seen - 1) % stride:
+            continue
         cloud = cal.lidar_points(pair.cloud, source)
         if "ring" not in cloud.fields:
             raise InputError("the clouds have no ring field; the check finds depth edges along rings", source)
         image = pair.frame.temperature_k() if pair.frame.is_radiometric else np.asarray(pair.frame.image)
-        images.append(image)
+        shape = (int(image.shape[0]), int(image.shape[1]))
         frames.append(edge_frame(cloud.points, cloud.fields["ring"], image))
-    h, w = images[0].shape[:2]
-    camera = cal.camera_for(w, h)
+        stamps.append(pair.cloud.stamp_ns)
+        if len(frames) > options.max_frames:
+            frames, stamps, stride = frames[::2], stamps[::2], 2 * stride
+    if shape is None:
+        raise InputError(f"no cloud has an image within {options.max_dt_ns / 1e6:g} ms", source)
+    camera = cal.camera_for(shape[1], shape[0])
     try:
         health = check_extrinsic(
             frames,
@@ -148,8 +152,7 @@ def check_recording(
         )
     except ValueError as err:
         raise InputError(f"cannot check: {err} (a longer recording, or more --max-frames)", source) from err
-    stamps = [p.cloud.stamp_ns for p in pairs]
-    result = CheckRunResult(health, len(pairs), (max(stamps) - min(stamps)) / 1e9)
+    result = CheckRunResult(health, len(frames), (max(stamps) - min(stamps)) / 1e9)
     if picture is not None:
         from thermomap.report.health_pictures import alignment_picture
 
@@ -157,7 +160,7 @@ def check_recording(
         inside = [np.count_nonzero(camera.in_image(camera.project(T.apply(f.points))[0])) for f in frames]
         k = int(np.argmax(inside))
         result.pictures.append(
-            alignment_picture(picture, images[k], frames[k], camera, T, perturbed(T, health.drift), health)
+            alignment_picture(picture, frames[k], camera, T, perturbed(T, health.drift), health)
         )
     result.seconds = time.perf_counter() - start
     return result

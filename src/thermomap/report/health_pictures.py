@@ -17,7 +17,6 @@ __all__ = ["alignment_picture", "sigma_picture"]
 
 def alignment_picture(
     path: Path,
-    image: npt.NDArray[np.generic],
     frame: EdgeFrame,
     camera: CameraModel,
     T_given: Transform,
