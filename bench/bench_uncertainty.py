@@ -23,11 +23,14 @@ import numpy as np
 from thermomap.camera import PinholeCamera
 from thermomap.mapping import map_temperatures
 from thermomap.mapping.uncertainty import temperature_sigma
+from thermomap.pipeline.calibration import Calibration
 from thermomap.pipeline.check import check_recording
+from thermomap.pipeline.mapping import map_frame
 from thermomap.sim.recording import write_recording
 from thermomap.sim.rig import lens_intrinsics, random_T_cam_lidar
 from thermomap.sim.scenarios import SceneOptions, simulate_scene
 from thermomap.testing.parallax_room import make_case, parallax_scene
+from thermomap.types import PointCloud, ThermalFrame
 
 
 def best_cpu(fn: Callable[[], Any], repeat: int = 7) -> float:
@@ -60,6 +63,18 @@ def part_sigma() -> None:
     print(
         f"1. sigma of {int(mapped.sum())} mapped of {len(mapped)} points: mapping {1e3 * t_map:.1f} ms, "
         f"sigma {1e3 * t_sigma:.1f} ms CPU: +{100 * t_sigma / t_map:.0f} % (target <= 30 %)"
+    )
+    # the same through map_frame, as `thermomap map` and the ROS node run it (a mono16 frame, a cloud)
+    cal = Calibration(camera.intrinsics, T, covariance=C)
+    counts = np.round(case.frame_k / 0.01).astype(np.uint16)
+    frame = ThermalFrame(counts, "mono16", 0, "thermal", 0.01)
+    cloud = PointCloud(case.points_lidar, {"ring": case.ring}, 0, "velodyne")
+    map_frame(cloud, frame, cal)
+    t_plain = best_cpu(lambda: map_frame(cloud, frame, cal, uncertainty=None))
+    t_with = best_cpu(lambda: map_frame(cloud, frame, cal))
+    print(
+        f"   map_frame without sigma {1e3 * t_plain:.1f} ms, with {1e3 * t_with:.1f} ms CPU: "
+        f"+{100 * (t_with - t_plain) / t_plain:.0f} %"
     )
 
 
