@@ -168,14 +168,8 @@ def pixel_covariance(
     S = np.zeros((n, 2, 2))
     if covariance is not None:
         C = np.asarray(covariance, dtype=np.float64).reshape(6, 6)
-        # d p_cam / d(ω, δt) = [−[p_cam]×, I]
-        x, y, z = p_cam[:, 0], p_cam[:, 1], p_cam[:, 2]
-        A = np.zeros((n, 3, 6))
-        A[:, 0, 1], A[:, 0, 2] = z, -y
-        A[:, 1, 0], A[:, 1, 2] = -z, x
-        A[:, 2, 0], A[:, 2, 1] = y, -x
-        A[:, :, 3:] = np.eye(3)
-        Je = np.einsum("nij,njk->nik", J, A)
+        # d p_cam / d(ω, δt) = [−[p_cam]×, I]; a row a of J times −[p]× is (p × a)ᵀ
+        Je = np.concatenate([np.cross(p_cam[:, None, :], J), J], axis=2)
         S += np.einsum("nik,kl,njl->nij", Je, C, Je, optimize=True)
     sigma_r2 = model.range_sigma_m**2 + model.ring_offset_sigma_m**2
     if sigma_r2 > 0.0:
@@ -239,10 +233,11 @@ def temperature_sigma(
     n = P.shape[0]
     if UV.shape[0] != n:
         raise ValueError(f"uv must be ({n}, 2), got {UV.shape}")
-    ok = np.isfinite(UV).all(axis=1) & np.isfinite(P).all(axis=1)
+    ok = np.isfinite(UV[:, 0]) & np.isfinite(UV[:, 1])
     if mapped is not None:
         ok &= np.asarray(mapped, dtype=bool).reshape(n)
     idx = np.flatnonzero(ok)
+    idx = idx[np.isfinite(P[idx]).all(axis=1)]
     sigma = np.full(n, np.nan)
     pixel = np.full(n, np.nan)
     noise = np.full(n, np.nan)
@@ -319,18 +314,21 @@ def _depth_edge_variance(
     K = camera.intrinsics.K
     cell = max(2, math.ceil(0.5 * float(K[0, 0]) * math.radians(model.ring_spacing_deg)))
     rows, cols = max(1, height // cell), max(1, width // cell)  # the last cells take the remainder
-    inside = np.isfinite(UV).all(axis=1) & (z > 0)
-    u = np.where(inside, UV[:, 0], -1.0)
-    v = np.where(inside, UV[:, 1], -1.0)
-    inside &= (u >= -0.5) & (v >= -0.5) & (u < width - 0.5) & (v < height - 0.5)
-    ci = np.clip(np.floor((v + 0.5) / cell), 0, rows - 1).astype(np.intp)
-    cj = np.clip(np.floor((u + 0.5) / cell), 0, cols - 1).astype(np.intp)
+    u, v = UV[:, 0], UV[:, 1]
+    with np.errstate(invalid="ignore"):
+        inside = (z > 0) & (u >= -0.5) & (v >= -0.5) & (u < width - 0.5) & (v < height - 0.5)
+    cand = np.flatnonzero(inside)  # the points in the image (NaN compares False)
+    ci = np.zeros(z.shape[0], dtype=np.intp)
+    cj = np.zeros(z.shape[0], dtype=np.intp)
+    ci[cand] = np.minimum((v[cand] + 0.5) // cell, rows - 1).astype(np.intp)
+    cj[cand] = np.minimum((u[cand] + 0.5) // cell, cols - 1).astype(np.intp)
     flat = ci * cols + cj
-    inv_z = np.where(inside, 1.0 / np.where(inside, z, 1.0), 0.0)
+    inv_z = np.zeros(z.shape[0])
+    inv_z[cand] = 1.0 / z[cand]
     nearest = np.zeros(rows * cols)
     farthest = np.full(rows * cols, np.inf)
-    np.maximum.at(nearest, flat[inside], inv_z[inside])
-    np.minimum.at(farthest, flat[inside], inv_z[inside])
+    np.maximum.at(nearest, flat[cand], inv_z[cand])
+    np.minimum.at(farthest, flat[cand], inv_z[cand])
     nearest = maximum_filter(nearest.reshape(rows, cols), size=3, mode="nearest")
     farthest = minimum_filter(farthest.reshape(rows, cols), size=3, mode="nearest")
     # What the other surface reads: the extremes of what the mapped points around read (``own``).
@@ -353,7 +351,7 @@ def _depth_edge_variance(
     # LiDAR's range), a surface the LiDAR did not scan may stand nearer than any point: points within two
     # cells of such a region count as behind one, over what the points read across two cells.
     occupied = np.zeros(rows * cols, dtype=bool)
-    occupied[flat[inside]] = True
+    occupied[flat[cand]] = True
     uncovered = ~maximum_filter(occupied.reshape(rows, cols), size=3, mode="nearest")
     open_side = maximum_filter(uncovered, size=5, mode="nearest")[r, c] & ~behind
     hi5 = maximum_filter(hi_read, size=3, mode="nearest")
