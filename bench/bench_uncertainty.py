@@ -56,7 +56,9 @@ def part_sigma() -> None:
     mapped = np.isfinite(result.temperature_k)
 
     def sigma() -> Any:
-        return temperature_sigma(case.points_lidar, result.uv, case.frame_k, camera, T, C, mapped=mapped)
+        return temperature_sigma(
+            case.points_lidar, result.uv, case.frame_k, camera, T, C, mapped=mapped, range_m=result.range_m
+        )
 
     sigma()
     t_map, t_sigma = best_cpu(mapping), best_cpu(sigma)
