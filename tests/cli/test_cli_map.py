@@ -58,9 +58,23 @@ def test_map_writes_clouds_pictures_and_a_fused_map(
     assert np.isfinite(t[visible]).mean() > 0.97
     assert np.nanmean(err < 0.5) > 0.95
     np.testing.assert_array_equal(cloud.fields["intensity"], cloud.fields["temperature"])
+    # Every temperature has its σ; on the room's static pairs (the true calibration, so only noise and
+    # edges) the errors are about as large as the σ says, erring to the safe side (0.73 measured).
+    sigma = cloud.fields["temperature_sigma"].astype(np.float64)
+    assert np.array_equal(np.isfinite(sigma), np.isfinite(t)) and np.nanmin(sigma) > 0.0
+    z = []
+    for k in np.flatnonzero(static_pairs):
+        a, b = truth["cloud_point_offsets"][k], truth["cloud_point_offsets"][k + 1]
+        c = read_cloud(names[k], drop_invalid=False)
+        e = c.fields["temperature"].astype(np.float64) - truth["point_apparent_temperature_k"][a:b]
+        z.append((e / c.fields["temperature_sigma"])[np.isfinite(e)])
+    rms = float(np.sqrt(np.mean(np.concatenate(z) ** 2)))
+    assert 0.6 <= rms <= 1.5, rms
     fused = read_cloud(out / "fused_map.ply")
-    assert len(fused) > 1000 and {"temperature", "count", "spread"} <= set(fused.fields)
+    assert len(fused) > 1000 and {"temperature", "count", "spread", "temperature_sigma"} <= set(fused.fields)
+    assert np.isfinite(fused.fields["temperature_sigma"]).mean() > 0.99
     assert (out / "overlay.png").stat().st_size > 10_000 and (out / "cloud_view.png").exists()
+    assert (out / "sigma.png").stat().st_size > 10_000
 
 
 def _one_line_exit_2(code: int, err: str, fragment: str) -> None:
@@ -137,3 +151,62 @@ def test_map_into_an_existing_out_does_not_load_the_pipeline(tmp_path: Path) -> 
     )
     assert done.stdout.split() == ["2", "False", "False"], done.stdout + done.stderr
     assert "exists already" in done.stderr
+
+
+def test_check_tells_the_true_calibration_from_a_rotated_one(
+    scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``thermomap check`` on the room: the true extrinsic is consistent (exit 0), ones rotated by 0.5° and
+    1° have drifted (exit 1), and the correction it proposes realigns the edges."""
+    import math
+
+    from thermomap.calib.health import perturbed
+    from thermomap.pipeline.calibration import Calibration
+
+    true_file = scene_dir / "true_calibration.yml"
+    picture = tmp_path / "check.png"
+    assert (
+        main(
+            [
+                "check",
+                str(scene_dir / "scene.bag"),
+                "--calibration",
+                str(true_file),
+                "--picture",
+                str(picture),
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert out.startswith("CONSISTENT") and picture.stat().st_size > 10_000
+    cal = Calibration.load(true_file)
+    assert cal.T_cam_lidar is not None
+    rng = np.random.default_rng(3)
+    from thermomap.pipeline.check import check_recording
+
+    for _ in range(2):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        delta = np.r_[axis * math.radians(0.5), 0.0, 0.0, 0.0]
+        moved = Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, delta))
+        result = check_recording(scene_dir / "scene.bag", moved)
+        assert not result.health.consistent, result.summary_lines()
+        # the correction brings the edges back into line (as a rotation, or the translation that shifts
+        # the edges the same way: these edges, mostly at 1.5-5 m, tell the two apart only weakly)
+        assert result.health.best_score > result.health.score + 2 * result.health.score_sigma
+    bad = tmp_path / "moved.yml"
+    Calibration(cal.intrinsics, perturbed(cal.T_cam_lidar, [0.0, 0.0, math.radians(1.0), 0, 0, 0])).save(bad)
+    assert main(["check", str(scene_dir / "scene.bag"), "--calibration", str(bad)]) == 1
+    assert capsys.readouterr().out.startswith("DRIFTED")
+
+
+def test_check_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = str(scene_dir / "scene.bag")
+    cal = str(scene_dir / "true_calibration.yml")
+    code = main(["check", bag, "--calibration", str(tmp_path / "none.yml")])
+    _one_line_exit_2(code, capsys.readouterr().err, "no such file")
+    code = main(["check", bag, "--calibration", cal, "--max-frames", "1"])
+    _one_line_exit_2(code, capsys.readouterr().err, "--max-frames")
+    code = main(["check", str(tmp_path / "none.bag"), "--calibration", cal])
+    _one_line_exit_2(code, capsys.readouterr().err, "no such file")

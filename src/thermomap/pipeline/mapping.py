@@ -30,6 +30,12 @@ from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_te
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.mapping.motion import Deskewed, NotCoveredError
+from thermomap.mapping.uncertainty import (
+    DEFAULT_UNCERTAINTY,
+    PointUncertainty,
+    UncertaintyModel,
+    temperature_sigma,
+)
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.pipeline.motion import (
     DEFAULT_SWEEP_PERIOD_NS,
@@ -107,11 +113,15 @@ class MappedFrame:
     deskewed
         With motion compensation: the points in the LiDAR frame at the image's exposure (those the
         temperatures were looked up for) and the sensor's pose then; None without.
+    uncertainty
+        Per point: the temperature's σ (also the cloud's ``temperature_sigma`` field, kelvin) and whether
+        it is flagged as uncertain (:mod:`thermomap.mapping.uncertainty`); None when not asked for.
     """
 
     cloud: PointCloud
     result: MappingResult
     deskewed: Deskewed | None = None
+    uncertainty: PointUncertainty | None = None
 
     @property
     def temperature_k(self) -> npt.NDArray[np.float64]:
@@ -127,6 +137,7 @@ def map_frame(
     occlusion: bool | OcclusionConfig = True,
     name: str | os.PathLike[str] | None = None,
     motion: Motion | None = None,
+    uncertainty: UncertaintyModel | None = DEFAULT_UNCERTAINTY,
 ) -> MappedFrame:
     """Give every point of ``cloud`` the temperature the thermal ``image`` sees there.
 
@@ -147,11 +158,15 @@ def map_frame(
         Motion compensation (:class:`~thermomap.pipeline.motion.Motion`): every point is deskewed from its
         own capture time to the image's stamp (its exposure) before it is projected and depth-tested; the
         image must then be a :class:`~thermomap.types.ThermalFrame`. None: the points as they are.
+    uncertainty
+        The sensors' noise for every point's temperature σ (with the calibration's covariance, when it has
+        one); None: no σ.
 
     Returns
     -------
     MappedFrame
-        The cloud (its points as given) with a ``temperature`` field and the per-point result.
+        The cloud (its points as given) with ``temperature`` and ``temperature_sigma`` fields and the
+        per-point result.
 
     Raises
     ------
@@ -183,7 +198,36 @@ def map_frame(
     )
     fields = dict(points.fields)
     fields["temperature"] = result.temperature_k
-    return MappedFrame(PointCloud(points.points, fields, points.stamp_ns, points.frame_id), result, deskewed)
+    sigma = None
+    if uncertainty is not None:
+        sigma = temperature_sigma(
+            geometry,
+            result.uv,
+            kelvin,
+            camera,
+            T,
+            cal.covariance,
+            _with_ring_sigma(uncertainty, cal),
+            mapped=np.isfinite(result.temperature_k),
+            range_m=result.range_m,
+        )
+        fields["temperature_sigma"] = sigma.sigma_k
+    return MappedFrame(
+        PointCloud(points.points, fields, points.stamp_ns, points.frame_id),
+        result,
+        deskewed=deskewed,
+        uncertainty=sigma,
+    )
+
+
+def _with_ring_sigma(model: UncertaintyModel, cal: Calibration) -> UncertaintyModel:
+    """``model`` with the calibration's ring offsets' σ (their RMS over the rings applied), if any."""
+    offsets = cal.ring_offsets
+    if offsets is None or model.ring_offset_sigma_m > 0.0 or not cal.ring_offsets_applied:
+        return model
+    std = np.asarray(offsets.std_m, dtype=np.float64)
+    std = std[np.isfinite(std)]
+    return replace(model, ring_offset_sigma_m=float(np.sqrt(np.mean(std**2)))) if std.size else model
 
 
 def _deskewed(
@@ -314,10 +358,12 @@ def map_recording(
     Output folder (written atomically)::
 
         OUT/pointcloud_rgb/NNNNNN_<stamp>.pcd        x y z rgb (false colour, uint32 0x00RRGGBB)
-        OUT/pointcloud_intensity/NNNNNN_<stamp>.pcd  x y z intensity temperature (kelvin; NaN = none)
+        OUT/pointcloud_intensity/NNNNNN_<stamp>.pcd  x y z intensity temperature temperature_sigma
+                                                     (kelvin; NaN = none)
         OUT/mapped.bag                               /pointcloud_rgb and /pointcloud_intensity (--format bag)
-        OUT/fused_map.ply                            x y z temperature count spread (--fuse)
+        OUT/fused_map.ply                            x y z temperature count spread temperature_sigma (--fuse)
         OUT/overlay.png, OUT/cloud_view.png          pictures of the first pair and of the mapped clouds
+        OUT/sigma.png                                the first pair's points coloured by their σ
         OUT/summary.yml
 
     When the calibration carries per-laser range offsets (``lidarRingRangeOffsets``), every cloud is
@@ -352,6 +398,7 @@ def map_recording(
     range_k = options.range_k
     pending: list[tuple[SyncedPair, npt.NDArray[np.float64]]] = []
     first: tuple[npt.NDArray[np.float64], MappingResult] | None = None
+    first_sigma: PointUncertainty | None = None
     with_temperature = 0  # points that got a finite temperature, over all frames
     ends = [
         0,
@@ -371,9 +418,10 @@ def map_recording(
             rgb_cloud = PointCloud(cloud.points, {"rgb": rgb}, cloud.stamp_ns, cloud.frame_id)
             last[:] = [rgb_cloud]
             t32 = temperature.astype(np.float32)
-            int_cloud = PointCloud(
-                cloud.points, {"intensity": t32, "temperature": t32}, cloud.stamp_ns, cloud.frame_id
-            )
+            int_fields: dict[str, npt.NDArray[np.generic]] = {"intensity": t32, "temperature": t32}
+            if "temperature_sigma" in cloud.fields:
+                int_fields["temperature_sigma"] = np.asarray(cloud.fields["temperature_sigma"], np.float32)
+            int_cloud = PointCloud(cloud.points, int_fields, cloud.stamp_ns, cloud.frame_id)
             if bag is not None:
                 bag.write_cloud(RGB_CLOUD_TOPIC, rgb_cloud)
                 bag.write_cloud(INTENSITY_CLOUD_TOPIC, int_cloud)
@@ -427,6 +475,7 @@ def map_recording(
                     totals[key] += int(mapped.counts.get(key, 0))
                 if result.frames == 0:
                     first = (pair.frame.temperature_k(), mapped)
+                    first_sigma = frame.uncertainty
                 if fused is not None:
                     if track is None:  # --poses, else the motion compensation's trajectory, else /tf
                         own = motion is not None and options.poses is None
@@ -443,7 +492,8 @@ def map_recording(
                     T_world = track.at(stamp_now)
                     if T_world is not None:
                         weights = observation_weights(mapped.range_m, mapped.cos_incidence)
-                        fused.add(T_world.apply(points_now), mapped.temperature_k, weights)
+                        sigma = None if frame.uncertainty is None else frame.uncertainty.sigma_k
+                        fused.add(T_world.apply(points_now), mapped.temperature_k, weights, sigma)
                 result.frames += 1
                 with_temperature += int(np.count_nonzero(np.isfinite(mapped.temperature_k)))
                 if range_k is None:
@@ -476,6 +526,14 @@ def map_recording(
         # a second automatic range.
         assert first is not None
         result.pictures.append(overlay_picture(tmp / "overlay.png", first[0], first[1], range_k))
+        if first_sigma is not None:
+            from thermomap.report.health_pictures import sigma_picture
+
+            result.pictures.append(
+                sigma_picture(
+                    tmp / "sigma.png", first[0], first[1].uv, first_sigma.sigma_k, first_sigma.flagged
+                )
+            )
         if fused is not None:
             fmap = fused.finalize()
             result.fused_voxels = len(fmap)
@@ -487,6 +545,7 @@ def map_recording(
                         "temperature": fmap.temperature_k.astype(np.float32),
                         "count": fmap.count.astype(np.uint32),
                         "spread": fmap.spread_k.astype(np.float32),
+                        "temperature_sigma": fmap.sigma_k.astype(np.float32),
                     },
                     frame_id=track.frame_id if track else "map",
                 ),
