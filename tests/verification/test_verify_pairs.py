@@ -6,7 +6,9 @@ before it is corrupted or reviewed.
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
+import multiprocessing
 import shutil
 import subprocess
 import tempfile
@@ -24,7 +26,7 @@ from thermomap.acquisition.dataset import MANIFEST, read_dataset
 from thermomap.camera import Intrinsics, camera_from_intrinsics
 from thermomap.geometry import Plane
 from thermomap.io.clouds import read_cloud, write_cloud
-from thermomap.report.review_server import HOST, ReviewServer, serve_review
+from thermomap.report.review_server import HOST, TOKEN_HEADER, ReviewServer, serve_review
 from thermomap.report.verify_html import REPORT_NAME, cloud_view, stretch_to_u8, write_verify_html
 from thermomap.testing.acquire_runs import plate_dataset
 from thermomap.types import PointCloud
@@ -231,9 +233,13 @@ def test_html_report_is_self_contained_and_names_every_pair(copy: Path) -> None:
     assert all(0 < len(p["cloud"]["points"]) <= 3000 for p in data["pairs"])
 
 
-def _post(url: str, payload: Any) -> tuple[int, dict[str, Any]]:
-    body = json.dumps(payload).encode("utf-8")
-    req = urllib.request.Request(url + "decision", body, {"Content-Type": "application/json"}, method="POST")
+def _post(
+    server: ReviewServer, payload: Any, headers: dict[str, str] | None = None, body: bytes | None = None
+) -> tuple[int, dict[str, Any]]:
+    data = json.dumps(payload).encode("utf-8") if body is None else body
+    sent = {"Content-Type": "application/json", TOKEN_HEADER: server.token, **(headers or {})}
+    sent = {k: v for k, v in sent.items() if v}
+    req = urllib.request.Request(server.base_url + "decision", data, sent, method="POST")
     try:
         with urllib.request.urlopen(req, timeout=10) as resp:
             return resp.status, json.loads(resp.read())
@@ -259,10 +265,10 @@ def test_server_records_a_rejection_atomically(copy: Path) -> None:
             page = resp.read().decode("utf-8")
         assert '"serve":true' in page
         pid = before["pairs"][1]["id"]
-        code, answer = _post(server.url, {"pair_id": pid, "decision": "reject", "note": "blurred frame"})
+        code, answer = _post(server, {"pair_id": pid, "decision": "reject", "note": "blurred frame"})
         assert code == 200 and answer["status"] == "rejected"
-        assert _post(server.url, {"pair_id": "nope", "decision": "reject"})[0] == 404
-        assert _post(server.url, {"pair_id": pid, "decision": "maybe"})[0] == 400
+        assert _post(server, {"pair_id": "nope", "decision": "reject"})[0] == 404
+        assert _post(server, {"pair_id": pid, "decision": "maybe"})[0] == 400
     finally:
         server.shutdown()
         thread.join(10)
@@ -288,18 +294,103 @@ def test_server_records_a_rejection_atomically(copy: Path) -> None:
 def test_server_refuses_deeply_nested_json_with_400(copy: Path) -> None:
     server, thread = _start(copy)
     try:
-        body = b"[" * 8000 + b"]" * 8000  # within the size limit, far beyond the recursion limit
-        req = urllib.request.Request(
-            server.url + "decision", body, {"Content-Type": "application/json"}, method="POST"
-        )
-        with pytest.raises(urllib.error.HTTPError) as err:
-            urllib.request.urlopen(req, timeout=10)
-        with err.value as answer:
-            assert answer.code == 400 and "nested too deeply" in json.loads(answer.read())["error"]
+        body = b"[" * 8000 + b"]" * 8000  # within the size limit, far beyond the depth limit
+        code, answer = _post(server, None, body=body)
+        assert code == 400 and "nested too deeply" in answer["error"]
         assert thread.is_alive()
     finally:
         server.shutdown()
         thread.join(10)
+
+
+def _get(url: str, headers: dict[str, str] | None = None) -> int:
+    try:
+        with urllib.request.urlopen(urllib.request.Request(url, headers=headers or {}), timeout=10) as resp:
+            return int(resp.status)
+    except urllib.error.HTTPError as err:
+        with err:
+            return int(err.code)
+
+
+def test_server_refuses_cross_site_posts_a_wrong_host_and_requests_without_the_token(
+    copy: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from thermomap.report import review_server
+
+    before = (copy / MANIFEST).read_bytes()
+    server, thread = _start(copy)
+    renders: list[int] = []  # the page is built once, when the server starts: no load renders it again
+    monkeypatch.setattr(review_server, "render_verify_html", lambda *a, **k: renders.append(1) or "")
+    pid = _manifest(copy)["pairs"][0]["id"]
+    reject = {"pair_id": pid, "decision": "reject"}
+    try:
+        # a form or fetch from another site: foreign Origin, text/plain, no token
+        cross_site = {"Origin": "http://evil.example", "Content-Type": "text/plain", TOKEN_HEADER: ""}
+        assert _post(server, reject, cross_site)[0] == 403
+        assert _post(server, reject, {"Origin": "http://evil.example"})[0] == 403  # even with the token
+        assert _post(server, reject, {TOKEN_HEADER: ""})[0] == 403
+        assert _post(server, reject, {TOKEN_HEADER: "not-the-token"})[0] == 403
+        assert (
+            _post(server, reject, {"Host": f"evil.example:{server.server_address[1]}"})[0] == 403
+        )  # rebinding
+        assert _post(server, reject, {"Content-Type": "text/plain"})[0] == 415
+        assert _get(server.base_url) == 403  # the page without the token
+        assert _get(server.url, {"Host": "rebound.example"}) == 403
+        pages = []
+        for _ in range(3):
+            with urllib.request.urlopen(server.url, timeout=10) as resp:
+                pages.append(resp.read())
+        assert pages[0] == pages[1] == pages[2] and server.token.encode() in pages[0] and renders == []
+        assert _get(server.url.replace("/?", "/status?")) == 200
+        assert server.decisions == 0
+    finally:
+        server.shutdown()
+        thread.join(10)
+    assert (copy / MANIFEST).read_bytes() == before
+
+
+def _serve_in_child(ds: Any, patterns: Any, result: Any, queue: Any) -> None:
+    """A review server in another process (forked: the dataset is verified already; the page is not the point)."""
+    from thermomap.report import review_server
+
+    review_server.render_verify_html = lambda *args, **kwargs: "<html></html>"  # type: ignore[assignment]
+    server = ReviewServer(ds, patterns, result)
+    queue.put((server.base_url, server.token))
+    serve_review(server, max_seconds=60)
+
+
+def test_two_servers_on_one_dataset_keep_every_decision(copy: Path) -> None:
+    """Two processes serving one dataset, decisions sent to both at once: every one lands in dataset.yml."""
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    ds, patterns = load_for_verify(copy)
+    verified = (ds, patterns, verify_dataset(ds, patterns, with_leave_one_out=False))
+    procs = [ctx.Process(target=_serve_in_child, args=(*verified, queue), daemon=True) for _ in range(2)]
+    for proc in procs:
+        proc.start()
+    try:
+        servers = [queue.get(timeout=60) for _ in procs]
+        ids = [p["id"] for p in _manifest(copy)["pairs"]]  # one decision a pair, the servers taking turns
+
+        def send(k: int) -> int:
+            base, token = servers[k % 2]
+            body = json.dumps({"pair_id": ids[k], "decision": "reject", "note": f"n{k}"}).encode()
+            headers = {"Content-Type": "application/json", TOKEN_HEADER: token}
+            req = urllib.request.Request(base + "decision", body, headers, method="POST")
+            with urllib.request.urlopen(req, timeout=30) as resp:
+                return int(resp.status)
+
+        with concurrent.futures.ThreadPoolExecutor(8) as pool:
+            codes = list(pool.map(send, range(len(ids))))
+    finally:
+        for proc in procs:
+            proc.terminate()
+            proc.join(10)
+        queue.close()
+    assert codes == [200] * len(ids)
+    entries = _manifest(copy)["pairs"]
+    assert [e["status"] for e in entries] == ["rejected"] * len(ids)
+    assert [e["review"]["note"] for e in entries] == [f"n{k}" for k in range(len(ids))]
 
 
 @pytest.mark.browser

@@ -72,9 +72,13 @@ def verify(dataset: Dataset | str | os.PathLike[str], *, leave_one_out: bool = T
     Raises
     ------
     InputError
-        Not a dataset folder, or a file its manifest lists is missing or malformed.
+        Not a dataset folder, a dataset without pairs, or a file its manifest lists is missing or malformed.
     """
     ds = dataset if isinstance(dataset, Dataset) else read_dataset(dataset)
+    if not ds.pairs:
+        raise InputError(
+            f"the dataset holds no calibration pairs (rejected: {ds.rejection_summary()})", ds.root
+        )
     patterns = read_patterns(ds)
     return Verification(ds, patterns, verify_dataset(ds, patterns, with_leave_one_out=leave_one_out))
 

@@ -189,6 +189,10 @@ def _pair_section(c: PairCheck, picture: str | None) -> str:
 </section>"""
 
 
+SERVE_TOKEN_SLOT = "THERMOMAP-SESSION-TOKEN-SLOT"
+"""Where a served page carries the server's session token (the server puts it in)."""
+
+
 def render_verify_html(
     dataset: Dataset,
     patterns: Sequence[dict[str, Any] | None],
@@ -230,10 +234,12 @@ def render_verify_html(
         pair_data.append({"pair_id": pair.pair_id, "cloud": cloud_view(pair.planes.points_lidar, max_points)})
     overview = "\n".join(
         f'<tr class="{"bad" if c.flags else ""}"><td><a href="#pair-{e(c.pair_id, quote=True)}">{e(c.pair_id)}</a>'
-        f"</td><td>{e(c.status)}</td><td>{e(', '.join(c.flags) or '-')}</td></tr>"
+        f'</td><td data-status-of="{e(c.pair_id, quote=True)}">{e(c.status)}</td>'
+        f"<td>{e(', '.join(c.flags) or '-')}</td></tr>"
         for c in result.checks
     )
-    payload = json.dumps({"serve": serve, "pairs": pair_data}, separators=(",", ":")).replace("</", "<\\/")
+    payload = {"serve": serve, "pairs": pair_data, **({"token": SERVE_TOKEN_SLOT} if serve else {})}
+    payload_text = json.dumps(payload, separators=(",", ":")).replace("</", "<\\/")
     th = result.thresholds
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
@@ -252,7 +258,7 @@ def render_verify_html(
 </table>
 <p id="decision-log" data-last=""></p>
 {"".join(sections)}
-<script type="application/json" id="verify-data">{payload}</script>
+<script type="application/json" id="verify-data">{payload_text}</script>
 <script>{_static("verify.js")}</script>
 </body></html>
 """

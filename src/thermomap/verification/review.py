@@ -8,10 +8,13 @@ old or the new manifest, never a partial one.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import math
 import os
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
 
@@ -21,13 +24,47 @@ from thermomap.acquisition.dataset import MANIFEST
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_write_text
 
-__all__ = ["DECISIONS", "Decision", "check_decision", "record_decision"]
+__all__ = ["DECISIONS", "Decision", "check_decision", "manifest_lock", "record_decision"]
 
 Decision = Literal["accept", "reject"]
 DECISIONS: tuple[str, ...] = ("accept", "reject")
 MAX_NOTE_CHARS = 2000
 
 _lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def manifest_lock(dataset_root: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold the dataset's manifest for one read-merge-write, against threads and other processes alike.
+
+    ``fcntl.flock`` on ``dataset.yml`` itself, inside a lock of this process (``flock`` is per open file,
+    so threads would not exclude each other through it alone). A write renames a new file over the
+    manifest, so the lock is taken again until the locked file is still the one the name points to.
+
+    Raises
+    ------
+    InputError
+        No manifest.
+    """
+    path = Path(dataset_root) / MANIFEST
+    with _lock:
+        while True:
+            try:
+                fd = os.open(path, os.O_RDONLY)
+            except OSError as err:
+                raise InputError(f"cannot read the manifest: {err.strerror}", path) from err
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                try:
+                    current = path.stat()
+                except FileNotFoundError:
+                    current = None
+                locked = os.fstat(fd)
+                if current is not None and (current.st_ino, current.st_dev) == (locked.st_ino, locked.st_dev):
+                    yield
+                    return
+            finally:
+                os.close(fd)  # releases the flock
 
 
 class _Dumper(yaml.SafeDumper):
@@ -107,7 +144,7 @@ def record_decision(
     if decision not in DECISIONS:
         raise ValueError(f"decision must be one of {list(DECISIONS)}, got {decision!r}")
     path = Path(dataset_root) / MANIFEST
-    with _lock:
+    with manifest_lock(dataset_root):  # re-read inside the lock: another server's decisions are kept
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as err:

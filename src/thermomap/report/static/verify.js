@@ -63,13 +63,13 @@
     var noteEl = document.getElementById("note-" + pairId);
     var body = JSON.stringify({ pair_id: pairId, decision: decision, note: noteEl ? noteEl.value : "" });
     setState(pairId, "sending " + decision + "...");
-    return fetch("/decision", { method: "POST", headers: { "Content-Type": "application/json" }, body: body })
+    var headers = { "Content-Type": "application/json", "X-Thermomap-Token": data.token };
+    return fetch("/decision", { method: "POST", headers: headers, body: body })
       .then(function (r) { return r.json().then(function (j) { return [r.ok, j]; }); })
       .then(function (res) {
         if (res[0]) {
           setState(pairId, "recorded: " + res[1].status);
-          var box = document.getElementById("pair-" + pairId);
-          if (box) { box.classList.toggle("rejected", res[1].status === "rejected"); }
+          showStatus(pairId, res[1].status);
         } else {
           setState(pairId, "error: " + (res[1].error || "?"));
         }
@@ -82,7 +82,24 @@
     if (canvas && pair.cloud) { new Viewer(canvas, pair.cloud); }
   });
 
+  function showStatus(pairId, status) {
+    var box = document.getElementById("pair-" + pairId);
+    if (box) {
+      box.classList.toggle("rejected", status === "rejected");
+      var span = box.querySelector(".status");
+      if (span) { span.textContent = status; }
+    }
+    document.querySelectorAll("td[data-status-of]").forEach(function (td) {
+      if (td.getAttribute("data-status-of") === pairId) { td.textContent = status; }
+    });
+  }
+
   if (data.serve) {
+    // The page was built when the server started; the statuses as in dataset.yml now:
+    fetch("/status?token=" + encodeURIComponent(data.token))
+      .then(function (r) { return r.json(); })
+      .then(function (j) { Object.keys(j.statuses || {}).forEach(function (p) { showStatus(p, j.statuses[p]); }); })
+      .catch(function () {});
     document.querySelectorAll("button[data-decision]").forEach(function (b) {
       b.addEventListener("click", function () { decide(b.getAttribute("data-pair"), b.getAttribute("data-decision")); });
     });
