@@ -21,8 +21,11 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from thermomap import _numba_cache
 from thermomap._version import __version__
 from thermomap.errors import CalibrationError, DegenerateError, InputError, ThermomapError
+
+_numba_cache.configure()  # before any kernel imports numba: a cache folder it can write, or none
 
 if TYPE_CHECKING:
     from thermomap.io.clouds import read_cloud, write_cloud

@@ -50,6 +50,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
 from thermomap.errors import InputError
+from thermomap.io.atomic import remove_stale_temporaries, temporary_prefix
 from thermomap.io.ros_messages import (
     TF_MESSAGE,
     TransformRecord,
@@ -452,7 +453,10 @@ class BagWriter:
         if self._writer is not None:
             raise RuntimeError(f"writer for {self.path} is already open")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent))
+        remove_stale_temporaries(self.path)
+        tmpdir = Path(
+            tempfile.mkdtemp(prefix=temporary_prefix(self.path.name), suffix=".tmp", dir=self.path.parent)
+        )
         inner = tmpdir / self.path.name  # keeps the inner .db3/.mcap named after the target
         writer: Rosbag1Writer | Rosbag2Writer
         if self.storage == "ros1":

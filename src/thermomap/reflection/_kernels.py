@@ -18,16 +18,18 @@ from typing import Any
 import numba
 import numpy as np
 
+from thermomap._numba_cache import CACHE
+
 __all__ = ["average_update", "back_warp", "envelope_update", "mask_tiles", "threshold_map", "window_blobs"]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy", inline="always")
 def _at(b: Any, r: int, c: int, centre: float) -> float:
     x = b[r, c]
     return x if x == x else centre
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy", inline="always")
 def _gradient(b: Any, i: int, j: int, centre: float) -> float:
     """``|∂b/∂u| + |∂b/∂v|`` by the 3×3 Sobel kernel scaled by 1/8 at pixel (i, j)."""
     rows, cols = b.shape
@@ -43,13 +45,13 @@ def _gradient(b: Any, i: int, j: int, centre: float) -> float:
     return (abs(gu) + abs(gv)) * 0.125
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def _threshold_at(b: Any, i: int, j: int, threshold_k: float, edge_px: float) -> float:
     c = b[i, j]
     return threshold_k + edge_px * _gradient(b, i, j, c) if c == c else threshold_k
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def _threshold_interior(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
     """Interior pixels, branch-free float32 (SIMD); a NaN anywhere in the 3×3 gives NaN."""
     rows, cols = b.shape
@@ -64,7 +66,7 @@ def _threshold_interior(b: Any, threshold_k: float, edge_px: float, out: Any) ->
             o[j] = t + e * (abs(gu) + abs(gv))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def threshold_map(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
     """``out = threshold_k + edge_px · (|∂b/∂u| + |∂b/∂v|)``; ``threshold_k`` where ``b`` is NaN."""
     rows, cols = b.shape
@@ -91,7 +93,7 @@ def threshold_map(b: Any, threshold_k: float, edge_px: float, out: Any) -> None:
                     o[j] = _threshold_at(b, i, j, threshold_k, edge_px)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def envelope_update(
     image: Any,
     buf: Any,
@@ -152,7 +154,7 @@ def envelope_update(
                     a_row[j] = q if (q < a or a != a) else a
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def average_update(
     image: Any,
     avg1: Any,
@@ -195,7 +197,7 @@ def average_update(
             out[j] = a2 if hit else x
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def mask_tiles(mask: Any, tile_px: int, tiles: Any) -> bool:
     """``tiles[r, c]`` = any of ``mask`` in the ``tile_px`` square tile (r, c); True if any is set."""
     rows, cols = mask.shape
@@ -213,7 +215,7 @@ def mask_tiles(mask: Any, tile_px: int, tiles: Any) -> bool:
 _BLOCK = 8  # frame block size of the back-warp's coarse pass, pixels
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def _blocks_to_visit(coords: Any, H: Any, tiles: Any, tile_px: int, ref_rows: int, ref_cols: int) -> Any:
     """(BR, BC) bool: frame blocks whose corners' reference box (2 px margin) holds a masked tile."""
     _, height, width = coords.shape
@@ -256,7 +258,7 @@ def _blocks_to_visit(coords: Any, H: Any, tiles: Any, tile_px: int, ref_rows: in
     return visit
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def back_warp(
     coords: Any,
     H_ref_img: Any,
@@ -332,7 +334,7 @@ def back_warp(
                         mask_out[i, j] = True
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=CACHE, nogil=True, error_model="numpy")
 def window_blobs(window: Any, threshold: float, min_area: int) -> tuple[Any, Any]:
     """Marker-like blobs of a small window: centres (K, 2) ``(u, v)`` in window pixels and areas (K,).
 

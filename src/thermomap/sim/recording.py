@@ -18,7 +18,6 @@ Output folder layout::
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -159,10 +158,9 @@ def write_recording(
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise FileExistsError(None, "exists already", str(out))
-    staging = out.with_name(f"{out.name}.new")
-    if staging.exists():
-        shutil.rmtree(staging)
-    with atomic_dir(staging) as tmp:
+    # One temporary folder of this run; an existing out_dir is replaced only with overwrite, and only once
+    # the new one is complete. Two runs racing on one out_dir: one wins, the other gets FileExistsError.
+    with atomic_dir(out, overwrite=overwrite) as tmp:
         if progress:
             progress("writing bag")
         _write_bag(tmp / f"{rec.scenario}.bag", rec, "ros1")
@@ -186,7 +184,4 @@ def write_recording(
                 rec.rig.intrinsics, rec.rig.T_cam_lidar.matrix, extra={"source": "simulation truth"}
             ),
         )
-    if out.exists():
-        shutil.rmtree(out)
-    staging.rename(out)
     return out

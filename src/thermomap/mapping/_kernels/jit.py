@@ -21,6 +21,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from thermomap._numba_cache import CACHE
+
 __all__ = ["FASTMATH", "HAVE_NUMBA", "drop_stale_cache", "jit", "jit_fast", "jit_inline"]
 
 try:  # pragma: no cover - depends on the environment
@@ -80,14 +82,14 @@ def jit(fn: F) -> F:
     """Compile ``fn`` with numba (cached, no GIL, NumPy's error model); ``fn`` itself without numba."""
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
+    return numba.njit(cache=CACHE, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
 
 
 def jit_fast(fn: F) -> F:
     """As :func:`jit` with the :data:`FASTMATH` flags, for the SIMD loops."""
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=FASTMATH)(fn)  # type: ignore[return-value]
+    return numba.njit(cache=CACHE, nogil=True, error_model="numpy", fastmath=FASTMATH)(fn)  # type: ignore[return-value]
 
 
 def jit_inline(fn: F) -> F:
@@ -97,4 +99,4 @@ def jit_inline(fn: F) -> F:
     """
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value]
+    return numba.njit(cache=CACHE, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value]
