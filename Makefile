@@ -14,7 +14,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/thermomap demo --out $(OUT)
+	$(BIN)/thermomap demo --out $(OUT) --overwrite
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q

@@ -22,6 +22,7 @@ __all__ = [
     "PointCloud",
     "ThermalFrame",
     "physical_kelvin",
+    "physical_points",
     "ring_numbers",
 ]
 
@@ -39,7 +40,7 @@ def physical_kelvin(kelvin: npt.NDArray[np.float64], name: object = None) -> npt
         finite temperature at or below 0 K (physically impossible: a wrong
         ``--kelvin-per-count`` or an image that is not radiometric).
     """
-    from thermomap.limits import MIN_IMAGE_SIDE_PX
+    from thermomap.limits import MAX_KELVIN, MIN_IMAGE_SIDE_PX
 
     where = None if name is None else str(name)
     if kelvin.ndim != 2 or min(kelvin.shape) < MIN_IMAGE_SIDE_PX:
@@ -49,6 +50,8 @@ def physical_kelvin(kelvin: npt.NDArray[np.float64], name: object = None) -> npt
             where,
         )
     finite = np.isfinite(kelvin)  # NaN pixels carry no temperature; a frame of them maps no point
+    if not finite.any():
+        raise InputError("the thermal image holds no finite temperature (every pixel NaN or infinite)", where)
     lowest = float(np.min(kelvin, where=finite, initial=np.inf))
     if lowest <= 0.0:
         raise InputError(
@@ -56,7 +59,44 @@ def physical_kelvin(kelvin: npt.NDArray[np.float64], name: object = None) -> npt
             "check --kelvin-per-count and that the image is radiometric",
             where,
         )
+    highest = float(np.max(kelvin, where=finite, initial=-np.inf))
+    if highest > MAX_KELVIN:
+        raise InputError(
+            f"the thermal image holds a temperature of {highest:g} K (above the {MAX_KELVIN:g} K any thermal "
+            "camera measures); check --kelvin-per-count and that the image is radiometric",
+            where,
+        )
     return kelvin
+
+
+def physical_points(
+    points: npt.NDArray[np.float64], name: object = None, *, from_sensor: bool = False
+) -> npt.NDArray[np.float64]:
+    """Return ``points`` (N, 3 metres) if no finite coordinate is beyond what a cloud can hold.
+
+    Any cloud: :data:`~thermomap.limits.MAX_COORDINATE_M` (a map in a projected frame fits); a cloud in the
+    LiDAR's own frame (``from_sensor``): :data:`~thermomap.limits.MAX_RANGE_M`. Non-finite points are left
+    alone (readers drop them as "no return").
+
+    Raises
+    ------
+    InputError
+        Naming ``name`` (the file), the first point too far and the limit.
+    """
+    from thermomap.limits import MAX_COORDINATE_M, MAX_RANGE_M
+
+    limit = MAX_RANGE_M if from_sensor else MAX_COORDINATE_M
+    with np.errstate(invalid="ignore"):
+        far = np.isfinite(points) & (np.abs(points) > limit)
+    if far.any():
+        k = int(np.flatnonzero(far.any(axis=1))[0])
+        what = "from the LiDAR: no LiDAR reaches that far" if from_sensor else "(the numbers are corrupt)"
+        raise InputError(
+            f"point {k} at ({', '.join(f'{v:.3g}' for v in points[k])}) m lies beyond {limit:g} m {what} "
+            f"({int(far.any(axis=1).sum())} such points)",
+            None if name is None else str(name),
+        )
+    return points
 
 
 def ring_numbers(ring_field: npt.ArrayLike, num_points: int) -> npt.NDArray[np.intp]:

@@ -219,4 +219,4 @@ def test_too_few_plates(
 ) -> None:
     dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 2), truth, rng)
     code, _, err = _run([str(dataset), "--out", str(tmp_path / "c.yml")], capsys)
-    _one_line(code, err, 1, "need at least 3")
+    _one_line(code, err, 2, "need at least 3", str(dataset))

@@ -75,7 +75,7 @@ def test_map_refuses_clouds_of_which_no_point_gets_a_temperature(
     folder = _folder(tmp_path, calibration, None, points)
     out = tmp_path / "out"
     code = _map(folder, calibration, out)
-    _one_line_exit_2(code, capsys.readouterr().err, str(folder), "no point of any cloud got a temperature")
+    _one_line_exit_2(code, capsys.readouterr().err, str(folder / "a.pcd"), "holds no valid point")
     assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["in"]
 
 
@@ -84,7 +84,7 @@ def test_map_refuses_nan_images(
 ) -> None:
     folder = _folder(tmp_path, calibration, np.array(np.nan), _sphere())
     code = _map(folder, calibration, tmp_path / "out")
-    _one_line_exit_2(code, capsys.readouterr().err, "no point of any cloud got a temperature", "2 clouds")
+    _one_line_exit_2(code, capsys.readouterr().err, str(folder / "a.tiff"), "holds no finite temperature")
     assert not (tmp_path / "out").exists()
 
 
@@ -95,7 +95,7 @@ def test_map_refuses_a_calibration_that_puts_no_point_in_the_image(
     cal = Calibration.load(calibration)
     assert cal.T_cam_lidar is not None
     far = tmp_path / "far.yml"
-    moved = Transform(cal.T_cam_lidar.R, cal.T_cam_lidar.t + 1e6)
+    moved = Transform(cal.T_cam_lidar.R, cal.T_cam_lidar.t + 3e3)  # 5 km away, within the stated 10 km
     dataclasses.replace(cal, T_cam_lidar=moved, source=None).save(far)
     code = _map(folder, far, tmp_path / "out")
     _one_line_exit_2(code, capsys.readouterr().err, "no point of any cloud got a temperature")

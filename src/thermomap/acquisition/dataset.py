@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,7 @@ from thermomap.io.atomic import atomic_dir
 from thermomap.io.calibration_file import write_intrinsics
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.io.images import read_image, write_image, write_png8
+from thermomap.limits import check_yaml_depth
 from thermomap.mapping.colormap import colorize, unpack_rgb
 from thermomap.targets import Target, save_target, target_from_dict, target_to_dict
 from thermomap.types import PointCloud, ThermalFrame, ring_numbers
@@ -391,6 +393,25 @@ def find_dataset(path: str | os.PathLike[str]) -> Path:
     return inside[-1]
 
 
+_PAIR_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")
+
+
+def check_pair_id(pair_id: object, path: Path | None = None) -> str:
+    """``pair_id`` as a string if it can name files (letters, digits, ``_ . -``; no ``/``, not hidden).
+
+    Raises
+    ------
+    InputError
+        Naming ``path`` (the manifest) and the id.
+    """
+    pid = str(pair_id)
+    if not _PAIR_ID.fullmatch(pid):
+        raise InputError(
+            f"pair id {pid!r} cannot name a file (letters, digits, '_', '.', '-' only; at most 100)", path
+        )
+    return pid
+
+
 def _get(mapping: Any, key: str, path: Path, kind: type | tuple[type, ...]) -> Any:
     if not isinstance(mapping, dict) or key not in mapping:
         raise InputError(f"missing key {key!r}", path)
@@ -407,6 +428,8 @@ def _array(value: Any, shape: tuple[int | None, ...], what: str, path: Path) -> 
         raise InputError(f"{what} is not numeric", path) from err
     if arr.ndim != len(shape) or any(e is not None and e != s for e, s in zip(shape, arr.shape, strict=True)):
         raise InputError(f"{what} must have shape {shape}, got {arr.shape}", path)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} holds NaN or infinite numbers", path)
     return arr
 
 
@@ -414,6 +437,10 @@ def _file(root: Path, name: Any, what: str) -> Path:
     if not isinstance(name, str):
         raise InputError(f"{what}: file name missing", root / MANIFEST)
     path = root / name
+    # A manifest names files inside its dataset folder only: no absolute names, no way out by "..".
+    inside = not Path(name).is_absolute() and path.resolve().is_relative_to(root.resolve())
+    if not inside:
+        raise InputError(f"{what}: {name!r} lies outside the dataset folder", root / MANIFEST)
     if not path.is_file():
         raise InputError(f"{what} is missing (listed in {MANIFEST})", path)
     return path
@@ -421,11 +448,13 @@ def _file(root: Path, name: Any, what: str) -> Path:
 
 def _load_yaml(path: Path) -> dict[str, Any]:
     try:
-        content = yaml.safe_load(path.read_text(encoding="utf-8-sig"))
+        content = yaml.safe_load(check_yaml_depth(path.read_text(encoding="utf-8-sig"), path))
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
     except yaml.YAMLError as err:
         raise InputError(f"not valid YAML: {' '.join(str(err).split())}", path) from err
+    except RecursionError as err:
+        raise InputError("YAML nested too deeply", path) from err
     if not isinstance(content, dict):
         raise InputError("expected a mapping", path)
     return content
@@ -459,6 +488,12 @@ def read_dataset(path: str | os.PathLike[str]) -> Dataset:
         raise InputError(f"intrinsics: {err}", manifest_path) from err
     entries = _get(manifest, "pairs", manifest_path, list)
     pairs = tuple(_read_pair(root, entry, manifest_path) for entry in entries)
+    ids = [p.pair_id for p in pairs]
+    duplicates = sorted({i for i in ids if ids.count(i) > 1})
+    if duplicates:
+        raise InputError(
+            f"pair ids must be unique; listed more than once: {', '.join(duplicates)}", manifest_path
+        )
     return Dataset(root, target, intrinsics, pairs, manifest)
 
 
@@ -474,7 +509,7 @@ def _plane_rings(cloud: PointCloud, path: Path) -> npt.NDArray[np.intp] | None:
 
 
 def _read_pair(root: Path, entry: Any, manifest_path: Path) -> DatasetPair:
-    pid = str(_get(entry, "id", manifest_path, (str, int)))
+    pid = check_pair_id(_get(entry, "id", manifest_path, (str, int)), manifest_path)
     pattern_path = _file(root, entry.get("pattern_points"), f"pair {pid} pattern points")
     pattern = _load_yaml(pattern_path)
     planes_cam = _get(pattern, "planes_cam", pattern_path, list)
@@ -496,6 +531,11 @@ def _read_pair(root: Path, entry: Any, manifest_path: Path) -> DatasetPair:
         cloud = read_cloud(cloud_path)
         if len(cloud) < 3:
             raise InputError(f"pair {pid}: fewer than 3 points on the plane", cloud_path)
+        spread = np.linalg.svd(cloud.points - cloud.points.mean(axis=0), compute_uv=False)
+        if not spread[1] > 1e-6 * np.sqrt(len(cloud)):  # all on one line or one point: no plane
+            raise InputError(
+                f"pair {pid}: the plane's points are collinear or coincident (no plane)", cloud_path
+            )
         points.append(cloud.points)
         rings.append(_plane_rings(cloud, cloud_path))
     have_rings = all(r is not None for r in rings)

@@ -71,8 +71,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from thermomap.cli.progress import bar
     from thermomap.errors import InputError
+    from thermomap.limits import check_output_path
     from thermomap.pipeline.acquire import acquire, save_dataset
 
+    check_output_path(args.out)
     if not (math.isfinite(args.max_dt_ms) and args.max_dt_ms > 0):
         raise InputError(f"--max-dt-ms must be in (0, 1000] milliseconds, got {args.max_dt_ms:g}")
     with bar("acquire", unit="step") as tick:

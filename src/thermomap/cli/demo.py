@@ -14,7 +14,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         type=Path,
         default=Path("out/demo"),
-        help="output folder, replaced if it exists (default: %(default)s)",
+        help="output folder; must not exist unless --overwrite (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing output folder (default: refuse it)"
     )
     parser.add_argument("--seed", type=int, default=0, help="simulation seed (default: %(default)s)")
     parser.add_argument(
@@ -25,9 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from thermomap.pipeline.demo import run_demo
+    from thermomap.pipeline.demo import check_demo_out, run_demo
 
-    report = run_demo(args.out, seed=args.seed, keep_bags=args.keep_bags)
+    check_demo_out(args.out, overwrite=args.overwrite)
+    report = run_demo(args.out, seed=args.seed, keep_bags=args.keep_bags, overwrite=args.overwrite)
     print()
     print(report.table())
     print(

@@ -59,16 +59,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from thermomap.errors import InputError
-    from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
 
     # Refuse at once, before the slow imports of the pipeline (map_recording checks them again).
-    if args.out.exists():
+    from thermomap.limits import MAX_KELVIN, MAX_VOXEL_M, MIN_VOXEL_M, check_number, check_output_path
+
+    if check_output_path(args.out).exists():
         raise InputError("exists already (choose another --out)", args.out)
     check_number("--max-dt-ms", args.max_dt_ms, 0.0, 1000.0, unit="ms")
     check_number("--voxel-m", args.voxel_m, MIN_VOXEL_M, MAX_VOXEL_M, lo_open=False, unit="m")
     check_number("--kelvin-per-count", args.kelvin_per_count, 0.0, 1000.0, unit="K/count")
-    if args.range is not None and not args.range[0] < args.range[1]:
-        raise InputError(f"--range needs LO < HI, got {args.range}")
+    if args.range is not None:
+        check_number("--range LO", args.range[0], 0.0, MAX_KELVIN, unit="K")
+        check_number("--range HI", args.range[1], args.range[0], MAX_KELVIN, unit="K")
     if not args.calibration.exists():
         raise InputError("no such file", args.calibration)
     from thermomap.cli.progress import bar

@@ -54,21 +54,21 @@ def run(args: argparse.Namespace) -> int:
 
     check_number("--rate", args.rate, 0.0, 1000.0)
     check_number("--wait-subscribers", args.wait_subscribers, 0.0, 86400.0, lo_open=False, unit="s")
-    require_master()  # before rospy is imported (it logs); rospy.init_node would wait for a master forever
-    ros = Ros()
-    rospy, msgs = ros.rospy, ros.sensor_msgs
-    with BagReader(args.bag) as bag:
+    with BagReader(args.bag) as bag:  # the bag is checked first: a bad one is named even without a master
         present = bag.topics()
         wanted = list(args.topics) if args.topics else [t for t in _DEFAULT_TOPICS if t in present]
-        kinds = {"sensor_msgs/msg/Image": msgs.Image, "sensor_msgs/msg/PointCloud2": msgs.PointCloud2}
         for topic in wanted:
-            if present.get(topic) not in kinds:
+            if present.get(topic) not in ("sensor_msgs/msg/Image", "sensor_msgs/msg/PointCloud2"):
                 raise InputError(
                     f"topic {topic} is {present.get(topic, 'absent')}; play publishes images and clouds",
                     bag.path,
                 )
         if not wanted:
             raise InputError("none of the default topics is in the bag; give --topics", bag.path)
+        require_master()  # before rospy is imported (it logs); rospy.init_node would wait for a master forever
+        ros = Ros()
+        rospy, msgs = ros.rospy, ros.sensor_msgs
+        kinds = {"sensor_msgs/msg/Image": msgs.Image, "sensor_msgs/msg/PointCloud2": msgs.PointCloud2}
         rospy.init_node("thermomap_play", anonymous=True, disable_signals=True)
         publishers = {t: rospy.Publisher(t, kinds[present[t]], queue_size=50) for t in wanted}
         deadline = time.monotonic() + max(args.wait_subscribers, 0.5)

@@ -52,6 +52,7 @@ import numpy.typing as npt
 from thermomap.camera.intrinsics import CameraModelName, Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.opencv_yaml import read_opencv_yaml, write_opencv_yaml
+from thermomap.limits import MAX_DISTORTION, MAX_IMAGE_SIDE_PX, MAX_RANGE_M
 
 __all__ = [
     "CalibrationFile",
@@ -236,6 +237,11 @@ def _parse_intrinsics(
         sizes = (4,) if model == "fisheye" else (5, 4)
         shapes = tuple(s for size in sizes for s in ((size, 1), (1, size)))
         dist = _get_matrix(entries, "distCoeffs", path, shapes).reshape(-1)
+        if np.abs(dist).max() > MAX_DISTORTION:
+            raise InputError(
+                f"distCoeffs holds {dist[np.argmax(np.abs(dist))]:g}, beyond the ±{MAX_DISTORTION:g} of any lens",
+                path,
+            )
     else:
         dist = np.zeros(4 if model == "fisheye" else 5)
     width, height = 0, 0
@@ -245,6 +251,10 @@ def _parse_intrinsics(
         if values.size != 2 or values.dtype.kind not in "iu" or (values <= 0).any():
             raise InputError(f"imageSize must be [width, height] in positive integers, got {size!r}", path)
         width, height = int(values[0]), int(values[1])
+        if max(width, height) > MAX_IMAGE_SIDE_PX:
+            raise InputError(
+                f"imageSize {width}x{height} is larger than the {MAX_IMAGE_SIDE_PX} pixels a side read", path
+            )
     try:
         return Intrinsics(model, K, dist, width, height)
     except ValueError as err:
@@ -314,6 +324,12 @@ def _parse_extrinsics(
     T = np.eye(4)
     T[:3, :3] = rotation
     T[:3, 3] = translation * scale
+    if not float(np.linalg.norm(T[:3, 3])) <= MAX_RANGE_M:
+        raise InputError(
+            f"extrinsicRotTrans translation of {np.linalg.norm(T[:3, 3]):.3g} m is beyond the {MAX_RANGE_M:g} m "
+            "between two sensors of one rig",
+            path,
+        )
     if covariance is not None and scale != 1.0:
         factors = np.array([1.0, 1.0, 1.0, scale, scale, scale])
         covariance = covariance * np.outer(factors, factors)

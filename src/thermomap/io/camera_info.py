@@ -33,6 +33,7 @@ import yaml
 from thermomap.camera.intrinsics import CameraModelName, Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
+from thermomap.limits import MAX_IMAGE_SIDE_PX, check_yaml_depth
 
 __all__ = ["read_camera_info", "write_camera_info"]
 
@@ -51,6 +52,7 @@ def _load_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
+    check_yaml_depth(text, path)
     try:
         content = yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -58,6 +60,8 @@ def _load_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or str(err)
         raise InputError(f"not valid YAML{where}: {' '.join(str(problem).split())}", path) from err
+    except RecursionError as err:
+        raise InputError("not valid YAML: nested too deeply", path) from err
     if content is None:
         raise InputError("empty file, expected a camera_info mapping", path)
     if not isinstance(content, dict):
@@ -100,8 +104,8 @@ def _ros_matrix(
 
 def _size(content: Mapping[str, Any], key: str, path: str | os.PathLike[str]) -> int:
     value = content.get(key, 0)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InputError(f"{key} must be a non-negative integer, got {value!r}", path)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_IMAGE_SIDE_PX:
+        raise InputError(f"{key} must be an integer in 0..{MAX_IMAGE_SIDE_PX} (pixels), got {value!r}", path)
     return value
 
 

@@ -32,7 +32,7 @@ from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
 from thermomap.io.files import existing_file
 from thermomap.io.folders import parse_stamp_ns
-from thermomap.types import PointCloud
+from thermomap.types import PointCloud, physical_points
 
 __all__ = ["CloudEncoding", "read_cloud", "write_cloud"]
 
@@ -94,6 +94,7 @@ def read_cloud(path: str | os.PathLike[str], drop_invalid: bool = True) -> Point
         points, fields, stamp_ns, frame_id = _read_ply(file)
     if stamp_ns is None:
         stamp_ns = parse_stamp_ns(file.stem)
+    physical_points(points, file)
     cloud = PointCloud(points, fields, 0 if stamp_ns is None else stamp_ns, frame_id)
     if drop_invalid:
         valid = np.isfinite(points).all(axis=1) & (points != 0.0).any(axis=1)

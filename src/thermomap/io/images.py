@@ -27,6 +27,10 @@ __all__ = ["check_frame_image", "header_size", "read_image", "write_image", "wri
 
 logger = logging.getLogger(__name__)
 
+# A corrupt file is reported once, by the InputError naming it; OpenCV's codecs (libtiff, libpng) would
+# also print their own lines on stderr.
+cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+
 Pixels = npt.NDArray[np.integer[Any] | np.floating[Any]]
 
 _LOSSLESS_8BIT = (".png", ".tif", ".tiff")

@@ -40,6 +40,7 @@ import yaml
 
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_path
+from thermomap.limits import check_yaml_depth
 
 __all__ = ["read_opencv_yaml", "write_opencv_yaml"]
 
@@ -207,6 +208,7 @@ def read_opencv_yaml(path: str | os.PathLike[str]) -> dict[str, object]:
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
+    check_yaml_depth(text, path)
     try:
         loader = _OpenCVLoader(text)
         try:
@@ -217,6 +219,8 @@ def read_opencv_yaml(path: str | os.PathLike[str]) -> dict[str, object]:
         raise InputError(f"not valid OpenCV YAML: {_yaml_error_message(err)}", path) from err
     except (ValueError, OverflowError) as err:  # e.g. an int too large for the dtype conversions
         raise InputError(f"not valid OpenCV YAML: {err}", path) from err
+    except RecursionError as err:  # [[[[...]]]]: the loader nests one Python frame a level
+        raise InputError("not valid OpenCV YAML: nested too deeply", path) from err
     if content is None:
         raise InputError("empty file, expected an OpenCV FileStorage mapping", path)
     if not isinstance(content, dict):

@@ -39,7 +39,7 @@ from rosbags.typesys.store import Typestore
 from scipy.spatial.transform import Rotation
 
 from thermomap.errors import InputError
-from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame
+from thermomap.types import DEFAULT_KELVIN_PER_COUNT, PointCloud, ThermalFrame, physical_points
 
 __all__ = [
     "IMAGE_ENCODINGS",
@@ -224,7 +224,7 @@ def decode_image(msg: ImageMsg, kelvin_per_count: float = DEFAULT_KELVIN_PER_COU
     Raises
     ------
     InputError
-        Unknown encoding, ``step`` shorter than a row of pixels, or too little data.
+        An empty image, unknown encoding, ``step`` shorter than a row of pixels, or too little data.
     ValueError
         ``kelvin_per_count`` not a positive finite number.
     """
@@ -232,6 +232,8 @@ def decode_image(msg: ImageMsg, kelvin_per_count: float = DEFAULT_KELVIN_PER_COU
         raise ValueError(f"kelvin_per_count must be positive and finite, got {kelvin_per_count!r}")
     encoding = str(msg.encoding)
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        raise InputError(f"image is {width}x{height} pixels (an empty image)")
     layout = _IMAGE_LAYOUTS.get(encoding)
     if layout is None:
         raise InputError(
@@ -420,7 +422,8 @@ def decode_pointcloud2(msg: PointCloud2Msg, drop_invalid: bool = True) -> PointC
         records = np.ndarray(
             (height, width), dtype=dtype, buffer=raw, offset=0, strides=(row_stride, point_step)
         ).reshape(n_points)
-    points = np.stack([records[axis].astype(np.float64) for axis in _XYZ], axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):  # corrupt numbers become NaN/inf: dropped or refused
+        points = physical_points(np.stack([records[axis].astype(np.float64) for axis in _XYZ], axis=1))
     extras: dict[str, npt.NDArray[np.generic]] = {}
     for name in names:
         if name in _XYZ:

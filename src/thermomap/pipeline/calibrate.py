@@ -9,6 +9,7 @@ images.
 
 from __future__ import annotations
 
+import glob
 import logging
 import math
 import os
@@ -23,10 +24,12 @@ import numpy.typing as npt
 from thermomap.acquisition import Acquisition, PosePair
 from thermomap.acquisition.dataset import Dataset, read_dataset
 from thermomap.calib import PosePlanes, calibrate_pairs, covariance_rotvec_translation
+from thermomap.calib.dataset_solve import min_pairs_needed
 from thermomap.camera import Intrinsics
 from thermomap.errors import InputError
 from thermomap.io.atomic import atomic_write_text
 from thermomap.io.calibration_file import RingRangeOffsets
+from thermomap.limits import check_output_path
 from thermomap.pipeline.calibration import Calibration
 from thermomap.report.overlay import overlay_points, overlay_range_m, write_overlay
 from thermomap.types import PointCloud
@@ -142,11 +145,18 @@ def calibrate(
     Raises
     ------
     InputError
-        No usable pair; ring offsets asked for and the rings unknown.
+        No usable pair, fewer pairs than the calibration needs; ring offsets asked for and the rings unknown.
     CalibrationError, DegenerateError
         Too few pairs, no convergence, or a pose set that leaves a direction undetermined (named).
     """
     pairs = _pairs_of(data, intrinsics)
+    need = min_pairs_needed(max(p.num_planes for p in pairs.planes)) if pairs.planes else 1
+    if len(pairs.planes) < need:  # too few poses recorded: bad input (exit 2), not a failed solve
+        raise InputError(
+            f"{len(pairs.planes)} usable pair(s) cannot constrain the calibration; need at least {need} "
+            "(record more target poses)",
+            pairs.origin,
+        )
     solution = calibrate_pairs(
         pairs.planes,
         with_leave_one_out=leave_one_out,
@@ -205,16 +215,21 @@ def _spread(count: int, n: int) -> list[int]:
 def check_calibration_out(out: str | os.PathLike[str], overwrite: bool = False) -> Path:
     """``out`` as a path if a calibration file can be written there.
 
-    A ``.yml`` name, not a folder; neither it nor the ``.launch`` beside it may exist unless ``overwrite``
+    A ``.yml`` name, not a folder; neither it nor the ``.launch`` and overlays beside it may exist unless ``overwrite``
     (the one rule of every verb: an existing output is refused unless ``--overwrite``).
     """
-    path = Path(out)
+    path = check_output_path(out)
     if path.suffix.lower() not in (".yml", ".yaml"):
         raise InputError("--out must be a .yml file (calibration_file.yml)", path)
     if path.is_dir():
         raise InputError("is a folder; give the calibration file's name (calibration_file.yml)", path)
     if not overwrite:
-        for existing in (path, path.with_suffix(".launch")):
+        overlays = (
+            sorted(path.parent.glob(f"{glob.escape(path.stem)}_overlay_*.png"))
+            if path.parent.is_dir()
+            else []
+        )
+        for existing in (path, path.with_suffix(".launch"), *overlays):
             if existing.exists():
                 raise InputError("exists already (choose another --out, or give --overwrite)", existing)
     return path

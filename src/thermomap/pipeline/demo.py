@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from thermomap.acquisition.dataset import read_dataset
+from thermomap.errors import InputError
 from thermomap.io.calibration_file import read_intrinsics
+from thermomap.limits import check_output_path
 from thermomap.pipeline.acquire import acquire, save_dataset
 from thermomap.pipeline.calibrate import calibrate, save_calibration
 from thermomap.pipeline.calibration import Calibration
@@ -36,7 +38,16 @@ from thermomap.pipeline.simulate import save_recording, simulate
 from thermomap.pipeline.verify import verify, write_verify_report
 from thermomap.sim.scenarios import SurfaceOptions
 
-__all__ = ["DemoReport", "DemoRow", "StageProgress", "disk_bytes", "finish_demo", "remove_bags", "run_demo"]
+__all__ = [
+    "DemoReport",
+    "DemoRow",
+    "StageProgress",
+    "check_demo_out",
+    "disk_bytes",
+    "finish_demo",
+    "remove_bags",
+    "run_demo",
+]
 
 log = logging.getLogger(__name__)
 
@@ -222,6 +233,15 @@ class StageProgress:
             self.tick()
 
 
+def check_demo_out(out_dir: Path, *, overwrite: bool = False) -> None:
+    """Refuse an ``out_dir`` that exists (unless ``overwrite``) or that is not a folder."""
+    check_output_path(out_dir)
+    if out_dir.exists() and not overwrite:
+        raise InputError("exists already (use --overwrite to replace it)", out_dir)
+    if overwrite and out_dir.exists() and not out_dir.is_dir():
+        raise InputError("is not a folder; --overwrite replaces only an output folder", out_dir)
+
+
 def run_demo(
     out_dir: Path,
     *,
@@ -229,12 +249,15 @@ def run_demo(
     say: Callable[[str], None] = print,
     keep_bags: bool = False,
     every_s: float = 10.0,
+    overwrite: bool = False,
 ) -> DemoReport:
     """Simulate, run every stage, and score each against the truth; outputs stay in ``out_dir``.
 
     ``say`` gets a line per stage and step, and while a step runs one at most every ``every_s`` seconds.
     At the end the simulated bags are removed (unless ``keep_bags``) and ``OUT/report.md`` is written.
+    An existing ``out_dir`` is refused (:class:`InputError`) unless ``overwrite``, which replaces it.
     """
+    check_demo_out(out_dir, overwrite=overwrite)
     if out_dir.exists():
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)

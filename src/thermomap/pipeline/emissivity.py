@@ -43,6 +43,7 @@ from thermomap.geometry import Plane, bracket
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagReader
 from thermomap.io.images import write_image, write_png8
+from thermomap.limits import check_output_path
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import MarkerNotFoundError, MarkerTracker
 from thermomap.report.emissivity_pictures import materials_picture
@@ -302,7 +303,7 @@ def emissivity_from_frames(
 
     Raises
     ------
-    CalibrationError
+    InputError
         If fewer than three frames show all markers (and, from the LiDAR, have a plate plane).
     ValueError
         If ``angles_from == "lidar"`` without ``lidar_candidates``.
@@ -327,8 +328,8 @@ def emissivity_from_frames(
         images.append(image_k)
         poses.append(T)
         stamps.append(int(stamp_ns))
-    if len(images) < _MIN_FRAMES:
-        raise CalibrationError(
+    if len(images) < _MIN_FRAMES:  # the frames do not show the target: bad input, not a failed fit
+        raise InputError(
             f"markers found in {len(images)} frames ({skipped} skipped); need at least {_MIN_FRAMES}"
         )
     angle_info: dict[str, Any] = {"source": options.angles_from}
@@ -563,7 +564,7 @@ def correct_temperatures(
     CalibrationError
         Too few frames with all markers visible.
     """
-    out = Path(out_dir)
+    out = check_output_path(out_dir)
     if out.exists():
         raise InputError("exists already (choose another --out)", out)
     plate = load_target_as(target, (MarkedPlateTarget,), "emissivity correction needs a marked_plate")
@@ -574,7 +575,14 @@ def correct_temperatures(
             cal.extrinsic("viewing angles from the LiDAR")
             candidates = lidar_plate_candidates(bag.clouds(options.cloud_topic), plate, cal, source=source)
         frames = _radiometric(bag.images(options.image_topic), f"{bag.path} ({options.image_topic})")
-        run = emissivity_from_frames(frames, cal.camera(), plate, options, candidates)
+        try:
+            run = emissivity_from_frames(frames, cal.camera(), plate, options, candidates)
+        except InputError as err:
+            if err.path is not None:
+                raise
+            raise InputError(
+                f"{err.reason}; check --target and that the recording shows the marked plate", bag.path
+            ) from err
     arrays = output_arrays(run.result)
     with atomic_dir(out) as tmp:
         write_png8(tmp / "materials.png", materials_picture(run.result.labels))

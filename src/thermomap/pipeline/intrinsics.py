@@ -29,7 +29,7 @@ from thermomap.io.calibration_file import read_intrinsics
 from thermomap.io.camera_info import write_camera_info
 from thermomap.io.folders import IMAGE_SUFFIXES, natural_key, parse_stamp_ns
 from thermomap.io.images import read_image
-from thermomap.limits import MIN_IMAGE_SIDE_PX, check_number
+from thermomap.limits import MIN_IMAGE_SIDE_PX, check_number, check_output_path
 from thermomap.pipeline.calibration import Calibration
 from thermomap.report.intrinsics_report import report_path_for, write_intrinsics_report
 from thermomap.targets import PlateTarget, Target, load_target_as
@@ -278,12 +278,12 @@ def check_intrinsics_out(
     InputError
         Naming the file concerned.
     """
-    path = Path(out)
+    path = check_output_path(out)
     if path.is_dir():
         raise InputError("is a folder, expected a file name", path)
     outputs = [path]
     if camera_info is not None:
-        info = Path(camera_info)
+        info = check_output_path(camera_info, "--camera-info")
         if info.resolve() == path.resolve():
             raise InputError("--camera-info must be another file than --out (one would be lost)", info)
         if info.is_dir():

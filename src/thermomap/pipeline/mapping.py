@@ -22,14 +22,14 @@ from thermomap.geometry import PoseTrack
 from thermomap.io.atomic import atomic_dir
 from thermomap.io.bags import BagWriter
 from thermomap.io.clouds import write_cloud
-from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
+from thermomap.limits import MAX_KELVIN, MAX_VOXEL_M, MIN_VOXEL_M, check_number, check_output_path
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
 from thermomap.pipeline.calibration import CalibrationLike, as_calibration
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
-from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin, physical_points
 
 __all__ = [
     "MapRunOptions",
@@ -144,7 +144,13 @@ def map_frame(
         if kelvin.ndim != 2:
             raise InputError(f"a thermal image in kelvin must be (H, W), got shape {kelvin.shape}", name)
     physical_kelvin(kelvin, name)
-    camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
+    try:
+        camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
+    except InputError as err:
+        if name is None:
+            raise
+        raise InputError(f"{err.reason} ({err.path or 'the calibration'})", name) from err
+    physical_points(cloud.points, name, from_sensor=True)  # a LiDAR-frame cloud: within 10 km
     points = cal.lidar_points(cloud, name)
     result = map_temperatures(
         points.points, kelvin, camera, T, occlusion=occlusion, ring=points.fields.get("ring")
@@ -175,8 +181,8 @@ def check_map_options(options: MapRunOptions) -> None:
     check_number("--max-dt-ms", options.max_dt_ns / 1e6, 0.0, 1000.0, unit="ms")
     if options.range_k is not None:
         lo, hi = options.range_k
-        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            raise InputError(f"--range needs finite LO < HI, got {lo:g} {hi:g}")
+        check_number("--range LO", lo, 0.0, MAX_KELVIN, unit="K")
+        check_number("--range HI", hi, lo, MAX_KELVIN, unit="K")
 
 
 def _no_temperature(
@@ -220,7 +226,7 @@ def map_recording(
         ``out_dir`` exists (checked first, before anything is read), a bad calibration, source or option
         (:func:`check_map_options`), or no point of any cloud got a temperature (nothing is written).
     """
-    if Path(out_dir).exists():
+    if check_output_path(out_dir).exists():
         raise InputError("exists already (choose another --out)", out_dir)
     check_map_options(options)
     cal = as_calibration(calibration)
@@ -281,7 +287,9 @@ def map_recording(
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
-                frame = map_frame(pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source)
+                name = source if pair.image_path is None else pair.image_path
+                physical_points(pair.cloud.points, pair.cloud_path or source, from_sensor=True)
+                frame = map_frame(pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=name)
                 mapped = frame.result
                 pair = replace(pair, cloud=frame.cloud)
                 for key in COUNT_KEYS:

@@ -23,6 +23,7 @@ import numpy.typing as npt
 from thermomap.errors import InputError
 from thermomap.geometry import PoseTrack
 from thermomap.io import BagReader, BagWriter, atomic_dir, write_image, write_png8
+from thermomap.limits import check_output_path
 from thermomap.mapping.colormap import colormap_lut
 from thermomap.pipeline.calibration import Calibration, CalibrationLike, as_calibration
 from thermomap.reflection import (
@@ -182,7 +183,7 @@ def remove_reflections(
     InputError
         ``out_dir`` exists, a bad target, option or calibration, frames that are not radiometric.
     """
-    out = Path(out_dir)
+    out = check_output_path(out_dir)
     if out.exists():
         raise InputError("exists already (choose another --out)", out)
     plate = load_target_as(target, (MarkedPlateTarget,), "reflection removal needs a marked_plate")

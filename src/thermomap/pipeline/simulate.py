@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 from thermomap.errors import InputError
-from thermomap.limits import MAX_FRAMES, MAX_POSES, MAX_SEED, check_count
+from thermomap.limits import MAX_FRAMES, MAX_POSES, MAX_SEED, check_count, check_output_path
 from thermomap.sim.recording import Recording, write_recording
 from thermomap.sim.scenarios import (
     CalibrationOptions,
@@ -105,7 +105,7 @@ def save_recording(
 
 def check_recording_out(out_dir: str | os.PathLike[str], overwrite: bool = False) -> Path:
     """``out_dir`` as a path if a recording may be written there (it does not exist, or ``overwrite``)."""
-    out = Path(out_dir)
+    out = check_output_path(out_dir)
     if out.exists() and not overwrite:
         raise InputError("exists already (use --overwrite to replace it)", out)
     return out

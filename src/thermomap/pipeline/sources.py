@@ -17,19 +17,21 @@ from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import pair_folder
 from thermomap.io.images import read_image
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
 __all__ = ["SyncedPair", "load_tum", "poses_from_bag", "synced_pairs"]
 
 
 @dataclass(frozen=True)
 class SyncedPair:
-    """A cloud and the image nearest to it in time."""
+    """A cloud and the image nearest to it in time; ``image_path`` and ``cloud_path``: their files (folders)."""
 
     index: int
     cloud: PointCloud
     frame: ThermalFrame
     dt_ns: int
+    image_path: Path | None = None
+    cloud_path: Path | None = None
 
 
 def synced_pairs(
@@ -51,7 +53,15 @@ def synced_pairs(
         raise InputError("no such file or folder", source)
     if source.is_dir() and not is_bag(source):
         for k, pair in enumerate(pair_folder(source, cloud_suffix=cloud_suffix)):
-            yield SyncedPair(k, read_cloud(pair.cloud_path), read_image(pair.image_path, kelvin_per_count), 0)
+            cloud = read_cloud(pair.cloud_path)
+            if len(cloud) == 0:
+                raise InputError(
+                    "holds no valid point (none, or every one NaN, infinite or at 0)", pair.cloud_path
+                )
+            frame = read_image(pair.image_path, kelvin_per_count)
+            if frame.is_radiometric:
+                physical_kelvin(frame.temperature_k(), pair.image_path)
+            yield SyncedPair(k, cloud, frame, 0, pair.image_path, pair.cloud_path)
         return
     with BagReader(source) as bag:
         image_stamps = np.array([f.stamp_ns for f in bag.images(image_topic)], dtype=np.int64)

@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 from thermomap.errors import InputError
+from thermomap.limits import check_yaml_depth
 from thermomap.targets.patterns import (
     CIRCLE_GRID_KINDS,
     CheckerboardPattern,
@@ -79,6 +80,9 @@ def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+_MAX_SIZE_M = 100.0  # the largest size a target's description may give, metres
+
+
 class _Reader:
     """Typed access to one mapping of a target description; every problem is an InputError."""
 
@@ -112,6 +116,8 @@ class _Reader:
             self.fail(f"{key} must be a finite number, got {value!r}")
         if positive and value <= 0:
             self.fail(f"{key} must be positive, got {value!r}")
+        if positive and value > _MAX_SIZE_M:
+            self.fail(f"{key} must be at most {_MAX_SIZE_M:g} m, got {value!r}")
         return float(value)
 
     def numbers(self, key: str, count: int | None, *, positive: bool = False) -> list[float]:
@@ -122,6 +128,8 @@ class _Reader:
             self.fail(f"{key} must be {shape} of numbers, got {value!r}")
         if positive and any(v <= 0 for v in value):
             self.fail(f"{key} must be positive, got {value!r}")
+        if positive and any(v > _MAX_SIZE_M for v in value):
+            self.fail(f"{key} must be at most {_MAX_SIZE_M:g} m, got {value!r}")
         return [float(v) for v in value]
 
     def counts(self, key: str) -> tuple[int, int]:
@@ -325,6 +333,7 @@ def load_target(path: PathLike) -> Target:
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read: {err}", path) from err
+    check_yaml_depth(text, path)
     try:
         documents = [doc for doc in yaml.safe_load_all(text) if doc is not None]
     except yaml.YAMLError as err:
@@ -332,6 +341,8 @@ def load_target(path: PathLike) -> Target:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or str(err)
         raise InputError(f"not valid YAML{where}: {' '.join(str(problem).split())}", path) from err
+    except RecursionError as err:
+        raise InputError("not valid YAML: nested too deeply", path) from err
     if len(documents) != 1:
         raise InputError(f"a target file holds exactly one YAML document, found {len(documents)}", path)
     return target_from_dict(documents[0], source=path)
