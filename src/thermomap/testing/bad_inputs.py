@@ -290,7 +290,7 @@ def _pcd_cases() -> Iterator[tuple[str, str, bytes]]:
         + b"\0" * 10,
     )
     yield "no-data-line", "missing fields", _pcd_text(sphere, {"DATA": ""})
-    yield "text-numbers", "garbage", _pcd_text(sphere).replace(b".", b",")
+    yield "text-numbers", "garbage PCD", _pcd_text(sphere).replace(b".", b",")
 
 
 def _ply_text(
@@ -423,8 +423,8 @@ def _calibration_cases(good: str) -> Iterator[tuple[str, str, str]]:
         "memory bombs",
         good.replace(f"imageSize: [ {W}, {H} ]", "imageSize: [ 1000000000, 1000000000 ]"),
     )
-    yield "yaml-syntax", "garbage", good.replace("data: [", "data: [[", 1)
-    yield "a-list", "garbage", "%YAML:1.0\n- 1\n- 2\n"
+    yield "yaml-syntax", "garbage YAML", good.replace("data: [", "data: [[", 1)
+    yield "a-list", "garbage YAML", "%YAML:1.0\n- 1\n- 2\n"
     yield "billion-laughs", "memory bombs", _billion_laughs()
     yield "deep-nesting", "memory bombs", "%YAML:1.0\nx: " + "[" * 1100 + "]" * 1100 + "\n"
     yield (
@@ -470,7 +470,7 @@ def _target_cases() -> Iterator[tuple[str, str, str]]:
     yield "no-pattern", "missing fields", yaml.safe_dump({k: v for k, v in d.items() if k != "pattern"})
     yield "board-outside-plate", "NaN/inf/huge values", dump(origin_m=[5.0, 5.0])
     yield "billion-laughs", "memory bombs", _billion_laughs()
-    yield "a-string", "garbage", "just a string\n"
+    yield "a-string", "garbage YAML", "just a string\n"
 
 
 def _marked_cases() -> Iterator[tuple[str, str, str]]:
@@ -651,7 +651,7 @@ def build_corpus(root: Path) -> list[Case]:
     # ---- clouds (PCD, PLY): map on a folder, and inspect
     good_pcd = (base.frames / "b.pcd").read_bytes()
     pcd_cases = [(n, f"{w} PCD", d) for n, w, d in _damages(good_pcd, text=False)]
-    pcd_cases += [(n, f"{w} PCD" if w in ("truncated", "garbage") else w, d) for n, w, d in _pcd_cases()]
+    pcd_cases += [(n, f"{w} PCD" if w == "truncated" else w, d) for n, w, d in _pcd_cases()]
     for name, klass, content in pcd_cases:
         file = frames_with(f"pcd-{name}", "b.pcd", content)
         o = out_for(f"map/pcd/{name}")
@@ -1194,7 +1194,7 @@ def _dataset_mutations() -> list[tuple[str, str, Callable[[Path], Path]]]:
         ),
         (
             "manifest-utf16",
-            "wrong encoding",
+            "wrong encoding YAML",
             lambda ds: write_file("dataset.yml", (ds / "dataset.yml").read_text().encode("utf-16"))(ds),
         ),
         ("manifest-billion-laughs", "memory bombs", write_file("dataset.yml", _billion_laughs().encode())),
