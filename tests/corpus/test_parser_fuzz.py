@@ -28,6 +28,7 @@ FUZZ = settings(
     max_examples=15,
     deadline=None,
     derandomize=True,  # the same examples on every run and machine
+    database=None,  # nothing saved between runs
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 

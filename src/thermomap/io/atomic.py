@@ -44,6 +44,18 @@ def temporary_prefix(name: str) -> str:
     return f".{name}.{os.getpid()}."
 
 
+_SWEPT: set[tuple[str, str]] = set()  # (folder, name) pairs swept by this process already
+
+
+def _sweep_once(target: Path, name: str) -> None:
+    """:func:`remove_stale_temporaries` the first time this process writes ``name`` in a folder (a stage
+    writing thousands of files into its own temporary folder lists it once, not once a file)."""
+    key = (str(target.parent.absolute()), name)
+    if key not in _SWEPT:
+        _SWEPT.add(key)
+        remove_stale_temporaries(target, name)
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -91,7 +103,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(target, target.stem)
+    _sweep_once(target, target.stem)
     ext = target.suffix if suffix is None else suffix
     fd, tmp_name = tempfile.mkstemp(
         prefix=temporary_prefix(target.stem), suffix=f".tmp{ext}", dir=target.parent
