@@ -26,6 +26,7 @@ __all__ = [
     "MAX_SERVE_SECONDS",
     "MAX_VOXEL_M",
     "MAX_YAML_DEPTH",
+    "MIN_FLIR_SIGNAL_GAIN",
     "MIN_IMAGE_SIDE_PX",
     "MIN_VOXEL_M",
     "check_count",
@@ -61,6 +62,9 @@ MAX_YAML_DEPTH = 64
 """Deepest ``[``/``{`` nesting of a YAML file read (the files thermomap reads nest 3 deep at most)."""
 MAX_SERVE_SECONDS = 7 * 24 * 3600.0
 """Longest ``verify --serve --max-seconds``: one week."""
+MIN_FLIR_SIGNAL_GAIN = 1e-3
+"""Smallest emissivity × window × air transmission from which FLIR's conversion recovers an object
+temperature (below it one raw count is more than a thousand counts of object signal)."""
 
 
 def check_number(

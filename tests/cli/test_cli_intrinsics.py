@@ -8,9 +8,11 @@ leaves no output behind.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -306,3 +308,250 @@ def test_overwrite_lets_existing_outputs_be_replaced(tmp_path: Path) -> None:
     out = tmp_path / "o.yml"
     out.write_text("old\n")
     assert check_intrinsics_out(out, overwrite=True) == out
+
+
+# ------------------------------------------------------------------------------------------- snapshots
+def snapshot_frames(scenario: Path) -> list[ThermalFrame]:
+    """One frame from the middle of every held pose of the scenario, re-stamped 1 s apart (1 Hz)."""
+    index = np.load(scenario / "ground_truth.npz")["image_pose_index"]
+    with BagReader(scenario / "intrinsics.bag") as bag:
+        frames = list(bag.images())
+    chosen = [
+        int(np.flatnonzero(index == pose)[len(np.flatnonzero(index == pose)) // 2])
+        for pose in range(index.max() + 1)
+    ]
+    start = frames[0].stamp_ns
+    return [dataclasses.replace(frames[i], stamp_ns=start + k * 10**9) for k, i in enumerate(chosen)]
+
+
+def assert_meets_the_bounds(out: Path, truth_file: Path) -> None:
+    truth = read_intrinsics(truth_file)
+    calib = read_calibration(out)
+    intr = calib.intrinsics
+    assert abs(intr.fx / truth.fx - 1) < 0.002 and abs(intr.fy / truth.fy - 1) < 0.002, (intr.fx, intr.fy)
+    assert abs(intr.cx - truth.cx) < 1.0 and abs(intr.cy - truth.cy) < 1.0, (intr.cx, intr.cy)
+    assert calib.rms is not None and calib.rms <= 0.15
+
+
+@pytest.mark.parametrize("kind", ["bag", "folder"])
+def test_snapshots_calibrate_with_the_defaults(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str
+) -> None:
+    """One image per board pose, as a 1 Hz bag or a folder 0000.png ...: every image is a view."""
+    frames = snapshot_frames(scenario)
+    if kind == "bag":
+        source = tmp_path / "snapshots.bag"
+        with BagWriter(source) as writer:
+            for frame in frames:
+                writer.write_image("/camnode/image_raw", frame)
+    else:
+        source = tmp_path / "snapshots"
+        for i, frame in enumerate(frames):
+            write_image(source / f"{i:04d}.png", frame)
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(source), "--target", str(scenario / "target.yml"), "--out", str(out)]
+    code, stdout, err = run_cli([*args, "--no-report"], capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout
+    assert_meets_the_bounds(out, scenario / "true_intrinsics.yml")
+
+
+@pytest.mark.slow
+def test_snapshots_of_another_board_lens_and_naming(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The simulator's own snapshot recording: 5 x 6 board, mild lens, 8-bit ``IMG_<n>.png`` names."""
+    sim = tmp_path / "sim"
+    code, _, err = run_cli(
+        [
+            "simulate",
+            "intrinsics",
+            "--out",
+            str(sim),
+            "--snapshots",
+            "--board",
+            "small",
+            "--lens",
+            "mild",
+            "--seed",
+            "1",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    folder = tmp_path / "camera"
+    with BagReader(sim / "intrinsics.bag") as bag:
+        for i, frame in enumerate(bag.images()):
+            counts = frame.image.astype(np.float64)
+            low, high = np.percentile(counts, [0.5, 99.5])
+            gray = np.clip(np.rint(255 * (counts - low) / (high - low)), 0, 255).astype(np.uint8)
+            write_image(folder / f"IMG_{i + 1}.png", ThermalFrame(gray, "mono8"))  # the camera's own gain
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(folder), "--target", str(sim / "target.yml"), "--out", str(out)]
+    code, stdout, err = run_cli([*args, "--no-report"], capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout
+    assert_meets_the_bounds(out, sim / "true_intrinsics.yml")
+
+
+def test_frames_mode_is_decided_from_the_data() -> None:
+    from thermomap.pipeline.intrinsics import snapshots_from_names, snapshots_from_stamps
+
+    second = 10**9
+    assert snapshots_from_stamps([0, second, 2 * second, 3 * second])  # 1 Hz
+    assert not snapshots_from_stamps([0, second // 30, 2 * second // 30])  # 30 Hz
+    assert snapshots_from_names(["0000", "0001", "0002"])  # indices, not stamps
+    assert snapshots_from_names(["IMG_1", "IMG_2"])
+    assert not snapshots_from_names(["1700000000.000", "1700000000.040", "1700000000.080"])
+    assert snapshots_from_names(["1700000000", "1700000002", "1700000004"])  # 2 s apart
+
+
+def test_too_few_views_names_the_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 30 Hz sequence where the board never stays still: the message says which option reads it."""
+    rng = np.random.default_rng(5)
+    bag = tmp_path / "moving.bag"
+    with BagWriter(bag) as writer:
+        for i in range(10):
+            image = np.full((60, 80), 29500.0)
+            image[rng.integers(0, 40) :, rng.integers(0, 60) :] += 800.0  # a warm patch, moving every frame
+            writer.write_image(
+                "/camnode/image_raw", ThermalFrame(image.astype(np.uint16), "mono16", 10**9 + 33_000_000 * i)
+            )
+    target = plate_target(tmp_path / "target.yml")
+    args = ["intrinsics", str(bag), "--target", str(target), "--out", str(tmp_path / "o.yml")]
+    code, _, err = run_cli([*args, "--frames", "sequence"], capsys)
+    assert_one_line_error(code, err, "board moving")
+    assert "--frames snapshots" in err
+
+
+def test_an_implausible_calibration_is_refused_unless_accepted(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Images warped by a wave no lens model holds: the fit RMS is over 1 px, exit 2 with the reasons;
+    ``--accept-poor`` writes it, marked poor."""
+    bag = tmp_path / "warped.bag"
+    with BagWriter(bag) as writer:
+        for frame in snapshot_frames(scenario)[:12]:
+            image = frame.image.astype(np.float32)
+            v, u = np.mgrid[0 : image.shape[0], 0 : image.shape[1]].astype(np.float32)
+            map_u = u + 3.0 * np.sin(2 * np.pi * v / 150.0)
+            map_v = v + 3.0 * np.sin(2 * np.pi * u / 180.0)
+            warped = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            writer.write_image(
+                "/camnode/image_raw", dataclasses.replace(frame, image=warped.astype(np.uint16))
+            )
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = [
+        "intrinsics",
+        str(bag),
+        "--target",
+        str(scenario / "target.yml"),
+        "--out",
+        str(out),
+        "--no-report",
+    ]
+    code, _, err = run_cli(args, capsys)
+    assert_one_line_error(code, err, "the calibration cannot be trusted")
+    assert "fit RMS" in err and "--accept-poor" in err and not out.exists()
+    code, stdout, err = run_cli([*args, "--accept-poor"], capsys)
+    assert code == 0, err
+    calib = read_calibration(out)
+    assert calib.rms is not None and calib.rms > 1.0
+    assert str(calib.extra["quality"]).startswith("poor: fit RMS") and "POOR" in stdout
+
+
+@pytest.mark.parametrize("case", ["1x1 images", "mixed sizes", "grid larger than printed"])
+def test_bad_folders_give_one_line(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str
+) -> None:
+    folder = tmp_path / "images"
+    target = scenario / "target.yml"
+    if case == "1x1 images":
+        for i in range(3):
+            write_image(folder / f"{i:04d}.png", ThermalFrame(np.full((1, 1), 30000, np.uint16), "mono16"))
+        fragment, culprit = "a 1x1 image is no camera frame", folder / "0000.png"
+    elif case == "mixed sizes":
+        frames = blank_frames(3)
+        write_image(folder / "0000.png", frames[0])
+        write_image(folder / "0001.png", dataclasses.replace(frames[1], image=frames[1].image[:40, :50]))
+        fragment, culprit = "a 50x40 image among 64x48 ones (0000.png)", folder / "0001.png"
+    else:  # the printed board has 7 x 9 inner corners; the target file claims 9 x 11
+        for i, frame in enumerate(snapshot_frames(scenario)[:8]):
+            write_image(folder / f"{i:04d}.png", frame)
+        target = tmp_path / "target.yml"
+        save_target(target, PlateTarget((0.8, 0.9), CheckerboardPattern((9, 11), 0.06, (0.1, 0.1))))
+        fragment, culprit = "check inner_corners in target.yml", folder
+    out = tmp_path / "o.yml"
+    code, _, err = run_cli(["intrinsics", str(folder), "--target", str(target), "--out", str(out)], capsys)
+    assert_one_line_error(code, err, fragment)
+    assert f"error: {culprit}:" in err and not out.exists()
+
+
+@pytest.mark.slow
+def test_thermal_realities_calibrate_or_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Snapshots with a coded marker over the board's centre on every 4th pose, boards half out of the
+    image, uneven heating, vignetting and 8-bit automatic-gain frames: the covered and cut boards are
+    dropped and the rest meets the bounds; a recording of covered boards only is refused in one line."""
+    sim = tmp_path / "sim"
+    code, _, err = run_cli(
+        [
+            "simulate",
+            "intrinsics",
+            "--out",
+            str(sim),
+            "--snapshots",
+            "--realities",
+            "--poses",
+            "18",
+            "--seed",
+            "3",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = ["intrinsics", str(sim / "intrinsics.bag"), "--target", str(sim / "target.yml"), "--no-report"]
+    code, stdout, err = run_cli([*args, "--out", str(out)], capsys)
+    assert code == 0, err
+    assert_meets_the_bounds(out, sim / "true_intrinsics.yml")
+    assert "no complete board found" in stdout and "Traceback" not in err
+    kinds = np.load(sim / "ground_truth.npz")["image_kind"]
+    covered = tmp_path / "covered.bag"
+    with BagReader(sim / "intrinsics.bag") as bag, BagWriter(covered) as writer:
+        for frame, kind in zip(bag.images(), kinds, strict=True):
+            if kind == "full+marker":
+                writer.write_image("/camnode/image_raw", frame)
+    args[1] = str(covered)
+    code, _, err = run_cli([*args, "--out", str(tmp_path / "covered.yml")], capsys)
+    assert_one_line_error(code, err, "usable view(s) of the board")
+    assert not (tmp_path / "covered.yml").exists()
+
+
+def test_a_fast_recording_without_a_still_run_is_read_as_snapshots(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every frame another pose, 40 ms apart: no still run at all, so every frame is a view."""
+    bag = tmp_path / "fast.bag"
+    frames = snapshot_frames(scenario)[:12]
+    with BagWriter(bag) as writer:
+        for k, frame in enumerate(frames):
+            writer.write_image(
+                "/camnode/image_raw", dataclasses.replace(frame, stamp_ns=10**9 + 40_000_000 * k)
+            )
+    out = tmp_path / "thermal_intrinsics.yml"
+    args = [
+        "intrinsics",
+        str(bag),
+        "--target",
+        str(scenario / "target.yml"),
+        "--out",
+        str(out),
+        "--no-report",
+    ]
+    code, stdout, err = run_cli(args, capsys)
+    assert code == 0, err
+    assert "read as snapshots" in stdout and int(read_calibration(out).extra["viewsUsed"]) >= 8  # type: ignore[call-overload]
+    code, _, err = run_cli([*args, "--frames", "sequence", "--overwrite"], capsys)
+    assert_one_line_error(code, err, "board moving")

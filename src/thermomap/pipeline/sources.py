@@ -16,6 +16,7 @@ from thermomap.io.bags import BagReader, is_bag
 from thermomap.io.clouds import read_cloud
 from thermomap.io.folders import pair_folder
 from thermomap.io.images import read_image
+from thermomap.radiometry.flir import FlirSettings
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC
 from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
 
@@ -42,12 +43,14 @@ def synced_pairs(
     max_dt_ns: int = 30_000_000,
     cloud_suffix: str | None = None,
     kelvin_per_count: float = 0.01,
+    flir_settings: FlirSettings | None = None,
 ) -> Iterator[SyncedPair]:
     """Pair each cloud with the nearest image within ``max_dt_ns`` (clouds without one are skipped).
 
     A bag is read twice: once for the stamps, then once in receive order, holding an image only
     until the last cloud paired with it is out (memory is bounded by the receive-order lag, not by
-    the recording's length). A folder is paired by file stem.
+    the recording's length). A folder is paired by file stem; its FLIR radiometric files are converted with
+    their own stored constants and settings, with ``flir_settings`` replacing some of them.
     """
     if not source.exists():
         raise InputError("no such file or folder", source)
@@ -58,7 +61,7 @@ def synced_pairs(
                 raise InputError(
                     "holds no valid point (none, or every one NaN, infinite or at 0)", pair.cloud_path
                 )
-            frame = read_image(pair.image_path, kelvin_per_count)
+            frame = read_image(pair.image_path, kelvin_per_count, flir_settings=flir_settings)
             if frame.is_radiometric:
                 physical_kelvin(frame.temperature_k(), pair.image_path)
             yield SyncedPair(k, cloud, frame, 0, pair.image_path, pair.cloud_path)
