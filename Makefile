@@ -16,7 +16,7 @@ $(BIN)/.installed: pyproject.toml
 venv: $(BIN)/.installed
 
 demo: $(BIN)/.installed
-	$(BIN)/thermomap demo --out $(OUT)
+	$(BIN)/thermomap demo --out $(OUT) --overwrite
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q

@@ -25,7 +25,7 @@ from thermomap.io.bags import BagReader, BagWriter, is_bag
 from thermomap.io.clouds import read_cloud, write_cloud
 from thermomap.io.folders import pair_folder
 from thermomap.io.point_times import STAMP_CONVENTIONS, StampAt, point_times_ns, time_field
-from thermomap.limits import MAX_VOXEL_M, MIN_VOXEL_M, check_number
+from thermomap.limits import MAX_KELVIN, MAX_VOXEL_M, MIN_VOXEL_M, check_number, check_output_path
 from thermomap.mapping import COUNT_KEYS, MappingResult, OcclusionConfig, map_temperatures
 from thermomap.mapping.colormap import colorize
 from thermomap.mapping.fusion import VoxelMap, observation_weights
@@ -49,7 +49,7 @@ from thermomap.pipeline.motion import (
 from thermomap.pipeline.sources import SyncedPair, load_tum, poses_from_bag, synced_pairs
 from thermomap.radiometry.flir import load_flir_settings
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, INTENSITY_CLOUD_TOPIC, RGB_CLOUD_TOPIC
-from thermomap.types import PointCloud, ThermalFrame, physical_kelvin
+from thermomap.types import PointCloud, ThermalFrame, physical_kelvin, physical_points
 
 __all__ = [
     "MapRunOptions",
@@ -189,7 +189,13 @@ def map_frame(
         if kelvin.ndim != 2:
             raise InputError(f"a thermal image in kelvin must be (H, W), got shape {kelvin.shape}", name)
     physical_kelvin(kelvin, name)
-    camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
+    try:
+        camera = cal.camera_for(kelvin.shape[1], kelvin.shape[0])
+    except InputError as err:
+        if name is None:
+            raise
+        raise InputError(f"{err.reason} ({err.path or 'the calibration'})", name) from err
+    physical_points(cloud.points, name, from_sensor=True)  # a LiDAR-frame cloud: within 10 km
     points = cal.lidar_points(cloud, name)
     deskewed = _deskewed(points, image, motion, name)
     geometry = points.points if deskewed is None else deskewed.points
@@ -330,8 +336,8 @@ def check_map_options(options: MapRunOptions) -> None:
         )
     if options.range_k is not None:
         lo, hi = options.range_k
-        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            raise InputError(f"--range needs finite LO < HI, got {lo:g} {hi:g}")
+        check_number("--range LO", lo, 0.0, MAX_KELVIN, unit="K")
+        check_number("--range HI", hi, lo, MAX_KELVIN, unit="K")
 
 
 def _no_temperature(
@@ -377,7 +383,7 @@ def map_recording(
         ``out_dir`` exists (checked first, before anything is read), a bad calibration, source or option
         (:func:`check_map_options`), or no point of any cloud got a temperature (nothing is written).
     """
-    if Path(out_dir).exists():
+    if check_output_path(out_dir).exists():
         raise InputError("exists already (choose another --out)", out_dir)
     check_map_options(options)
     flir_settings = None if options.flir_settings is None else load_flir_settings(options.flir_settings)
@@ -453,9 +459,11 @@ def map_recording(
             ):
                 if options.max_frames is not None and result.frames >= options.max_frames:
                     break
+                name = source if pair.image_path is None else pair.image_path
+                physical_points(pair.cloud.points, pair.cloud_path or source, from_sensor=True)
                 try:
                     frame = map_frame(
-                        pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=source, motion=motion
+                        pair.cloud, pair.frame, cal, occlusion=options.occlusion, name=name, motion=motion
                     )
                 except NotCoveredError as err:
                     # The first or last sweep of a recording may reach past its trajectory: skipped, counted.
