@@ -19,7 +19,7 @@ demo: $(BIN)/.installed
 	$(BIN)/thermomap demo --out $(OUT) --overwrite
 
 test: $(BIN)/.installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check src tests bench
