@@ -1,7 +1,7 @@
 """Intrinsic calibration: detection time per frame, calibration time and accuracy, against OpenCV's plain 8-bit path.
 
 ``python -m bench intrinsics`` from the repository root. The input is the default simulated scenario
-(``thermomap simulate intrinsics``: seed lens, 7 x 9 board, 25 poses, 356 frames), made in memory;
+(``thermomap simulate intrinsics``: smokebot lens, 7 x 9 board, 25 poses, 356 frames), made in memory;
 ``THERMOMAP_BENCH_SEED`` picks another seed. Three pipelines run on the same frames in the same run:
 
 1. **thermomap**: :func:`~thermomap.calib.intrinsic.calibrate_sequence` (still runs, one detection

@@ -2,7 +2,7 @@
 
 ``python -m bench.bench_mapping`` from the repository root. Three parts:
 
-1. The per-point path (LiDAR → camera transform, projection with the seed lens' 5-coefficient distortion,
+1. The per-point path (LiDAR → camera transform, projection with the smokebot lens' 5-coefficient distortion,
    depth test against a z-buffer, bilinear lookup in kelvin: :func:`thermomap.mapping.lookup_temperatures`)
    on 1 M and 10 M points, in points per second on one core, for the compiled kernels and the NumPy path.
    Baseline in the same run: ``cv2.projectPoints`` (same lens; its Python binding always computes the
@@ -92,7 +92,9 @@ def best_of(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
 
 def _frame(seed: int = 1) -> ParallaxCase:
     rng = np.random.default_rng(seed)
-    return make_case(rng, parallax_scene(), PinholeCamera(lens_intrinsics("seed")), random_T_cam_lidar(rng))
+    return make_case(
+        rng, parallax_scene(), PinholeCamera(lens_intrinsics("smokebot")), random_T_cam_lidar(rng)
+    )
 
 
 def _zbuffer(case: ParallaxCase, backend: Backend) -> Array:

@@ -56,7 +56,7 @@ def main() -> None:
         [Transform(so3_exp([0.0, 0.0, 0.5 * (s - T0) / 1e9]), [(s - T0) / 1e9, 0.0, 0.0]) for s in stamps],
     )
     reference = T0 + 80_000_000
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = random_T_cam_lidar(np.random.default_rng(1))
     frame = np.full((camera.height, camera.width), 300.0)
     deskew(points, times, track, reference)  # warm-up

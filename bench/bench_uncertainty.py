@@ -1,6 +1,6 @@
 """What the per-point temperature σ adds to the mapping pass, and whether the health check keeps up.
 
-1. The σ's share of the mapping pass: ``map_temperatures`` of the parallax room's scan (seed lens,
+1. The σ's share of the mapping pass: ``map_temperatures`` of the parallax room's scan (smokebot lens,
    640×480, ring mesh depth test) against ``temperature_sigma`` of its mapped points, CPU time (the
    machine is shared), best of 7; the target is at most 30 % on top.
 2. The health check against the recording's real time: ``check_recording`` of a simulated ``scene``
@@ -45,7 +45,7 @@ def best_cpu(fn: Callable[[], Any], repeat: int = 7) -> float:
 def part_sigma() -> None:
     rng = np.random.default_rng(1)
     T = random_T_cam_lidar(rng)
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     case = make_case(rng, parallax_scene(), camera, T)
     C = np.diag([math.radians(0.1) ** 2] * 3 + [0.003**2] * 3)
 

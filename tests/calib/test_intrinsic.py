@@ -218,7 +218,7 @@ def test_sequence_small_board() -> None:
     With 30 corners a view, the principal point needs more views than the 7 x 9 board (σ ≈ 0.6 px
     from 21 views on the simulator's frames): 40 poses give σ ≈ 0.45 px.
     """
-    sim = simulated("seed", "small", 40)
+    sim = simulated("smokebot", "small", 40)
     target = sim["target"]
     assert isinstance(target, PlateTarget) and target.pattern.inner_corners == (5, 6)
     calibration = calibrate_sequence(sim["frames"], target)

@@ -1,6 +1,6 @@
 """``thermomap intrinsics``: the default simulated scenario end to end, folders, and bad input.
 
-The done-when check of the issue: on ``thermomap simulate intrinsics`` (defaults: seed lens, 7 x 9
+The done-when check of the issue: on ``thermomap simulate intrinsics`` (defaults: smokebot lens, 7 x 9
 board, 25 poses, blur and noise) the focal lengths are within 0.2 % of the truth, the principal
 point within 1 px and the RMS at most 0.15 px. Bad input gives one line on stderr and exit 2, and
 leaves no output behind.

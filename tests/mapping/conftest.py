@@ -12,7 +12,7 @@ from thermomap.testing.parallax_room import ParallaxCase, make_case, parallax_sc
 
 @pytest.fixture(scope="session")
 def parallax_case() -> ParallaxCase:
-    """The scene from the rig at rest, seed lens (640×480, strong distortion)."""
+    """The scene from the rig at rest, smokebot lens (640×480, strong distortion)."""
     rng = np.random.default_rng(20261213)
     T_cam_lidar = random_T_cam_lidar(rng)
-    return make_case(rng, parallax_scene(), PinholeCamera(lens_intrinsics("seed")), T_cam_lidar)
+    return make_case(rng, parallax_scene(), PinholeCamera(lens_intrinsics("smokebot")), T_cam_lidar)

@@ -27,9 +27,9 @@ RNG_SEED = 123  # seeds the rng fixture of tests/conftest.py
 
 
 def _cameras() -> dict[str, CameraModel]:
-    seed = lens_intrinsics("seed")
+    seed = lens_intrinsics("smokebot")
     return {
-        "seed": PinholeCamera(seed),
+        "smokebot": PinholeCamera(seed),
         "folding": PinholeCamera(Intrinsics("pinhole", seed.K, [-0.3, 0.0, 0.001, -0.002, 0.0], 640, 480)),
         "fisheye": FisheyeCamera(lens_intrinsics("fisheye")),
     }
@@ -48,7 +48,7 @@ def _rig(rng: np.random.Generator) -> Transform:
     return Transform(so3_exp(np.deg2rad(3.0) * rng.normal(size=3)) @ R_CAM_LIDAR, [0.02, 0.1, -0.03])
 
 
-@pytest.mark.parametrize("lens", ["seed", "folding", "fisheye"])
+@pytest.mark.parametrize("lens", ["smokebot", "folding", "fisheye"])
 def test_projection_kernels_match_the_camera_models(rng: np.random.Generator, lens: str) -> None:
     camera = _cameras()[lens]
     T = _rig(rng)
@@ -155,7 +155,7 @@ def test_the_depth_footprint_is_the_largest_of_the_four_pixels_read(rng: np.rand
 
 
 def test_the_fused_pass_equals_project_then_lookup(rng: np.random.Generator) -> None:
-    camera = _cameras()["seed"]
+    camera = _cameras()["smokebot"]
     T = _rig(rng)
     points = _points(rng, 50_000)
     image = rng.normal(300.0, 1.0, (480, 640))

@@ -38,11 +38,11 @@ def _assert_same(a: tuple[npt.NDArray[Any], ...], b: tuple[npt.NDArray[Any], ...
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize("lens", ["seed", "fisheye"])
+@pytest.mark.parametrize("lens", ["smokebot", "fisheye"])
 def test_texel_path_equals_the_direct_kernel_and_numpy(rng: np.random.Generator, lens: str) -> None:
     camera: CameraModel = (
-        PinholeCamera(lens_intrinsics("seed"))
-        if lens == "seed"
+        PinholeCamera(lens_intrinsics("smokebot"))
+        if lens == "smokebot"
         else FisheyeCamera(lens_intrinsics("fisheye"))
     )
     T = random_rig(rng)
@@ -175,7 +175,7 @@ def test_texel_path_on_the_simulated_room(parallax_case: ParallaxCase) -> None:
 
 @pytest.mark.parametrize("backend", ["kernels", "numpy"])
 def test_float32_points_read_as_their_float64_values(rng: np.random.Generator, backend: str) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = random_rig(rng)
     points32 = random_cloud(rng, 20_000).astype(np.float32)
     image, zbuf = _frame(rng, camera.width, camera.height)
@@ -193,7 +193,7 @@ def test_float32_points_read_as_their_float64_values(rng: np.random.Generator, b
 
 @pytest.mark.parametrize("backend", ["kernels", "numpy"])
 def test_outputs_written_into_reused_arrays(rng: np.random.Generator, backend: Backend) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = random_rig(rng)
     image, zbuf = _frame(rng, camera.width, camera.height)
     n = 5000
@@ -219,7 +219,7 @@ def test_outputs_written_into_reused_arrays(rng: np.random.Generator, backend: B
 
 def test_kernels_refuse_an_image_of_another_size_than_the_camera(rng: np.random.Generator) -> None:
     """The footprints index the image by the camera's size: a smaller image must not be read past its end."""
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     image, zbuf = _frame(rng, camera.width // 2, camera.height // 2)
     for texels in (False, True):
         with pytest.raises(ValueError, match="camera's size"):

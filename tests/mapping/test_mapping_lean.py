@@ -77,7 +77,7 @@ def test_lean_matches_float64_path_on_the_room(parallax_case: ParallaxCase, rng:
 def test_lean_matches_float64_path_on_random_frames(
     rng: np.random.Generator, config: OcclusionConfig
 ) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     image, zbuf = _frame(rng, camera.width, camera.height)
     points = random_cloud(rng, 100_000, inf_rows=2)
     T = random_rig(rng)
@@ -91,7 +91,7 @@ def test_lean_matches_float64_path_on_random_frames(
 
 
 def test_lean_without_depth_test_never_occludes(rng: np.random.Generator) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     image, _ = _frame(rng, camera.width, camera.height)
     points, T = random_cloud(rng, 20_000, inf_rows=2), random_rig(rng)
     temperature, code = map_points_lean(points, camera, T, lean_frame(image, None, None))
@@ -102,7 +102,7 @@ def test_lean_without_depth_test_never_occludes(rng: np.random.Generator) -> Non
 
 
 def test_float32_points_give_their_float64_values_results(rng: np.random.Generator) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     image, zbuf = _frame(rng, camera.width, camera.height)
     points32 = random_cloud(rng, 30_000, inf_rows=2).astype(np.float32)
     T, frame = random_rig(rng), lean_frame(image, zbuf, None)
@@ -140,7 +140,7 @@ def test_fallbacks_round_the_float64_results(rng: np.random.Generator) -> None:
     """Fisheye cameras and the NumPy backend take the float64 path: its results rounded, its codes."""
     points, T = random_cloud(rng, 5_000, inf_rows=2), random_rig(rng)
     fisheye = FisheyeCamera(lens_intrinsics("fisheye"))
-    pinhole = PinholeCamera(lens_intrinsics("seed"))
+    pinhole = PinholeCamera(lens_intrinsics("smokebot"))
     cases: tuple[tuple[CameraModel, Backend], ...] = ((fisheye, "auto"), (pinhole, "numpy"))
     for camera, backend in cases:
         image, zbuf = _frame(rng, camera.width, camera.height)
@@ -151,7 +151,7 @@ def test_fallbacks_round_the_float64_results(rng: np.random.Generator) -> None:
 
 
 def test_out_arrays_are_reused_and_checked(rng: np.random.Generator) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     image, zbuf = _frame(rng, camera.width, camera.height)
     points, T, frame = random_cloud(rng, 3_000, inf_rows=2), random_rig(rng), lean_frame(image, zbuf, None)
     out = (np.full(3_000, -1.0, np.float32), np.full(3_000, 99, np.uint8))

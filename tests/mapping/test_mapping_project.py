@@ -42,13 +42,13 @@ def _points_in_view(rng: np.random.Generator, n: int, T_cam_lidar: Transform, sp
     return T_cam_lidar.inverse().apply(cam)
 
 
-@pytest.mark.parametrize("lens", ["seed", "fisheye"])
+@pytest.mark.parametrize("lens", ["smokebot", "fisheye"])
 def test_bilinear_lookup_reads_an_affine_image_exactly(rng: np.random.Generator, lens: str) -> None:
     """Bilinear interpolation reproduces an affine image, so every temperature pins down its (u, v)."""
     intrinsics = lens_intrinsics(lens)  # type: ignore[arg-type]
-    camera: CameraModel = PinholeCamera(intrinsics) if lens == "seed" else FisheyeCamera(intrinsics)
+    camera: CameraModel = PinholeCamera(intrinsics) if lens == "smokebot" else FisheyeCamera(intrinsics)
     T = _rig(rng)
-    points = _points_in_view(rng, 5000, T, 0.5 if lens == "seed" else 1.5)
+    points = _points_in_view(rng, 5000, T, 0.5 if lens == "smokebot" else 1.5)
     result = map_temperatures(points, _affine_image(camera), camera, T, occlusion=False)
     uv, valid = camera.project(T.apply(points))
     inside = valid & camera.in_image(uv)
@@ -71,7 +71,7 @@ def test_sample_bilinear_by_hand_borders_and_nan() -> None:
 
 
 def test_counts_and_masks_by_reason() -> None:
-    seed = lens_intrinsics("seed")
+    seed = lens_intrinsics("smokebot")
     camera = PinholeCamera(Intrinsics("pinhole", seed.K, [-0.3, 0.0, 0.0, 0.0, 0.0], 640, 480))
     T = Transform(R_CAM_LIDAR, [0.0, 0.0, 0.0])  # camera at the LiDAR origin, looking along +x
     r_max = camera.max_normalised_radius
@@ -127,7 +127,7 @@ def test_frames_of_every_radiometric_kind_give_the_same_temperatures(rng: np.ran
 
 
 def test_bad_inputs_are_refused(rng: np.random.Generator) -> None:
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = _rig(rng)
     points = _points_in_view(rng, 10, T, 0.3)
     frame = np.full((480, 640), 300.0)

@@ -82,7 +82,7 @@ def test_issue_numbers_over_several_rig_draws(parallax_case: ParallaxCase) -> No
     cases = [parallax_case]
     for seed in (1, 2):
         rng = np.random.default_rng(seed)
-        camera = PinholeCamera(lens_intrinsics("seed"))
+        camera = PinholeCamera(lens_intrinsics("smokebot"))
         cases.append(make_case(rng, parallax_scene(), camera, random_T_cam_lidar(rng)))
     totals = dict.fromkeys(("all_ok_count", "seen", "hidden_coloured_count", "hidden"), 0.0)
     for case in cases:

@@ -2,7 +2,7 @@
 
 Every case maps the room's scan with extrinsics drawn from the stated covariance (the truth moved by a
 draw), so the errors are what the σ promises; the RMS of error/σ pools every point of every draw.
-The main configuration is the seed lens (640×480, strong distortion); the second a 320×240 lens with
+The main configuration is the smokebot lens (640×480, strong distortion); the second a 320×240 lens with
 another covariance and other rigs.
 """
 
@@ -62,7 +62,7 @@ def _pool(camera: CameraModel, seeds: tuple[int, ...], C: np.ndarray) -> Pooled:
 
 @pytest.fixture(scope="module")
 def main_config() -> Pooled:
-    return _pool(PinholeCamera(lens_intrinsics("seed")), (100, 101), _covariance(0.1, 3.0))
+    return _pool(PinholeCamera(lens_intrinsics("smokebot")), (100, 101), _covariance(0.1, 3.0))
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def test_largest_errors_are_flagged(config: str, request: pytest.FixtureRequest)
 
 def test_pixel_covariance_matches_monte_carlo(rng: np.random.Generator) -> None:
     """The linearised pixel covariance of the extrinsic against the spread of projections of drawn extrinsics."""
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = random_T_cam_lidar(rng)
     points = T.inverse().apply(np.column_stack([rng.uniform(-1, 1, (50, 2)), rng.uniform(2.0, 6.0, 50)]))
     C = _covariance(0.2, 5.0)
@@ -106,7 +106,7 @@ def test_pixel_covariance_matches_monte_carlo(rng: np.random.Generator) -> None:
 
 def test_range_noise_moves_the_pixel_by_the_parallax(rng: np.random.Generator) -> None:
     """A point straight ahead of a LiDAR 10 cm below the camera: range noise σ_r moves it f·b·σ_r / z²."""
-    camera = PinholeCamera(lens_intrinsics("seed"))
+    camera = PinholeCamera(lens_intrinsics("smokebot"))
     T = Transform(np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]]), np.array([0.0, 0.1, 0.0]))
     points = np.array([[2.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
     model = UncertaintyModel(range_sigma_m=0.02, blur_px=0.0)

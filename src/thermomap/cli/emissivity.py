@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="also run the seed's per-pixel method on every N-th row/column (baseline_k.tiff; default: not run)",
+        help="also run the original SmokeBot per-pixel method on every N-th row/column (baseline_k.tiff; default: not run)",
     )
 
 

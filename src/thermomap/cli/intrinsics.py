@@ -6,7 +6,7 @@ calibrated (:func:`thermomap.calib.intrinsic.calibrate_sequence`). ``--frames au
 the data: snapshots (frames more than 0.5 s apart, file names that are indices such as ``0000.png``,
 or no still run at all) make every image a view (``--frames snapshots``); a recorded sequence of a
 held board is split into still runs of 3 frames or more (``--frames sequence``). Writes the calibration file
-(the seed's layout plus ``imageSize``, ``distortionModel``, ``rms``, the parameters' standard
+(the SmokeBot calibration file layout plus ``imageSize``, ``distortionModel``, ``rms``, the parameters' standard
 deviations and per-view errors), ``<out stem>_report.png`` beside it, and optionally a ROS
 camera_info YAML; prints a short summary.
 """

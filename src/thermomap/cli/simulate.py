@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
         "--lens",
-        choices=("seed", "mild", "fisheye"),
-        default="seed",
+        choices=("smokebot", "mild", "fisheye"),
+        default="smokebot",
         help="thermal lens model (default: %(default)s)",
     )
     parser.add_argument(

@@ -62,7 +62,7 @@ def simulate(
     scenario: Scenario,
     *,
     seed: int = 0,
-    lens: Literal["seed", "mild", "fisheye"] = "seed",
+    lens: Literal["smokebot", "mild", "fisheye"] = "smokebot",
     poses: int | None = None,
     frames: int | None = None,
     board: Literal["default", "small"] = "default",
@@ -84,7 +84,7 @@ def simulate(
     seed
         Random seed: the same seed gives the same recording.
     lens
-        The thermal lens model: ``seed`` (the reference camera's distortion), ``mild`` or ``fisheye``.
+        The thermal lens model: ``smokebot`` (the reference camera's distortion), ``mild`` or ``fisheye``.
     poses
         Static target poses (``scene``: rig stops); default the scenario's.
     frames

@@ -26,21 +26,22 @@ __all__ = [
     "random_T_cam_lidar",
 ]
 
-Lens = Literal["seed", "mild", "fisheye"]
-LENSES: tuple[Lens, ...] = ("seed", "mild", "fisheye")
+Lens = Literal["smokebot", "mild", "fisheye"]
+LENSES: tuple[Lens, ...] = ("smokebot", "mild", "fisheye")
 
 # LiDAR x forward / y left / z up  ->  camera x right / y down / z forward.
 R_CAM_LIDAR_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 CAMERA_ABOVE_LIDAR_M = np.array([0.03, 0.0, 0.10])  # camera centre in the LiDAR frame (nominal)
 
 
-def lens_intrinsics(lens: Lens = "seed") -> Intrinsics:
+def lens_intrinsics(lens: Lens = "smokebot") -> Intrinsics:
     """Intrinsics of the simulated thermal camera (640×480).
 
-    ``seed``: the seed's Appendix A values (fx = fy = 797.8 px, strong 5-coefficient distortion);
+    ``smokebot``: the SmokeBot project's example calibration file (FLIR A655sc: fx = fy = 797.8 px, strong
+    5-coefficient distortion);
     ``mild``: a longer lens with mild distortion; ``fisheye``: a wide lens in the OpenCV fisheye model.
     """
-    if lens == "seed":
+    if lens == "smokebot":
         K = np.array(
             [
                 [797.79318641666737, 0.0, 390.59562691094516],

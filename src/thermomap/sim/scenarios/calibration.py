@@ -44,7 +44,7 @@ __all__ = ["CalibrationOptions", "default_target", "simulate_calibration"]
 
 @dataclass(frozen=True)
 class CalibrationOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     poses: int = 15
     hold_s: float = 1.0
     move_s: float = 0.6

@@ -56,7 +56,7 @@ _SMOOTH_K = 1.0  # a point is in a smooth region where the true image varies les
 
 @dataclass(frozen=True)
 class DriveOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     duration_s: float = 2.0
     speed: Literal["steady", "weave"] = "steady"
     speed_mps: float = 1.0

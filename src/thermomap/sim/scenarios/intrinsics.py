@@ -55,7 +55,7 @@ BoolArray = npt.NDArray[np.bool_]
 
 @dataclass(frozen=True)
 class IntrinsicsOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     poses: int = 25
     hold_s: float = 0.4
     move_s: float = 0.2

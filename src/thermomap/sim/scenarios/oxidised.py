@@ -36,7 +36,7 @@ OXIDISED_ALUMINIUM = Material("oxidised_aluminium", n=3.0, k=10.8, lidar_reflect
 
 @dataclass(frozen=True)
 class OxidisedPlateOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     frames: int = 60
     plate_temperature_k: float = 317.0
     tape_temperature_k: float = 316.5

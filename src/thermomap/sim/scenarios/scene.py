@@ -44,7 +44,7 @@ _VISIBLE_TOLERANCE_M = 0.002
 
 @dataclass(frozen=True)
 class SceneOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     stops: int = 3
     hold_s: float = 1.0
     move_s: float = 1.0

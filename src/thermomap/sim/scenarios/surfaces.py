@@ -60,7 +60,7 @@ PLATE_CENTRE_WORLD = np.array([2.5, 0.0, 0.3])
 
 @dataclass(frozen=True)
 class SurfaceOptions:
-    lens: Lens = "seed"
+    lens: Lens = "smokebot"
     frames: int = 60
     plate_temperature_k: float = 317.0
     tape_temperature_k: float = 316.0
