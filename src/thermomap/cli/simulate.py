@@ -5,20 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["SCENARIOS", "add_arguments", "run"]
+from thermomap.scenarios import SCENARIOS
 
-# as thermomap.pipeline.simulate.SCENARIOS (not imported here: --help stays instant)
-SCENARIOS = (
-    "intrinsics",
-    "plate",
-    "trihedron",
-    "scene",
-    "reflection",
-    "reflection-fine",
-    "emissivity",
-    "drive",
-    "drive-weave",
-)
+__all__ = ["SCENARIOS", "add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

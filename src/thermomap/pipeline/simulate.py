@@ -16,6 +16,7 @@ from typing import Literal
 
 from thermomap.errors import InputError
 from thermomap.limits import MAX_FRAMES, MAX_POSES, MAX_SEED, check_count, check_output_path
+from thermomap.scenarios import SCENARIOS, Scenario
 from thermomap.sim.recording import Recording, write_recording
 from thermomap.sim.scenarios import (
     CalibrationOptions,
@@ -32,28 +33,6 @@ from thermomap.sim.scenarios import (
 
 __all__ = ["SCENARIOS", "Scenario", "check_recording_out", "save_recording", "simulate"]
 
-Scenario = Literal[
-    "intrinsics",
-    "plate",
-    "trihedron",
-    "scene",
-    "reflection",
-    "reflection-fine",
-    "emissivity",
-    "drive",
-    "drive-weave",
-]
-SCENARIOS: tuple[Scenario, ...] = (
-    "intrinsics",
-    "plate",
-    "trihedron",
-    "scene",
-    "reflection",
-    "reflection-fine",
-    "emissivity",
-    "drive",
-    "drive-weave",
-)
 _DEFAULT_FRAMES = {"reflection": 48, "reflection-fine": 48, "emissivity": 60, "drive": 50, "drive-weave": 50}
 _IMAGE_RATE_HZ = 25.0  # the simulated camera's frame rate (drive: --frames sets the duration)
 
