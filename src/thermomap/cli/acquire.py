@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
+from thermomap.cli.options import add_cloud_suffix, add_kelvin_per_count, add_topic_arguments
 
 __all__ = ["add_arguments", "run"]
 
@@ -34,10 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="largest time difference between a cloud and its image, milliseconds (default: %(default)g)",
     )
     add_topic_arguments(parser)
-    parser.add_argument(
-        "--cloud-suffix",
-        default=None,
-        help="what cloud file names add to the image name (folders, e.g. _full; default: detected from the file names)",
+    add_cloud_suffix(
+        parser,
+        "what cloud file names add to the image name (folders, e.g. _full; default: detected from the file names)",
     )
     parser.add_argument(
         "--per-scan",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.cli.options import add_kelvin_per_count, add_topic_arguments
+from thermomap.cli.options import add_cloud_suffix, add_kelvin_per_count, add_topic_arguments
 from thermomap.limits import CHECK_TOLERANCE_DEG, CHECK_TOLERANCE_M
 
 __all__ = ["add_arguments", "run"]
@@ -47,11 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="drifts below this translation are not reported, millimetres (default: %(default)g)",
     )
     add_kelvin_per_count(parser)
-    parser.add_argument(
-        "--cloud-suffix",
-        default=None,
-        help="folders: cloud stem = image stem + suffix (default: detected from the file names)",
-    )
+    add_cloud_suffix(parser)
 
 
 def run(args: argparse.Namespace) -> int:

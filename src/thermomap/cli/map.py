@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from thermomap.cli.options import add_flir_settings, add_kelvin_per_count, add_topic_arguments
+from thermomap.cli.options import (
+    add_cloud_suffix,
+    add_flir_settings,
+    add_kelvin_per_count,
+    add_topic_arguments,
+)
 
 __all__ = ["add_arguments", "run"]
 
@@ -75,11 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_kelvin_per_count(parser)
     add_flir_settings(parser)
-    parser.add_argument(
-        "--cloud-suffix",
-        default=None,
-        help="folders: cloud stem = image stem + suffix (default: detected from the file names)",
-    )
+    add_cloud_suffix(parser)
 
 
 def run(args: argparse.Namespace) -> int:

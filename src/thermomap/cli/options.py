@@ -7,7 +7,7 @@ from pathlib import Path
 
 from thermomap.topics import DEFAULT_CLOUD_TOPIC, DEFAULT_IMAGE_TOPIC, DEFAULT_KELVIN_PER_COUNT
 
-__all__ = ["add_flir_settings", "add_kelvin_per_count", "add_topic_arguments"]
+__all__ = ["add_cloud_suffix", "add_flir_settings", "add_kelvin_per_count", "add_topic_arguments"]
 
 
 def add_topic_arguments(
@@ -49,3 +49,11 @@ def add_flir_settings(parser: argparse.ArgumentParser) -> None:
         "distance_m: 12}' (sections camera, atmosphere, object; docs/radiometry.md) "
         "(default: each file's own constants and settings)",
     )
+
+
+def add_cloud_suffix(
+    parser: argparse.ArgumentParser,
+    text: str = "folders: cloud stem = image stem + suffix (default: detected from the file names)",
+) -> None:
+    """``--cloud-suffix``: how a folder's cloud file names extend the image names."""
+    parser.add_argument("--cloud-suffix", default=None, help=text)

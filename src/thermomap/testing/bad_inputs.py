@@ -730,40 +730,15 @@ def build_corpus(root: Path) -> list[Case]:
         )
     for name in ("nan-K", "huge-dist", "trans-1e30", "truncated-30"):
         file = bad / f"calibration-{name}.yml"
-        o = out_for(f"emissivity/calibration/{name}")
-        add(
-            f"emissivity/calibration/{name}",
-            dict((n, w) for n, w, _ in cal_cases)[name],
-            [
-                "emissivity",
-                str(base.bag),
-                "--target",
-                str(base.marked),
-                "--calibration",
-                str(file),
-                "--out",
+        for verb in ("emissivity", "reflections"):
+            o = out_for(f"{verb}/calibration/{name}")
+            add(
+                f"{verb}/calibration/{name}",
+                dict((n, w) for n, w, _ in cal_cases)[name],
+                [verb, str(base.bag), "--target", str(base.marked), "--calibration", str(file), "--out", o],
+                (str(file),),
                 o,
-            ],
-            (str(file),),
-            o,
-        )
-        o = out_for(f"reflections/calibration/{name}")
-        add(
-            f"reflections/calibration/{name}",
-            dict((n, w) for n, w, _ in cal_cases)[name],
-            [
-                "reflections",
-                str(base.bag),
-                "--target",
-                str(base.marked),
-                "--calibration",
-                str(file),
-                "--out",
-                o,
-            ],
-            (str(file),),
-            o,
-        )
+            )
 
     # ---- camera_info YAML: acquire --intrinsics, intrinsics --initial
     good_info = base.camera_info.read_text()
