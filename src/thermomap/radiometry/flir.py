@@ -46,11 +46,15 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 
 from thermomap.errors import InputError
 from thermomap.limits import MIN_FLIR_SIGNAL_GAIN
-from thermomap.radiometry.planck import PlanckConstants, signal_from_temperature, temperature_from_signal
+from thermomap.radiometry.planck import (
+    PlanckConstants,
+    read_yaml_mapping,
+    signal_from_temperature,
+    temperature_from_signal,
+)
 
 __all__ = [
     "Atmosphere",
@@ -328,15 +332,7 @@ def load_flir_settings(path: str | PathLike[str]) -> dict[str, dict[str, float]]
 
 
 def _read_yaml(p: Path) -> Mapping[str, Any]:
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise InputError(f"cannot read radiometric settings: {err.strerror or err}", p) from err
-    except yaml.YAMLError as err:
-        raise InputError(f"not valid YAML: {err}", p) from err
-    if not isinstance(data, Mapping):
-        raise InputError("radiometric settings must be a YAML mapping (camera, atmosphere, object)", p)
-    return data
+    return read_yaml_mapping(p, "radiometric settings", "a YAML mapping (camera, atmosphere, object)")
 
 
 def load_flir_model(path: str | PathLike[str], base: FlirModel | None = None) -> FlirModel:

@@ -254,6 +254,25 @@ def constants_from_dict(data: Mapping[str, Any]) -> PlanckConstants:
     return PlanckConstants(R=values["r"], B=values["b"], F=values.get("f", 1.0), O=values.get("o", 0.0))
 
 
+def read_yaml_mapping(path: Path, what: str, shape: str) -> Mapping[str, Any]:
+    """The YAML mapping in ``path``; ``what`` and ``shape`` name it in the errors.
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read, is not YAML, or does not hold a mapping (``"<what> must be <shape>"``).
+    """
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        raise InputError(f"cannot read {what}: {err.strerror or err}", path) from err
+    except yaml.YAMLError as err:
+        raise InputError(f"not valid YAML: {err}", path) from err
+    if not isinstance(data, Mapping):
+        raise InputError(f"{what} must be {shape}", path)
+    return data
+
+
 def load_constants(path: str | PathLike[str]) -> PlanckConstants:
     """Read camera constants from a small YAML file (see :func:`constants_from_dict` for the keys).
 
@@ -263,14 +282,7 @@ def load_constants(path: str | PathLike[str]) -> PlanckConstants:
         If the file is missing, is not YAML, or does not hold valid constants.
     """
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise InputError(f"cannot read camera constants: {err.strerror or err}", p) from err
-    except yaml.YAMLError as err:
-        raise InputError(f"not valid YAML: {err}", p) from err
-    if not isinstance(data, Mapping):
-        raise InputError("camera constants must be a YAML mapping with keys R, B, F, O", p)
+    data = read_yaml_mapping(p, "camera constants", "a YAML mapping with keys R, B, F, O")
     try:
         return constants_from_dict(data)
     except ValueError as err:
