@@ -7,25 +7,18 @@ direction; anything that is not a dataset gives one line and exit code 2.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 import yaml
 
 from thermomap.calib.dataset_solve import errors_to
-from thermomap.camera import Intrinsics
 from thermomap.cli.main import main
-from thermomap.geometry import Plane, Transform, so3_exp
+from thermomap.geometry import Transform, so3_exp
 from thermomap.io.calibration_file import read_calibration
-from thermomap.io.clouds import write_cloud
-from thermomap.io.images import write_image
-from thermomap.targets import CheckerboardPattern, PlateTarget, target_to_dict
-from thermomap.types import PointCloud, ThermalFrame
+from thermomap.testing.plate_dataset import R_NOMINAL, spread_planes, write_plate_dataset
 
-R_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-CAMERA = Intrinsics("pinhole", np.array([[80.0, 0, 31.5], [0, 80.0, 23.5], [0, 0, 1]]), np.zeros(5), 64, 48)
-TARGET = PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
+REJECTIONS = {"target moved": 7}  # the acquisition summary of the hand-written datasets
 
 
 RNG_SEED = 9  # seeds the rng fixture of tests/conftest.py
@@ -34,58 +27,6 @@ RNG_SEED = 9  # seeds the rng fixture of tests/conftest.py
 @pytest.fixture
 def truth(rng: np.random.Generator) -> Transform:
     return Transform(so3_exp(rng.normal(0, 0.05, 3)) @ R_NOMINAL, np.array([0.02, 0.1, -0.03]))
-
-
-def write_dataset_by_hand(
-    root: Path, planes_lidar: list[tuple[np.ndarray, np.ndarray]], T: Transform, rng: np.random.Generator
-) -> Path:
-    """A dataset folder with one plate pair per (normal, centre) in the LiDAR frame, 1 cm point noise."""
-    for sub in ("pointclouds", "pattern_points", "raw_images"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    entries = []
-    for k, (normal, centre) in enumerate(planes_lidar):
-        pid = f"pose_{k:03d}"
-        n = normal / np.linalg.norm(normal)
-        basis = np.linalg.svd(n[None, :])[2][1:]
-        points = centre + rng.uniform(-0.3, 0.3, (300, 2)) @ basis + rng.normal(0, 0.01, (300, 1)) * n
-        write_cloud(root / f"pointclouds/{pid}_plane0.pcd", PointCloud(points))
-        cam = Plane(n, float(n @ centre)).transformed(T)
-        pattern = {"planes_cam": [{"plane": 0, "normal": cam.normal.tolist(), "distance_m": cam.distance}]}
-        (root / f"pattern_points/{pid}.yml").write_text(yaml.safe_dump(pattern))
-        write_image(
-            root / f"raw_images/{pid}.png", ThermalFrame(np.full((48, 64), 30000, np.uint16), "mono16")
-        )
-        entries.append(
-            {
-                "id": pid,
-                "planes": [{"plane": 0, "file": f"pointclouds/{pid}_plane0.pcd", "points": 300}],
-                "pattern_points": f"pattern_points/{pid}.yml",
-                "raw_image": f"raw_images/{pid}.png",
-            }
-        )
-    manifest: dict[str, Any] = {
-        "format": "thermomap-dataset 1",
-        "target": target_to_dict(TARGET),
-        "intrinsics": {
-            "model": "pinhole",
-            "K": CAMERA.K.tolist(),
-            "dist": [0.0] * 5,
-            "width": 64,
-            "height": 48,
-        },
-        "summary": {"rejections": {"target moved": 7}},
-        "pairs": entries,
-    }
-    (root / "dataset.yml").write_text(yaml.safe_dump(manifest))
-    return root
-
-
-def _spread_planes(rng: np.random.Generator, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
-    for _ in range(count):
-        centre = np.array([rng.uniform(2.0, 3.5), rng.uniform(-1.0, 1.0), rng.uniform(-0.3, 0.5)])
-        out.append((-centre / np.linalg.norm(centre) + rng.normal(0, 0.3, 3), centre))
-    return out
 
 
 def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -106,7 +47,7 @@ def _one_line(code: int, err: str, expected_code: int, *fragments: str) -> None:
 def test_a_good_dataset_gives_the_truth_back(
     tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 8), truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", spread_planes(rng, 8), truth, rng, REJECTIONS)
     out = tmp_path / "calibration_file.yml"
     code, stdout, err = _run([str(dataset), "--out", str(out), "--leave-one-out", "--overlays", "1"], capsys)
     assert code == 0, err
@@ -123,7 +64,7 @@ def test_a_good_dataset_gives_the_truth_back(
 def test_pairs_rejected_in_review_are_skipped(
     tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 7), truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", spread_planes(rng, 7), truth, rng, REJECTIONS)
     manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
     # A reviewer rejected pose_003, whose camera plane is 10 cm off (thermomap verify writes `status`).
     bad = dataset / "pattern_points" / "pose_003.yml"
@@ -150,7 +91,7 @@ def test_pairs_rejected_in_review_are_skipped(
 def test_an_existing_out_or_launch_is_refused_unless_overwrite(
     tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 6), truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", spread_planes(rng, 6), truth, rng, REJECTIONS)
     out = tmp_path / "calibration_file.yml"
     for existing in (out, out.with_suffix(".launch")):
         existing.write_text("keep me\n")
@@ -169,7 +110,7 @@ def test_all_poses_facing_the_same_way_are_refused(
 ) -> None:
     # The plate moved back and forth but always faced the sensors the same way.
     facing = [(np.array([-1.0, 0.05, 0.0]), np.array([1.5 + 0.4 * k, 0.1 * k, 0.0])) for k in range(5)]
-    dataset = write_dataset_by_hand(tmp_path / "ds", facing, truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", facing, truth, rng, REJECTIONS)
     out = tmp_path / "calibration_file.yml"
     code, _, err = _run([str(dataset), "--out", str(out)], capsys)
     _one_line(code, err, 1, "unobservable")
@@ -192,7 +133,7 @@ def test_things_that_are_not_a_dataset(
     code, _, err = _run([str(tmp_path / "missing"), "--out", out], capsys)
     _one_line(code, err, 2, "no such dataset folder")
 
-    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 4), truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", spread_planes(rng, 4), truth, rng, REJECTIONS)
     manifest = yaml.safe_load((dataset / "dataset.yml").read_text())
     code, _, err = _run([str(dataset), "--out", str(tmp_path / "calib.txt")], capsys)
     _one_line(code, err, 2, "--out must be a .yml file")
@@ -217,6 +158,6 @@ def test_things_that_are_not_a_dataset(
 def test_too_few_plates(
     tmp_path: Path, truth: Transform, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    dataset = write_dataset_by_hand(tmp_path / "ds", _spread_planes(rng, 2), truth, rng)
+    dataset = write_plate_dataset(tmp_path / "ds", spread_planes(rng, 2), truth, rng, REJECTIONS)
     code, _, err = _run([str(dataset), "--out", str(tmp_path / "c.yml")], capsys)
     _one_line(code, err, 2, "need at least 3", str(dataset))

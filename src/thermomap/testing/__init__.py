@@ -9,6 +9,7 @@ benchmark can compare what thermomap computes with the truth:
   the camera;
 - :mod:`~thermomap.testing.extrinsic_views`: plate and trihedron observations for the extrinsic solver;
 - :mod:`~thermomap.testing.flir_folder`: a folder of FLIR radiometric JPEGs and clouds from a simulation;
+- :mod:`~thermomap.testing.plate_dataset`: a plate dataset folder written by hand, with a known extrinsic;
 - :mod:`~thermomap.testing.parallax_room`: a room with occluders close to the rig, for the mapping;
 - :mod:`~thermomap.testing.reflection_frames`: marked-plate frames with a known homography;
 - :mod:`~thermomap.testing.ring_offset_plates`: plates scanned by a VLP-16 with known per-laser range offsets;

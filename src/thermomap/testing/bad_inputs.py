@@ -33,7 +33,6 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from thermomap.camera import Intrinsics
 from thermomap.geometry import Transform
 from thermomap.io.bags import BagWriter
 from thermomap.io.calibration_file import write_intrinsics
@@ -41,15 +40,20 @@ from thermomap.io.camera_info import write_camera_info
 from thermomap.io.clouds import write_cloud
 from thermomap.io.images import write_image
 from thermomap.pipeline.calibration import Calibration
-from thermomap.targets import CheckerboardPattern, PlateTarget, save_target, target_to_dict
+from thermomap.targets import save_target, target_to_dict
+from thermomap.testing.plate_dataset import (
+    CAMERA,
+    R_NOMINAL,
+    TARGET,
+    H,
+    W,
+    spread_planes,
+    write_plate_dataset,
+)
 from thermomap.types import PointCloud, ThermalFrame
 
 __all__ = ["Case", "build_corpus", "counts", "run_case"]
 
-W, H = 64, 48
-CAMERA = Intrinsics("pinhole", np.array([[80.0, 0, 31.5], [0, 80.0, 23.5], [0, 0, 1]]), np.zeros(5), W, H)
-R_NOMINAL = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-TARGET = PlateTarget((0.56, 0.70), CheckerboardPattern((7, 9), 0.06, (0.10, 0.08)))
 MARKED_TARGET = """type: marked_plate
 plate_size_m: [0.56, 0.7]
 marker_diameter_m: 0.05
@@ -122,48 +126,9 @@ def _write_bag(path: Path, frames: int = 3, clouds: bool = True, images: bool = 
 
 
 def _write_dataset(root: Path, pairs: int = 3) -> Path:
-    from thermomap.geometry import Plane
-
     rng = np.random.default_rng(1)
     T = Transform(R_NOMINAL, np.array([0.02, 0.1, -0.03]))
-    for sub in ("pointclouds", "pattern_points", "raw_images"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    entries = []
-    for k in range(pairs):
-        pid = f"pose_{k:03d}"
-        centre = np.array([rng.uniform(2.0, 3.5), rng.uniform(-1.0, 1.0), rng.uniform(-0.3, 0.5)])
-        n = -centre / np.linalg.norm(centre) + rng.normal(0, 0.3, 3)
-        n /= np.linalg.norm(n)
-        basis = np.linalg.svd(n[None, :])[2][1:]
-        points = centre + rng.uniform(-0.3, 0.3, (300, 2)) @ basis + rng.normal(0, 0.01, (300, 1)) * n
-        write_cloud(root / f"pointclouds/{pid}_plane0.pcd", PointCloud(points))
-        cam = Plane(n, float(n @ centre)).transformed(T)
-        pattern = {"planes_cam": [{"plane": 0, "normal": cam.normal.tolist(), "distance_m": cam.distance}]}
-        (root / f"pattern_points/{pid}.yml").write_text(yaml.safe_dump(pattern))
-        write_image(root / f"raw_images/{pid}.png", ThermalFrame(np.full((H, W), 30000, np.uint16), "mono16"))
-        entries.append(
-            {
-                "id": pid,
-                "planes": [{"plane": 0, "file": f"pointclouds/{pid}_plane0.pcd", "points": 300}],
-                "pattern_points": f"pattern_points/{pid}.yml",
-                "raw_image": f"raw_images/{pid}.png",
-            }
-        )
-    manifest: dict[str, Any] = {
-        "format": "thermomap-dataset 1",
-        "target": target_to_dict(TARGET),
-        "intrinsics": {
-            "model": "pinhole",
-            "K": CAMERA.K.tolist(),
-            "dist": [0.0] * 5,
-            "width": W,
-            "height": H,
-        },
-        "summary": {"rejections": {}},
-        "pairs": entries,
-    }
-    (root / "dataset.yml").write_text(yaml.safe_dump(manifest, sort_keys=False))
-    return root
+    return write_plate_dataset(root, spread_planes(rng, pairs), T, rng)
 
 
 @dataclass(frozen=True)
