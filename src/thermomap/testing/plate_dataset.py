@@ -20,7 +20,7 @@ from thermomap.io.images import write_image
 from thermomap.targets import CheckerboardPattern, PlateTarget, target_to_dict
 from thermomap.types import PointCloud, ThermalFrame
 
-__all__ = ["CAMERA", "H", "R_NOMINAL", "TARGET", "W", "spread_planes", "write_plate_dataset"]
+__all__ = ["CAMERA", "R_NOMINAL", "TARGET", "H", "W", "spread_planes", "write_plate_dataset"]
 
 W, H = 64, 48
 CAMERA = Intrinsics("pinhole", np.array([[80.0, 0, 31.5], [0, 80.0, 23.5], [0, 0, 1]]), np.zeros(5), W, H)
